@@ -1,0 +1,44 @@
+# labkit: two commands on a fresh machine.
+#   make lab   - set up and open the course (simulated motor by default)
+#   make test  - set up and run every test: unit, firmware, hardware-in-the-loop, notebooks
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+export MPLBACKEND := Agg
+
+.PHONY: lab test firmware system-deps venv dev lab-deps bench clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+
+venv: $(BIN)/python
+
+$(VENV)/.dev-installed: pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q -e '.[dev]'
+	touch $@
+
+$(VENV)/.lab-installed: pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q -e '.[lab,dev]'
+	touch $@
+
+dev: $(VENV)/.dev-installed
+lab-deps: $(VENV)/.lab-installed
+
+system-deps:
+	@bash scripts/system-deps.sh
+
+firmware: system-deps
+	$(MAKE) -C firmware
+
+test: dev firmware
+	$(BIN)/python -m pytest -q -p no:cacheprovider tests --nbval-lax notebooks
+
+lab: lab-deps firmware
+	MPLBACKEND=module://matplotlib_inline.backend_inline $(BIN)/jupyter lab --notebook-dir=notebooks
+
+bench: dev
+	$(BIN)/python benchmarks/run_all.py
+
+clean:
+	rm -rf $(VENV) firmware/build
