@@ -17,6 +17,7 @@ from labkit.errors import LabkitError
 # (module that registers the subcommand(s)). Add one line per command module.
 COMMAND_MODULES = [
     "labkit.commands.simulate",
+    "labkit.commands.survey",
 ]
 
 

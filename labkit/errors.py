@@ -28,3 +28,23 @@ class DeviceError(LabkitError, RuntimeError):
 
 class FirmwareVersionError(DeviceError):
     """The board runs a firmware version this labkit does not speak."""
+
+
+class DeviceTimeout(DeviceError):
+    """The board did not answer a command, or stopped streaming samples, within the timeout."""
+
+
+class DeviceReset(DeviceError):
+    """The board rebooted during a run (boot banner seen, sequence restarted): its settings are gone."""
+
+
+class PortLost(DeviceError):
+    """The serial port vanished during a run (USB cable pulled, board lost power, harness killed)."""
+
+
+class DeviceFault(DeviceError):
+    """The board latched a fault (watchdog or motor-driver fault) and refuses to drive the motor."""
+
+
+class DeadlineMissed(LabkitError, RuntimeError):
+    """A real-time loop started a period later than allowed and was asked to stop instead of skipping."""

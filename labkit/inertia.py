@@ -79,6 +79,7 @@ class Part:
 
     name: str
     J: float
+    spec: tuple = ()
 
 
 @dataclass
@@ -88,17 +89,46 @@ class Load:
     parts: list[Part] = field(default_factory=list)
 
     def add_disc(self, name: str, m: float, r: float) -> "Load":
-        self.parts.append(Part(name, disc(m, r)))
+        self.parts.append(Part(name, disc(m, r), (("kind", "disc"), ("name", name), ("m", m), ("r", r))))
         return self
 
     def add_plate(self, name: str, m: float, a: float, b: float, r_p: float = 0.0) -> "Load":
         """A plate whose centre sits ``r_p`` [m] from the shaft axis."""
-        self.parts.append(Part(name, parallel_axis(plate(m, a, b), m, r_p)))
+        spec = (("kind", "plate"), ("name", name), ("m", m), ("a", a), ("b", b), ("r_p", r_p))
+        self.parts.append(Part(name, parallel_axis(plate(m, a, b), m, r_p), spec))
         return self
 
     @property
     def J(self) -> float:
         return sum(p.J for p in self.parts)
+
+    def to_dict(self) -> dict:
+        """The measurements (not just the inertias), to save and to recompute from."""
+        return {"parts": [dict(p.spec) for p in self.parts if p.spec]}
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> "Load":
+        """Rebuild a load from :meth:`to_dict` output: parts of ``kind`` ``disc`` (m, r)
+        or ``plate`` (m, a, b, r_p)."""
+        if not isinstance(doc, dict) or not isinstance(doc.get("parts"), list):
+            raise ParameterError(f"a load must be {{'parts': [...]}}, got {doc!r:.120}.")
+        load = cls()
+        for k, part in enumerate(doc["parts"]):
+            if not isinstance(part, dict):
+                raise ParameterError(f"load part {k} must be a dict, got {part!r}.")
+            kind = part.get("kind")
+            name = str(part.get("name", f"part {k + 1}"))
+            need = {"disc": ("m", "r"), "plate": ("m", "a", "b")}.get(kind)
+            if need is None:
+                raise ParameterError(f"load part {k} ({name!r}) has kind {kind!r}; use 'disc' or 'plate'.")
+            missing = [x for x in need if x not in part]
+            if missing:
+                raise ParameterError(f"load part {k} ({name!r}) lacks {missing!r}; a {kind} needs {list(need)!r}.")
+            if kind == "disc":
+                load.add_disc(name, part["m"], part["r"])
+            else:
+                load.add_plate(name, part["m"], part["a"], part["b"], part.get("r_p", 0.0))
+        return load
 
     def table(self):
         """The parts and their inertias as a pandas DataFrame (plus a total row)."""
@@ -150,3 +180,17 @@ def motor_inertia(J_estimated: float, J_load: float) -> float:
             "masses and sizes (kg and m? radius, not diameter?) and the step-test estimate of J."
         )
     return J_m
+
+
+def estimate_inertia(tau: float, Ra: float, Ks: float, B: float) -> float:
+    """Total inertia [kg m^2] from a measured mechanical time constant ``tau`` [s].
+
+    Inverts ``tau = J Ra / (Ks^2 + B Ra)`` (Eqs. 1-5 with the inductance neglected,
+    ``La/Ra`` being about 0.5 ms against ``tau`` of about 150 ms):
+    ``J = tau (Ks^2 + B Ra) / Ra``. ``Ra`` [ohm], ``Ks`` [V s/rad], ``B`` [N m s/rad].
+    """
+    tau = _check("tau (time constant)", tau, "s")
+    Ra = _check("Ra", Ra, "ohm")
+    Ks = _check("Ks", Ks, "V s/rad")
+    B = _check("B", B, "N m s/rad", allow_zero=True)
+    return tau * (Ks**2 + B * Ra) / Ra

@@ -47,11 +47,19 @@ except ImportError:  # pragma: no cover - exercised only without numba
 R, L, KS, J, B_POS, B_NEG, TC_POS, TC_NEG, TBRK_POS, TBRK_NEG = range(10)
 V_SUPPLY, V_MAX, DEADZONE, DELAY_STEPS, I_MAX = range(10, 15)
 T_EXT, RIPPLE_AMP, RIPPLE_N, RIPPLE_PHASE, THERMAL_GAIN, THERMAL_TAU = range(15, 21)
-N_COEF = 21
+# Fraction of one internal step added to DELAY_STEPS (0 <= DELAY_FRAC < 1): the applied
+# command is then interpolated between the two buffered commands around the delay.
+DELAY_FRAC = 21
+N_COEF = 22
 
 # Indices into the state vector.
 S_I, S_OMEGA, S_THETA, S_STUCK, S_RTH, S_BUFIDX = range(6)
 N_STATE = 6
+
+
+def delay_buffer(coef) -> np.ndarray:
+    """A zeroed command buffer long enough for the delay in ``coef`` (whole and fractional steps)."""
+    return np.zeros(int(coef[DELAY_STEPS]) + 1)
 
 
 @njit(cache=True)
@@ -110,6 +118,44 @@ def discretize(Ra, La, Ks, J, B, h, out):
 
 
 @njit(cache=True)
+def _from_rest(i, v, tx, hs, Rcur, La, Ks, Jm, coef, dtmp):
+    """The shaft is at rest at the start of a sub-step of ``hs`` [s].
+
+    While ``|K_s i + T_ext|`` stays within the breakaway torque the shaft sticks
+    (omega = 0) and only the current moves, exactly:
+    ``i -> i_inf + (i - i_inf) e^(-R hs / L)`` with ``i_inf = U / R`` (Eq. 1 with e = 0).
+    If the drive torque reaches the breakaway torque inside the sub-step, the
+    time it does so is solved for and the shaft moves for the rest of it.
+    Returns ``(i, omega, dtheta, stuck)``.
+    """
+    if hs <= 0.0:
+        return i, 0.0, 0.0, True
+    i_inf = v / Rcur
+    i_end = i_inf + (i - i_inf) * math.exp(-Rcur * hs / La)
+    drive = Ks * i_end + tx
+    if -coef[TBRK_NEG] <= drive <= coef[TBRK_POS]:
+        return i_end, 0.0, 0.0, True
+    sgn = 1.0 if drive > 0.0 else -1.0
+    thr = coef[TBRK_POS] if sgn > 0.0 else coef[TBRK_NEG]
+    tau = 0.0
+    if sgn * (Ks * i + tx) < thr and i != i_inf:
+        ratio = ((sgn * thr - tx) / Ks - i_inf) / (i - i_inf)
+        if 0.0 < ratio < 1.0:
+            tau = min(hs, -La / Rcur * math.log(ratio))
+        i = (sgn * thr - tx) / Ks
+    hm = hs - tau
+    if hm <= 0.0:
+        return i, 0.0, 0.0, True
+    discretize(Rcur, La, Ks, Jm, coef[B_POS] if sgn > 0.0 else coef[B_NEG], hm, dtmp)
+    T = tx - sgn * (coef[TC_POS] if sgn > 0.0 else coef[TC_NEG])
+    i_new = dtmp[0] * i + dtmp[4] * v + dtmp[6] * T
+    w_new = dtmp[2] * i + dtmp[5] * v + dtmp[7] * T
+    if w_new * sgn <= 0.0:
+        return i_end, 0.0, 0.0, True
+    return i_new, w_new, 0.5 * w_new * hm, False
+
+
+@njit(cache=True)
 def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
     """Advance the plant ``len(v_cmd)`` internal steps of ``h`` [s].
 
@@ -127,6 +173,10 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
     vmax = coef[V_MAX]
     dz = coef[DEADZONE]
     nd = int(coef[DELAY_STEPS])
+    fr = coef[DELAY_FRAC]
+    if fr > 0.0 and buf.shape[0] < nd + 1:
+        fr = 0.0  # buffer too short for the fractional part: whole steps only
+    nb = nd + 1
     imax = coef[I_MAX]
     text = coef[T_EXT]
     ramp = coef[RIPPLE_AMP]
@@ -136,6 +186,7 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
     tth = coef[THERMAL_TAU]
     dpos = np.empty(9)
     dneg = np.empty(9)
+    dtmp = np.empty(9)
     Rcur = Ra0 * (1.0 + state[S_RTH])
     discretize(Rcur, La, Ks, Jm, coef[B_POS], h, dpos)
     discretize(Rcur, La, Ks, Jm, coef[B_NEG], h, dneg)
@@ -148,7 +199,19 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
     for k in range(n):
         # --- drive stage: delay, deadzone, driver saturation, supply clamp ---
         v = v_cmd[k]
-        if nd > 0:
+        if fr > 0.0:
+            # ring of nd+1 commands; buf[bi] is the oldest, v[k-nd-1]
+            vold = buf[bi]
+            if nd > 0:
+                vnew = buf[bi + 1] if bi + 1 < nb else buf[0]
+            else:
+                vnew = v
+            buf[bi] = v
+            bi += 1
+            if bi >= nb:
+                bi = 0
+            v = (1.0 - fr) * vnew + fr * vold
+        elif nd > 0:
             vd = buf[bi]
             buf[bi] = v
             bi += 1
@@ -182,36 +245,29 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
         tx = text
         if ramp != 0.0:
             tx += ramp * math.sin(rn * th + rph)
-        # --- stick test (Eq. 2 with T_c holding the shaft) ---
+        # --- Eq. (2): Coulomb friction holds the shaft or opposes its motion ---
         if stuck:
-            drive = Ks * i + tx
-            if drive > coef[TBRK_POS]:
-                stuck = False
-                sgn = 1.0
-            elif drive < -coef[TBRK_NEG]:
-                stuck = False
-                sgn = -1.0
+            i, w, dth, stuck = _from_rest(i, v, tx, h, Rcur, La, Ks, Jm, coef, dtmp)
+            th += dth
         else:
             sgn = 1.0 if w > 0.0 else -1.0
-        if stuck:
-            e = dpos[8]
-            i = e * i + (1.0 - e) * v / Rcur
-            w = 0.0
-        else:
             d = dpos if sgn > 0.0 else dneg
-            tc = coef[TC_POS] if sgn > 0.0 else coef[TC_NEG]
-            T = tx - sgn * tc
+            T = tx - sgn * (coef[TC_POS] if sgn > 0.0 else coef[TC_NEG])
             i_new = d[0] * i + d[1] * w + d[4] * v + d[6] * T
             w_new = d[2] * i + d[3] * w + d[5] * v + d[7] * T
             if w_new * sgn <= 0.0:
-                # the step carries omega through zero: the shaft stops here
-                th += 0.5 * w * h * (w / (w - w_new) if w != w_new else 1.0)
-                w_new = 0.0
-                stuck = True
+                # omega reaches zero inside the step, at about tau: stop there, then
+                # stick or break away (possibly the other way) for the rest of the step
+                tau = h * w / (w - w_new)
+                discretize(Rcur, La, Ks, Jm, coef[B_POS] if sgn > 0.0 else coef[B_NEG], tau, dtmp)
+                i_c = dtmp[0] * i + dtmp[1] * w + dtmp[4] * v + dtmp[6] * T
+                th += 0.5 * w * tau
+                i, w, dth, stuck = _from_rest(i_c, v, tx, h - tau, Rcur, La, Ks, Jm, coef, dtmp)
+                th += dth
             else:
                 th += 0.5 * (w + w_new) * h
-            i = i_new
-            w = w_new
+                i = i_new
+                w = w_new
         # --- driver current limit ---
         if i > imax:
             i = imax

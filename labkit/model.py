@@ -39,8 +39,8 @@ class PlantCoefficients:
         Driver deadband: commands with ``|u| <= deadzone`` give 0 V, larger ones
         lose ``deadzone`` volts (0: none).
     delay [s]
-        Transport/computation delay of the command (0: none); rounded to whole
-        internal steps.
+        Transport/computation delay of the command (0: none); a fraction of an
+        internal step interpolates linearly between the two buffered commands.
     i_max [A]
         Driver current limit (``inf``: none).
     T_ext [N m]
@@ -101,7 +101,12 @@ class PlantCoefficients:
         c[kernel.V_SUPPLY] = self.v_supply
         c[kernel.V_MAX] = self.v_max
         c[kernel.DEADZONE] = self.deadzone
-        c[kernel.DELAY_STEPS] = round(self.delay / dt)
+        steps = self.delay / dt
+        whole = math.floor(steps + 1e-9)
+        frac = steps - whole
+        c[kernel.DELAY_STEPS] = whole
+        # a delay between whole steps interpolates the command (see kernel.DELAY_FRAC)
+        c[kernel.DELAY_FRAC] = frac if frac > 1e-9 else 0.0
         c[kernel.I_MAX] = self.i_max
         c[kernel.T_EXT] = self.T_ext
         c[kernel.RIPPLE_AMP] = self.ripple_amp

@@ -163,3 +163,40 @@ def lab_motor(J_load: float | None = None) -> MotorParams:
     if J_load < 0:
         raise ParameterError(f"J_load must be >= 0 [kg m^2], got {J_load!r}.")
     return EMG30.replace(J=EMG30.J + J_load)
+
+
+#: Where each EMG30 default comes from (REFERENCE.md in the course's shared folder).
+SOURCES = {
+    "Ra": "SimTwo EMG30 scene (P33a/SimTwo RobotFactoryLite/AGV_old.xml, ri); datasheet 12 V / 2.5 A stall gives 4.8 ohm",
+    "La": "SimTwo EMG30 scene (li); the paper measured it directly",
+    "Ks": "SimTwo EMG30 scene (ki, output shaft); datasheet no-load point gives about 0.50",
+    "J": "MATLAB fit of the EMG30 with a small wheel load (REFERENCE.md)",
+    "B": "SimTwo EMG30 scene (bv)",
+    "Tc": "SimTwo EMG30 scene (fc); another public fit gives 0.0746",
+    "gear_ratio": "EMG30 datasheet (30:1)",
+    "counts_per_rev": "EMG30 datasheet (360 counts per output turn)",
+    "v_supply": "EMG30 datasheet (rated voltage 12 V)",
+}
+
+DESCRIPTIONS = {
+    "Ra": "armature resistance, Eq. (1)",
+    "La": "armature inductance, Eq. (1)",
+    "Ks": "torque / back-EMF constant, Eqs. (3)-(4)",
+    "J": "inertia at the output shaft, Eq. (5)",
+    "B": "viscous friction, Eq. (2)",
+    "Tc": "Coulomb friction torque, Eq. (2)",
+    "gear_ratio": "gearbox reduction",
+    "counts_per_rev": "encoder counts per output revolution",
+    "v_supply": "supply voltage (largest |U_a|)",
+}
+
+
+def parameter_table(params: MotorParams = EMG30):
+    """The parameters with units, meaning and source, as a pandas DataFrame."""
+    import pandas as pd
+
+    rows = []
+    for name, value in params.as_dict().items():
+        rows.append({"parameter": name, "value": value, "unit": UNITS[name],
+                     "meaning": DESCRIPTIONS[name], "source": SOURCES[name]})
+    return pd.DataFrame(rows).set_index("parameter")

@@ -50,14 +50,14 @@ def _as_time(t, name: str = "t") -> np.ndarray:
         raise SignalError(f"{name} must be a 1-D array of at least 2 times [s], got shape {arr.shape!r}.")
     bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
-        raise SignalError(f"{name}[{bad[0]}] is {arr[bad[0]]!r}; every time must be a finite number of seconds.")
+        raise SignalError(f"{name}[{bad[0]}] is {float(arr[bad[0]])!r}; every time must be a finite number of seconds.")
     steps = np.diff(arr)
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
         k = bad[0]
         raise SignalError(
-            f"{name} must increase strictly, but {name}[{k}] = {arr[k]!r} s is followed by "
-            f"{name}[{k + 1}] = {arr[k + 1]!r} s. Sort the samples by time and drop duplicates."
+            f"{name} must increase strictly, but {name}[{k}] = {float(arr[k])!r} s is followed by "
+            f"{name}[{k + 1}] = {float(arr[k + 1])!r} s. Sort the samples by time and drop duplicates."
         )
     return arr
 
@@ -72,7 +72,7 @@ def _as_signal(u, n: int, name: str = "u") -> np.ndarray:
     bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
         raise SignalError(
-            f"{name}[{bad[0]}] is {arr[bad[0]]!r}; every voltage must be a finite number. "
+            f"{name}[{bad[0]}] is {float(arr[bad[0]])!r}; every voltage must be a finite number. "
             "Fill or drop the missing samples before simulating."
         )
     return arr
@@ -91,7 +91,7 @@ def _eval_callable(u: Callable, tau: np.ndarray) -> np.ndarray:
         vals = np.array([float(u(x)) for x in tau])
     bad = np.flatnonzero(~np.isfinite(vals))
     if bad.size:
-        raise SignalError(f"u(t) returned {vals[bad[0]]!r} at t = {tau[bad[0]]!r} s; it must be a finite voltage.")
+        raise SignalError(f"u(t) returned {float(vals[bad[0]])!r} at t = {float(tau[bad[0]])!r} s; it must be a finite voltage.")
     return vals
 
 
@@ -168,7 +168,7 @@ def simulate_arrays(model, u, t=None, *, duration=None, sample_time=None, dt=1e-
 
     coef = model.coefficients().to_array(dt)
     state = _initial_state(x0)
-    buf = np.zeros(max(1, int(coef[kernel.DELAY_STEPS])))
+    buf = kernel.delay_buffer(coef)
     grid_v = np.empty(n)
     grid_i = np.empty(n + 1)
     grid_w = np.empty(n + 1)
@@ -274,7 +274,7 @@ class Plant:
         self.dt = _check_dt(dt)
         self._coef = self.model.coefficients().to_array(self.dt)
         self._state = _initial_state(x0)
-        self._buf = np.zeros(max(1, int(self._coef[kernel.DELAY_STEPS])))
+        self._buf = kernel.delay_buffer(self._coef)
         self.t = 0.0
         self.v_applied = 0.0
         self._scratch = {}

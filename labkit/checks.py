@@ -1,0 +1,56 @@
+"""Check cells: tell a student whether an answer is right, and why.
+
+Each check prints one line starting with a tick or a cross, then the reason,
+and returns ``True``/``False`` so tests and graders can use it too.
+"""
+
+from __future__ import annotations
+
+import math
+
+
+def _fmt(x) -> str:
+    return f"{x:.4g}" if isinstance(x, (int, float)) else repr(x)
+
+
+def check_close(name: str, answer, expected: float, rtol: float = 0.05, *, unit: str = "",
+                why: str = "", hint: str = "") -> bool:
+    """Compare a student's number with the value labkit computes from the same data.
+
+    Parameters
+    ----------
+    name : what the number is, e.g. ``"J_load"``
+    answer : the student's value
+    expected : the reference value (computed, never typed in)
+    rtol : accepted relative error (default 5 %)
+    unit : unit to print
+    why : one sentence on where the reference comes from
+    hint : what to look at when the answer is off
+    """
+    u = f" {unit}" if unit else ""
+    if answer is None or answer is Ellipsis:
+        print(f"✗ {name}: no answer yet. Replace the ... with your value{u}.")
+        return False
+    try:
+        a = float(answer)
+    except (TypeError, ValueError):
+        print(f"✗ {name}: {answer!r} is not a number. Enter a number{u}.")
+        return False
+    if not math.isfinite(a):
+        print(f"✗ {name}: {a!r} is not finite.")
+        return False
+    err = abs(a - expected) / max(abs(expected), 1e-300)
+    if err <= rtol:
+        print(f"✓ {name} = {_fmt(a)}{u} is right (reference {_fmt(expected)}{u}, within {rtol:.0%}). {why}".rstrip())
+        return True
+    direction = "high" if a > expected else "low"
+    ratio = a / expected if expected else math.inf
+    extra = ""
+    for factor, label in ((2.0, "a factor 2"), (4.0, "a factor 4"), (1e3, "a factor 1000 (units?)"),
+                          (1e4, "a factor 10^4 (cm^2 vs m^2?)"), (1e6, "a factor 10^6 (units?)")):
+        if abs(ratio / factor - 1) < rtol or abs(ratio * factor - 1) < rtol:
+            extra = f" You are off by {label}."
+            break
+    print(f"✗ {name} = {_fmt(a)}{u} is too {direction}: the reference is {_fmt(expected)}{u} "
+          f"({err:.0%} off, {rtol:.0%} allowed).{extra} {hint}".rstrip())
+    return False

@@ -1,0 +1,59 @@
+"""An independent reference solution of the paper's Eqs. (1)-(5) with scipy's solve_ivp.
+
+Used only by tests and benchmarks: stick phases are integrated with omega = 0 and
+left by an event when the driving torque reaches the Coulomb friction; moving
+phases carry Coulomb friction of fixed sign until an event at omega = 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+
+def solve_reference(p, u_of_t, t_end: float, t_eval: np.ndarray, rtol: float = 1e-9, breaks=()):
+    """Return omega(t_eval) [rad/s] and i(t_eval) [A] for voltage u_of_t(t) [V]."""
+    R, L, K, J, B, Tc = p.Ra, p.La, p.Ks, p.J, p.B, p.Tc
+    t0, x = 0.0, np.array([0.0, 0.0])
+    stuck = True
+    omega = np.full(t_eval.shape, np.nan)
+    cur = np.full(t_eval.shape, np.nan)
+    edges = sorted(set([b for b in breaks if 0 < b < t_end]) | {t_end})
+    while t0 < t_end - 1e-12:
+        t1 = min(e for e in edges if e > t0 + 1e-12)
+        if stuck:
+            def f(t, x):
+                return [(u_of_t(t) - R * x[0]) / L, 0.0]
+
+            def ev(t, x):
+                return abs(K * x[0]) - Tc
+        else:
+            sgn = np.sign(x[1])
+
+            def f(t, x, sgn=sgn):
+                return [(u_of_t(t) - K * x[1] - R * x[0]) / L, (K * x[0] - sgn * Tc - B * x[1]) / J]
+
+            def ev(t, x):
+                return x[1]
+        ev.terminal = True
+        ev.direction = 1 if stuck else 0
+        mask = (t_eval >= t0) & (t_eval <= t1)
+        sol = solve_ivp(f, (t0, t1), x, method="Radau", rtol=rtol, atol=1e-12, events=ev, dense_output=True)
+        t_stop = sol.t[-1]
+        m = mask & (t_eval <= t_stop)
+        if m.any():
+            y = sol.sol(t_eval[m])
+            cur[m], omega[m] = y[0], y[1]
+        x = sol.y[:, -1].copy()
+        if sol.status == 1:  # event
+            if stuck:
+                stuck = False
+                x[1] = 1e-12 * np.sign(x[0])
+            else:
+                x[1] = 0.0
+                if abs(K * x[0]) > Tc:  # driven straight through zero: breaks away at once
+                    x[1] = 1e-12 * np.sign(x[0])
+                else:
+                    stuck = True
+        t0 = t_stop
+    return omega, cur
