@@ -34,8 +34,11 @@ firmware: system-deps
 test: dev firmware
 	$(BIN)/python -m pytest -q -p no:cacheprovider tests --nbval-lax notebooks
 
+# JupyterLab refuses to run as root unless told; lab PCs and this CI run as root.
+ROOT_FLAG := $(if $(filter 0,$(shell id -u)),--allow-root,)
+
 lab: lab-deps firmware
-	MPLBACKEND=module://matplotlib_inline.backend_inline $(BIN)/jupyter lab --notebook-dir=notebooks
+	MPLBACKEND=module://matplotlib_inline.backend_inline $(BIN)/jupyter lab --notebook-dir=notebooks $(ROOT_FLAG) $(LAB_ARGS)
 
 bench: dev
 	$(BIN)/python benchmarks/run_all.py

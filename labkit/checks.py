@@ -29,7 +29,7 @@ def check_close(name: str, answer, expected: float, rtol: float = 0.05, *, unit:
     """
     u = f" {unit}" if unit else ""
     if answer is None or answer is Ellipsis:
-        print(f"✗ {name}: no answer yet. Replace the ... with your value{u}.")
+        print(f"✗ {name}: no answer yet. Replace the ... with your value" + (f" (in{u})." if u else "."))
         return False
     try:
         a = float(answer)

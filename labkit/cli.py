@@ -17,7 +17,15 @@ from labkit.errors import LabkitError
 # (module that registers the subcommand(s)). Add one line per command module.
 COMMAND_MODULES = [
     "labkit.commands.simulate",
+    "labkit.commands.hil",
     "labkit.commands.survey",
+    "labkit.commands.grade",
+    "labkit.commands.tune",
+    "labkit.commands.ports",
+    "labkit.commands.step",
+    "labkit.commands.run",
+    "labkit.commands.diagnose",
+    "labkit.commands.mystery",
 ]
 
 

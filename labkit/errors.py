@@ -48,3 +48,7 @@ class DeviceFault(DeviceError):
 
 class DeadlineMissed(LabkitError, RuntimeError):
     """A real-time loop started a period later than allowed and was asked to stop instead of skipping."""
+
+
+class SimulatorError(DeviceError):
+    """The simulated Arduino (simavr harness) is not built, did not start, or stopped unexpectedly."""

@@ -248,6 +248,20 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
         # --- Eq. (2): Coulomb friction holds the shaft or opposes its motion ---
         if stuck:
             i, w, dth, stuck = _from_rest(i, v, tx, h, Rcur, La, Ks, Jm, coef, dtmp)
+            if not stuck and (i > imax or i < -imax):
+                # breaking away while the driver limits the current: move under K_s i_lim
+                ilim = imax if i > 0.0 else -imax
+                sgn = 1.0 if w > 0.0 else -1.0
+                bb = coef[B_POS] if sgn > 0.0 else coef[B_NEG]
+                F = Ks * ilim + tx - sgn * (coef[TC_POS] if sgn > 0.0 else coef[TC_NEG])
+                if F * sgn > 0.0:
+                    w = F / bb * (1.0 - math.exp(-bb * h / Jm)) if bb > 0.0 else h * F / Jm
+                    dth = 0.5 * w * h
+                else:
+                    w = 0.0
+                    dth = 0.0
+                    stuck = True
+                i = ilim
             th += dth
         else:
             sgn = 1.0 if w > 0.0 else -1.0
@@ -255,7 +269,37 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
             T = tx - sgn * (coef[TC_POS] if sgn > 0.0 else coef[TC_NEG])
             i_new = d[0] * i + d[1] * w + d[4] * v + d[6] * T
             w_new = d[2] * i + d[3] * w + d[5] * v + d[7] * T
-            if w_new * sgn <= 0.0:
+            if i_new > imax or i_new < -imax:
+                # the driver regulates the current at its limit: for this step the torque is
+                # K_s i_lim and only Eq. (5) with friction moves omega (exact for held current)
+                ilim = imax if i_new > 0.0 else -imax
+                bb = coef[B_POS] if sgn > 0.0 else coef[B_NEG]
+                hh = h
+                if abs(i) < imax:
+                    # the current reaches the limit part-way (about linearly): move freely until then
+                    f = (imax - abs(i)) / (abs(i_new) - abs(i))
+                    if f > 0.0:
+                        discretize(Rcur, La, Ks, Jm, bb, f * h, dtmp)
+                        w1 = dtmp[2] * i + dtmp[3] * w + dtmp[5] * v + dtmp[7] * T
+                        if w1 * sgn > 0.0:
+                            th += 0.5 * (w + w1) * f * h
+                            w = w1
+                            hh = (1.0 - f) * h
+                F = Ks * ilim + T
+                if bb > 0.0:
+                    winf = F / bb
+                    w_new = winf + (w - winf) * math.exp(-bb * hh / Jm)
+                else:
+                    w_new = w + hh * F / Jm
+                if w_new * sgn <= 0.0:
+                    th += 0.5 * w * hh * (w / (w - w_new) if w != w_new else 1.0)
+                    w_new = 0.0
+                    stuck = True
+                else:
+                    th += 0.5 * (w + w_new) * hh
+                i = ilim
+                w = w_new
+            elif w_new * sgn <= 0.0:
                 # omega reaches zero inside the step, at about tau: stop there, then
                 # stick or break away (possibly the other way) for the rest of the step
                 tau = h * w / (w - w_new)

@@ -37,6 +37,7 @@ class LiveFigure:
         self._update = update
         self.fig = fig
         self.metrics: dict = {}
+        _register_png_formatter()
         self.output = W.Output()
         self.metrics_view = W.HTML()
         self.updates = 0
@@ -92,8 +93,29 @@ def _in_kernel() -> bool:
     return ip is not None and getattr(ip, "kernel", None) is not None
 
 
+_FORMATTER_READY = False
+
+
+def _register_png_formatter() -> None:
+    """Let IPython show plain (pyplot-free) Figures as PNG, whatever the backend."""
+    global _FORMATTER_READY
+    if _FORMATTER_READY:
+        return
+    try:
+        from IPython import get_ipython
+        from IPython.core.pylabtools import print_figure
+    except ImportError:  # pragma: no cover
+        return
+    ip = get_ipython()
+    if ip is None:
+        return
+    ip.display_formatter.formatters["image/png"].for_type(Figure, lambda f: print_figure(f, "png", dpi=90))
+    _FORMATTER_READY = True
+
+
 def new_figure(nrows: int = 1, ncols: int = 1, figsize=(8, 4), **kw):
     """A pyplot-free figure and its axes (it is only shown when displayed)."""
+    _register_png_formatter()
     fig = Figure(figsize=figsize, layout="constrained")
     axes = fig.subplots(nrows, ncols, **kw)
     return fig, axes

@@ -184,7 +184,7 @@ def verify_data_files(entry: dict, base: str | os.PathLike) -> list[Path]:
 
 
 def export(lesson: str, values: dict, data_files=(), *, path: str | os.PathLike | None = None,
-           student_id: str | None = None) -> Path:
+           student_id: str | None = None, verbose: bool = True) -> Path:
     """Add (or replace) one lesson's results in the student's results file.
 
     Parameters
@@ -200,6 +200,8 @@ def export(lesson: str, values: dict, data_files=(), *, path: str | os.PathLike 
         Results file; default ``results.json`` in the current folder (the notebooks' folder).
     student_id : str, optional
         Default: the one already in the file, else ``$LABKIT_STUDENT_ID``, else ``"anonymous"``.
+    verbose : bool
+        Print what was saved (default); ``False`` for scripts exporting many students.
 
     Returns
     -------
@@ -240,7 +242,8 @@ def export(lesson: str, values: dict, data_files=(), *, path: str | os.PathLike 
     tmp = p.with_suffix(p.suffix + ".tmp")
     tmp.write_text(json.dumps(doc, indent=2, sort_keys=False) + "\n", encoding="utf-8")
     os.replace(tmp, p)
-    print(f"saved {lesson} results to {str(p)!r} ({len(files)} data file(s))")
+    if verbose:
+        print(f"saved {lesson} results to {str(p)!r} ({len(files)} data file(s))")
     for name in missing:
         print(f"✗ {name} has no value yet (still ...): saved as missing. Fill it in and run this cell again.")
     return p

@@ -1,14 +1,46 @@
 """Catalogue of optional physical effects (see :mod:`labkit.effects.base`).
 
 ``labkit.effects.REGISTRY`` maps each CLI name to its class; ``create(name, **values)``
-builds one.
+builds one; :data:`CATALOGUE` lists the ten effects the diagnosis tries, in the
+order of the signal path (driver, mechanics, sensor).
+
+=====================  ======================================================
+name                   what is missing from the paper's Eqs. (1)-(5)
+=====================  ======================================================
+stiction               breakaway torque above the Coulomb friction
+deadzone               driver deadband
+voltage_saturation     driver output below the command at high voltage
+current_limit          driver current limit
+encoder_quantization   speed from few encoder counts per sample
+delay                  transport/computation delay
+position_ripple        torque that varies with shaft angle
+asymmetric_friction    friction that differs with the direction of motion
+load_torque            constant external torque
+thermal_drift          resistance rising as the winding heats
+=====================  ======================================================
 """
 
 from labkit.effects.base import REGISTRY, Effect, Param, register
-from labkit.effects import load as _load  # noqa: F401  (registers load_torque)
+from labkit.effects.driver import CurrentLimit, Deadzone, Delay, VoltageSaturation
+from labkit.effects.friction import AsymmetricFriction, Stiction
+from labkit.effects.load import LoadTorque, PositionRipple
+from labkit.effects.sensor import EncoderQuantization
+from labkit.effects.thermal import ThermalDrift
 from labkit.errors import ParameterError
 
-from labkit.effects.load import LoadTorque
+#: The effects the diagnosis tries, by CLI name.
+CATALOGUE = (
+    "stiction",
+    "deadzone",
+    "voltage_saturation",
+    "current_limit",
+    "encoder_quantization",
+    "delay",
+    "position_ripple",
+    "asymmetric_friction",
+    "load_torque",
+    "thermal_drift",
+)
 
 
 def create(name: str, **values: float) -> Effect:
@@ -22,4 +54,8 @@ def create(name: str, **values: float) -> Effect:
     return cls(**values)
 
 
-__all__ = ["Effect", "Param", "REGISTRY", "register", "create", "LoadTorque"]
+__all__ = [
+    "Effect", "Param", "REGISTRY", "register", "create", "CATALOGUE",
+    "LoadTorque", "PositionRipple", "Stiction", "AsymmetricFriction", "Deadzone",
+    "VoltageSaturation", "CurrentLimit", "Delay", "EncoderQuantization", "ThermalDrift",
+]

@@ -1,0 +1,101 @@
+"""Benchmark: grading a class of 300 submissions (`labkit grade`), target <= 60 s on 2 cores.
+
+Builds 300 different made-up submissions on the simulated kit (each student's own load,
+step tests, windup runs and mystery file; lesson 07 answered with the key's truth so that
+building the class takes seconds, not hours), then times
+
+* ``labkit grade`` end to end in a fresh process (imports, numba cache load, writing the CSV
+  and the summary PNG) -- the number the target is about;
+* the grading itself in this process, per lesson;
+* the alternative the issue rules out: refitting each student's mystery file from scratch with
+  ``labkit.diagnose`` (what grading the effect would cost without the answer keys), timed on a
+  few submissions and extrapolated to 300, with the ratio.
+
+Run: ``.venv/bin/python benchmarks/bench_grading.py [N]`` (default N = 300).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+N = int(sys.argv[1]) if len(sys.argv) > 1 and __name__ == "__main__" else 300
+TARGET_S = 60.0
+N_REFIT = 3
+
+
+def main() -> int:
+    from labkit import classroom, grading
+    from labkit.measurement import load_measurement
+
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        subs, keys = root / "class", root / "keys"
+        t0 = time.perf_counter()
+        for k in range(N):
+            classroom.do_lessons(subs / f"s{k:03d}", f"s{k:03d}", seed=10_000 + k, keys_dir=keys, diagnose=False)
+        t_build = time.perf_counter() - t0
+        print(f"built {N} submissions in {t_build:.1f} s (not part of the grading time)")
+
+        # 1. the command, end to end, in a fresh process
+        cmd = [sys.executable, "-m", "labkit.cli", "grade", str(subs), "--key", str(keys),
+               "--out", str(root / "grades.csv")]
+        t0 = time.perf_counter()
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        t_cli = time.perf_counter() - t0
+        if r.returncode != 0:
+            print(r.stdout, r.stderr)
+            return 1
+        head = r.stdout.splitlines()[0]
+        print(f"labkit grade, fresh process, {N} submissions: {t_cli:.1f} s wall ({1e3 * t_cli / N:.0f} ms each)"
+              f"  [{head}]")
+
+        # 2. in process, per lesson (warm)
+        g = grading.Grader(grading.AnswerKeys.load(keys))
+        per = {name: 0.0 for name in grading.LESSONS}
+        orig = {name: les.grade for name, les in grading.LESSONS.items()}
+        try:
+            for name, fn in orig.items():
+                def timed(ctx, fn=fn, name=name):
+                    t = time.perf_counter()
+                    try:
+                        return fn(ctx)
+                    finally:
+                        per[name] += time.perf_counter() - t
+                les = grading.LESSONS[name]
+                grading.LESSONS[name] = grading.Lesson(les.name, les.items, timed, les.doc)
+            t0 = time.perf_counter()
+            grades = g.grade_class(subs)
+            t_inproc = time.perf_counter() - t0
+        finally:
+            for name, fn in orig.items():
+                les = grading.LESSONS[name]
+                grading.LESSONS[name] = grading.Lesson(les.name, les.items, fn, les.doc)
+        all_pass = sum(s.passed == s.graded for s in grades.students)
+        print(f"in process: {t_inproc:.1f} s; {all_pass}/{N} submissions pass every item")
+        for name, sec in per.items():
+            print(f"  {name:26s} {sec:6.2f} s  ({1e3 * sec / N:5.1f} ms per submission)")
+
+        # 3. the alternative: refit the mystery effect from scratch (no answer keys)
+        from labkit.diagnose import diagnose
+
+        t0 = time.perf_counter()
+        for k in range(N_REFIT):
+            diagnose(load_measurement(subs / f"s{k:03d}" / "runs" / "mystery.csv"))
+        t_refit = (time.perf_counter() - t0) / N_REFIT
+        t07 = per["07-model-vs-measurement"] / N
+        print(f"lesson 07 per submission: against the key {1e3 * t07:.1f} ms, refitted with labkit.diagnose "
+              f"{t_refit:.1f} s (mean of {N_REFIT}) -> {t_refit / t07:.0f}x slower; "
+              f"{N} refits would take ~{N * t_refit / 60:.0f} min")
+
+        ok = t_cli <= TARGET_S and all_pass == N
+        print(f"target: {N} submissions <= {TARGET_S:.0f} s -> {'met' if ok else 'MISSED'} "
+              f"({t_cli:.1f} s, {t_cli / TARGET_S:.2f} of the budget)")
+        return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,345 @@
+"""A simulated class, for the instructor notebook, the grader's tests and its benchmark.
+
+Everything here is **generated example data**, never real students' work:
+
+* :func:`do_lessons` does lessons 02-07 on the simulated kit the way the
+  notebooks do (same labkit functions, same files, same :func:`labkit.results.export`
+  calls), for one made-up student, with small student-to-student differences
+  (their own load measurements, encoder noise, mystery file);
+* the *mistake* functions then turn a correct submission into a typical wrong,
+  tampered or malformed one;
+* :func:`make_example_class` builds a whole class: mystery files and answer keys
+  (as ``labkit mystery`` writes them) and one submission folder per student.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from labkit import results
+
+RUNS = "runs"
+
+
+@dataclass
+class Student:
+    """A made-up student's folder and what they did."""
+
+    student_id: str
+    folder: Path
+    seed: int
+    kit: object = None      #: MotorParams of the student's kit (EMG30 + their load)
+    gains: object = None    #: IMCTuning from lesson 04
+    keys_dir: Path | None = None  #: the instructor's answer-key folder (mystery, lesson 07)
+    notes: list[str] = field(default_factory=list)
+
+
+def _export(st: Student, lesson: str, values: dict, files) -> None:
+    results.export(lesson, values, [st.folder / f for f in files], path=st.folder / results.DEFAULT_PATH,
+                   student_id=st.student_id, verbose=False)
+
+
+# --- the lessons, as the notebooks do them ---------------------------------------------
+def lesson_02(st: Student, rng: np.random.Generator) -> None:
+    """02-inertia: the student's own load (measured masses and sizes), a 12 V step, J = tau (Ks^2+B Ra)/Ra."""
+    from labkit.experiments import step_test, tau_63
+    from labkit.inertia import Load, estimate_inertia, motor_inertia
+    from labkit.model import MotorModel
+    from labkit.params import EMG30, lab_motor
+
+    def jitter(x, rel=0.03):  # a kitchen scale and a ruler
+        return float(np.round(x * (1 + rel * rng.uniform(-1, 1)), 3))
+
+    load = (
+        Load()
+        .add_disc("vinyl record", m=jitter(0.14), r=jitter(0.15))
+        .add_plate("plate 1", m=jitter(0.15), a=jitter(0.10), b=jitter(0.05), r_p=jitter(0.11))
+        .add_plate("plate 2", m=jitter(0.15), a=jitter(0.10), b=jitter(0.05), r_p=jitter(0.11))
+    )
+    runs = st.folder / RUNS
+    runs.mkdir(parents=True, exist_ok=True)
+    (runs / "load.json").write_text(json.dumps(load.to_dict(), indent=2))
+    st.kit = lab_motor(J_load=load.J)
+    kit = MotorModel(st.kit)
+    step = step_test(kit, 0.0, 12.0, duration=1.5, sample_time=0.005)
+    step[["t", "u", "omega"]].to_csv(runs / "step-02.csv", index=False)
+    tau = tau_63(step.t, step.omega)
+    J_est = estimate_inertia(tau, EMG30.Ra, EMG30.Ks, EMG30.B)
+    J_m = motor_inertia(J_est, load.J)
+    _export(st, "02-inertia", {"J_load": load.J, "J_motor": J_m, "J_estimated": J_est, "tau": tau,
+                               "load": load.to_dict()}, [f"{RUNS}/load.json", f"{RUNS}/step-02.csv"])
+
+
+def lesson_03_04(st: Student, rng: np.random.Generator) -> None:
+    """03-step-test and 04-imc-tuning: the paper's 2 -> 10 V step recorded from the simulated kit at
+    50 ms (as notebook 03 does), K and tau by the 63.2 % method, IMC gains by Eq. (7) with tau_cl = tau."""
+    from labkit.device import open_motor
+    from labkit.identify import step_632
+    from labkit.measurement import load_measurement
+    from labkit.tuning import imc_tuning
+
+    runs = st.folder / RUNS
+    runs.mkdir(parents=True, exist_ok=True)
+    step_file = runs / "step-03.csv"
+    with open_motor(None, record=step_file, model=st.kit) as motor:
+        motor.set_voltage(2.0)
+        for s in motor.samples(3.0):
+            if s.t >= 1.0 and s.u != 10.0:
+                motor.set_voltage(10.0)
+    step = load_measurement(step_file)
+    fit = step_632(step.t, step.u, step.omega)
+    _export(st, "03-step-test", {"K": fit.K, "tau": fit.tau}, [f"{RUNS}/step-03.csv"])
+    g = imc_tuning(fit.K, fit.tau, 0.0, tau_cl=fit.tau)
+    st.gains = g
+    _export(st, "04-imc-tuning", {"Kc": g.Kc, "Ti": g.Ti, "tau_cl": g.tau_cl}, [f"{RUNS}/step-03.csv"])
+
+
+def lesson_05(st: Student, rng: np.random.Generator) -> None:
+    """05-windup: the saturating scenario on the student's kit, without and with anti-windup (as notebook 05)."""
+    from labkit.closedloop import save_runs, simulate_closed_loop
+    from labkit.closedloop_widgets import windup_scenario
+
+    sc = windup_scenario(st.kit)
+    g = sc["tuning"]
+    modes = ["none", "conditional", "back-calculation"]
+    runs = {m: simulate_closed_loop(sc["model"], g.pid(anti_windup=m), sc["setpoint"], sc["duration"]) for m in modes}
+    metrics = {m: r.metrics() for m, r in runs.items()}
+    save_runs(st.folder / RUNS / "windup-05.csv", runs, Kc=g.Kc, Ti=g.Ti, tau_cl=g.tau_cl,
+              setpoint_points=list(sc["points"]), duration=sc["duration"], output_limits=(-12, 12))
+    _export(st, "05-windup", {"overshoot_none": metrics["none"]["overshoot"],
+                              "settling_none": metrics["none"]["settling_time"],
+                              "overshoot_conditional": metrics["conditional"]["overshoot"],
+                              "settling_conditional": metrics["conditional"]["settling_time"]},
+            [f"{RUNS}/windup-05.csv"])
+
+
+def lesson_07(st: Student, rng: np.random.Generator, *, diagnose: bool = True) -> None:
+    """07-model-vs-measurement: the student's own mystery file (``labkit mystery``, key kept by the
+    instructor), diagnosed with :func:`labkit.diagnose.diagnose` as notebook 07 does.
+
+    With ``diagnose=False`` (benchmarks, quick examples) the student reports the answer key's
+    truth as their fit, with its RMSE computed the same way; the grader's work is the same.
+    """
+    from labkit.fit import evaluate
+    from labkit.measurement import load_measurement
+    from labkit.mystery import write_mystery
+
+    runs = st.folder / RUNS
+    runs.mkdir(parents=True, exist_ok=True)
+    keys = st.keys_dir if st.keys_dir is not None else st.folder.parent / "keys"
+    keys.mkdir(parents=True, exist_ok=True)
+    csv, key_path = write_mystery(runs / "mystery.csv", "random", int(rng.integers(1 << 31)),
+                                  key_out=keys / f"{st.student_id}.key.json",
+                                  command=f"labkit mystery --effect random (student {st.student_id})")
+    df = load_measurement(csv)
+    if diagnose:
+        from labkit.diagnose import diagnose as run_diagnosis
+
+        d = run_diagnosis(df)
+        effect = d.verdict
+        before = dict(d.baseline.params)
+        if effect == "none":
+            after, rmse_after = before, d.baseline.rmse
+        else:
+            c = d.candidate(effect)
+            after, rmse_after = dict(c.params), c.rmse
+        rmse_before = d.baseline.rmse
+        from labkit.effects import REGISTRY
+        names = {p.name for p in REGISTRY[effect].parameters} if effect != "none" else set()
+        effect_params = {k: v for k, v in after.items() if k in names}
+    else:
+        from labkit.grading import _model_from
+
+        key = json.loads(key_path.read_text(encoding="utf-8"))
+        effect = key["effect"]
+        base = {k: key["motor"][k] for k in ("Ks", "J", "B", "Tc", "Ra", "La")}
+        before, effect_params = base, dict(key["params"])
+        after = {**base, **effect_params}
+        rmse_before = evaluate(df, _model_from(before, None))["rmse"]
+        rmse_after = evaluate(df, _model_from(after, effect))["rmse"]
+    _export(st, "07-model-vs-measurement",
+            {"effect": effect, "effect_params": effect_params, "rmse_before": rmse_before,
+             "rmse_after": rmse_after, "params_before": before, "params_after": after},
+            [f"{RUNS}/mystery.csv"])
+
+
+LESSONS = (lesson_02, lesson_03_04, lesson_05, lesson_07)
+
+
+def do_lessons(folder: str | os.PathLike, student_id: str, seed: int, *,
+               keys_dir: str | os.PathLike | None = None, diagnose: bool = True) -> Student:
+    """One made-up student does every lesson on the simulated kit; returns the student.
+
+    Parameters
+    ----------
+    folder : path
+        The student's submission folder (created).
+    student_id : str
+    seed : int
+        Seeds everything that differs between students (their load measurements, their mystery file).
+    keys_dir : path, optional
+        Where the instructor keeps the mystery answer keys (default: ``keys`` beside ``folder``).
+    diagnose : bool
+        Lesson 07 by a real diagnosis (default; a few seconds), or the key's truth (see :func:`lesson_07`).
+    """
+    st = Student(student_id, Path(folder), int(seed))
+    st.folder.mkdir(parents=True, exist_ok=True)
+    st.keys_dir = Path(keys_dir) if keys_dir is not None else st.folder.parent / "keys"
+    rng = np.random.default_rng([int(seed), 808])
+    for step in LESSONS:
+        if step is lesson_07:
+            step(st, rng, diagnose=diagnose)
+        else:
+            step(st, rng)
+    return st
+
+
+# --- typical mistakes -------------------------------------------------------------------
+def _edit_results(folder: Path, edit) -> None:
+    p = Path(folder) / results.DEFAULT_PATH
+    doc = json.loads(p.read_text(encoding="utf-8"))
+    edit(doc)
+    p.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+
+
+def wrong_value(folder, lesson: str, name: str, factor: float) -> None:
+    """Multiply one exported number by ``factor`` (a slip, wrong units, wrong formula)."""
+    def edit(doc):
+        doc["lessons"][lesson]["values"][name] *= factor
+    _edit_results(Path(folder), edit)
+
+
+def set_value(folder, lesson: str, name: str, value) -> None:
+    """Replace one exported value."""
+    def edit(doc):
+        doc["lessons"][lesson]["values"][name] = value
+    _edit_results(Path(folder), edit)
+
+
+def drop_value(folder, lesson: str, name: str) -> None:
+    """Remove one exported value (an exercise not done)."""
+    def edit(doc):
+        del doc["lessons"][lesson]["values"][name]
+    _edit_results(Path(folder), edit)
+
+
+def drop_lesson(folder, lesson: str) -> None:
+    """Remove a whole lesson (never exported)."""
+    def edit(doc):
+        del doc["lessons"][lesson]
+    _edit_results(Path(folder), edit)
+
+
+def tamper_data(folder, rel: str, column: str = "omega", factor: float = 1.1) -> None:
+    """Edit a data file after the export (scale one column, keep its ``#`` header lines):
+    its SHA-256 no longer matches the one recorded in results.json."""
+    import io
+
+    import pandas as pd
+
+    p = Path(folder) / rel
+    lines = p.read_text(encoding="utf-8").splitlines(keepends=True)
+    head = [ln for ln in lines if ln.lstrip().startswith("#")]
+    df = pd.read_csv(io.StringIO("".join(ln for ln in lines if not ln.lstrip().startswith("#"))))
+    df[column] = df[column] * factor
+    p.write_text("".join(head) + df.to_csv(index=False), encoding="utf-8")
+
+
+def malform(folder) -> None:
+    """Cut the results file in half (a crashed editor, a bad copy): not valid JSON any more."""
+    p = Path(folder) / results.DEFAULT_PATH
+    text = p.read_text(encoding="utf-8")
+    p.write_text(text[: len(text) // 2], encoding="utf-8")
+
+
+def future_schema(folder, schema: str = "labkit-results/2") -> None:
+    """Mark the results file with a schema version this labkit does not read."""
+    def edit(doc):
+        doc["schema"] = schema
+    _edit_results(Path(folder), edit)
+
+
+# --- a whole example class ---------------------------------------------------------------
+#: The example class: (student id, what they did). Each mistake is applied to a correct submission.
+EXAMPLE_CLASS = (
+    ("s01-ana", "correct"),
+    ("s02-ben", "correct"),
+    ("s03-chen", "correct"),
+    ("s04-dora", "wrong: J_load in cm^2 (x 10^4), K as the percent gain, another effect"),
+    ("s05-emil", "tampered: edited runs/step-03.csv after exporting"),
+    ("s06-fay", "malformed: results.json cut short"),
+    ("s07-gus", "incomplete: no tau, lessons 05 and 07 not exported"),
+)
+EXAMPLE_SEED = 2016
+
+
+def _apply(kind: str, st: Student) -> None:
+    f = st.folder
+    if kind.startswith("wrong"):
+        wrong_value(f, "02-inertia", "J_load", 1e4)
+        from labkit.identify import step_632
+        from labkit.measurement import load_measurement
+
+        df = load_measurement(f / RUNS / "step-03.csv")
+        set_value(f, "03-step-test", "K", step_632(df.t, df.u, df.omega).K_percent)
+        v = results.load(f / results.DEFAULT_PATH)["lessons"]["07-model-vs-measurement"]["values"]
+        set_value(f, "07-model-vs-measurement", "effect", "load_torque" if v["effect"] != "load_torque" else "delay")
+    elif kind.startswith("tampered"):
+        tamper_data(f, f"{RUNS}/step-03.csv", "omega", 1.08)
+    elif kind.startswith("malformed"):
+        malform(f)
+    elif kind.startswith("incomplete"):
+        drop_value(f, "03-step-test", "tau")
+        drop_lesson(f, "05-windup")
+        drop_lesson(f, "07-model-vs-measurement")
+
+
+def make_example_class(root: str | os.PathLike, *, seed: int = EXAMPLE_SEED, diagnose: bool = True,
+                       students=EXAMPLE_CLASS) -> Path:
+    """Write an example class: ``root/class/<student>/`` submissions and ``root/keys/`` answer keys.
+
+    Every student first does all lessons correctly (:func:`do_lessons`); the mistake named in
+    ``students`` is then applied. ``root/MANIFEST.json`` lists who did what. With ``diagnose``,
+    lesson 07 is a real diagnosis; a correct student whose diagnosis missed the hidden effect is
+    re-drawn with the next seed (recorded in the manifest), so the "correct" ones are correct.
+    """
+    from labkit.grading import AnswerKeys, Grader
+
+    root = Path(root)
+    cls_dir, keys = root / "class", root / "keys"
+    manifest = {"generated_by": "labkit.classroom.make_example_class (python -m labkit.classroom ROOT)",
+                "note": "EXAMPLE DATA, GENERATED on the simulated kit: made-up students, not real work.",
+                "seed": seed, "students": []}
+    for k, (sid, kind) in enumerate(students):
+        s = seed + 100 * k
+        while True:
+            folder = cls_dir / sid
+            if folder.exists():
+                import shutil
+
+                shutil.rmtree(folder)
+            st = do_lessons(folder, sid, s, keys_dir=keys, diagnose=diagnose)
+            g = Grader(AnswerKeys.load(keys)).grade_folder(folder)
+            if all(o.passed for o in g.outcomes.values()) or s >= seed + 100 * k + 20:
+                break
+            (keys / f"{sid}.key.json").unlink()
+            s += 1
+        _apply(kind, st)
+        manifest["students"].append({"folder": sid, "seed": s, "did": kind})
+    (root / "MANIFEST.json").write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+    return root
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import sys
+
+    if len(sys.argv) != 2:
+        print("usage: python -m labkit.classroom ROOT   (writes ROOT/class, ROOT/keys, ROOT/MANIFEST.json)")
+        sys.exit(2)
+    print(make_example_class(sys.argv[1]))

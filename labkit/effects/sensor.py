@@ -1,0 +1,87 @@
+"""The measurement chain: what the encoder and the firmware's speed estimate report."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from labkit.effects.base import Effect, Param, register
+
+
+@register
+class EncoderQuantization(Effect):
+    """Speed computed from few encoder counts per sample (the paper's Fig. 5 staircase).
+
+    Physics
+    -------
+    The EMG30's encoder gives 360 counts per output-shaft turn. A firmware that
+    reports speed as the counts gained in each sample period ``T_s`` can only
+    report multiples of the resolution ``q``::
+
+        c_k      = floor(theta(t_k) cpr / 2 pi + phase)               (encoder counter)
+        omega_k  = (c_k - c_(k-1)) 2 pi / (cpr T_s)                     (firmware speed)
+        q        = 2 pi / (cpr T_s)    e.g. 1.75 rad/s at 360 counts and 10 ms
+
+    The reported speed is also the *average* over the last period, so it lags
+    the true speed by about ``T_s / 2``.
+
+    Parameters
+    ----------
+    counts_per_rev : float
+        Encoder counts per output-shaft revolution  [counts/rev]; 360 for the EMG30
+        (depends on edge decoding). Fixed from the file's metadata, not fitted.
+    count_phase : float
+        Fractional count at the start of the run  [counts], in [0, 1): where the
+        shaft sits between two encoder edges. Fitted.
+
+    Residual signature
+    ------------------
+    The measured speed takes only the values ``n q``: a staircase at low speed,
+    alternating between neighbouring levels at constant speed. The base
+    model's residuals look like white noise of about ``q / sqrt(6)`` with a
+    strongly negative lag-1 autocorrelation (about -0.5: each count that
+    arrives late in one sample arrives early in the next) and the same size at
+    every speed.
+
+    How the comparison is made
+    --------------------------
+    The quantity the sensor really reports is the count. When this effect is
+    fitted, the model's angle is fitted to the measured counts (the centre of
+    each count interval, ``c_k + 1/2``), so that the model's own counter ticks
+    when the real one does; the reported RMSE is then that of the speed *as the
+    firmware computes it from the counts* (counts per sample times
+    ``2 pi / (cpr T_s)``), for the model and the data alike.
+
+    Confirm on the bench
+    --------------------
+    Divide the logged speeds by ``q``: they are whole numbers. Log the raw count
+    at a higher rate, or time the encoder edges, and the staircase disappears.
+    """
+
+    name = "encoder_quantization"
+    summary = "speed from few encoder counts per sample"
+    parameters = (
+        Param("counts_per_rev", "counts/rev", 360.0, (1.0, 1e6), (360.0, 360.0),
+              "encoder counts per output-shaft turn (from the file's metadata)"),
+        Param("count_phase", "counts", 0.5, (0.0, 1.0), (0.0, 1.0),
+              "fractional encoder count at the start of the run"),
+    )
+    #: parameters set from the data, not fitted (see labkit.fit)
+    fixed = ("counts_per_rev",)
+    #: fitted on the encoder counts rather than the speed (see labkit.fit)
+    fit_output = "counts"
+
+    def counts(self, theta: np.ndarray) -> np.ndarray:
+        """Encoder count for angles ``theta`` [rad]."""
+        cpr = self.values["counts_per_rev"]
+        return np.floor(np.asarray(theta) * (cpr / (2 * math.pi)) + self.values["count_phase"] + 1e-9)
+
+    def sense(self, out: dict, *, counts_per_rev: int, dt: float) -> None:
+        cpr = self.values["counts_per_rev"]
+        c = self.counts(out["theta"])
+        w = np.zeros_like(out["theta"], dtype=float)
+        steps = np.diff(out["t"])
+        w[1:] = np.diff(c) * (2 * math.pi / cpr) / steps
+        out["omega"] = w
+        out["counts"] = c.astype(np.int64)

@@ -1,0 +1,442 @@
+"""Measurement files: load a recorded (or generated) run as a checked DataFrame.
+
+Format (CSV, comma separated)::
+
+    # labkit measurement
+    # sample_time: 0.01
+    # counts_per_rev: 360
+    # v_supply: 12
+    t,u,omega,counts
+    0.00,0.0,0.0,0
+    0.01,2.0,0.0,0
+    ...
+
+* Leading ``# key: value`` lines are metadata (other ``#`` lines are comments).
+  Known keys: ``sample_time`` [s], ``counts_per_rev`` [counts/rev], ``v_supply`` [V];
+  any other key is kept as text (or a number when it parses as one).
+* Then one header row and one row per sample. Columns:
+
+  ========== ============ =====================================================
+  ``t``       [s]          time, strictly increasing (required)
+  ``u``       [V]          commanded voltage (voltage drive), or
+  ``torque``  [N m]        commanded motor torque (current-controlled drive)
+  ``omega``   [rad/s]      output-shaft speed, and/or
+  ``theta``   [rad]        output-shaft angle (``counts`` also works)
+  ``i``       [A]          armature current (optional)
+  ``counts``  [counts]     encoder count (optional)
+  ``setpoint`` [rad/s]     controller setpoint (optional)
+  ========== ============ =====================================================
+
+  A header may carry its unit in brackets, ``omega [rad/s]``; a different unit
+  (``omega [rpm]``) is rejected with the conversion to apply.
+* When ``omega`` is missing it is derived from ``theta`` (or ``counts``) with a
+  zero-phase Savitzky-Golay differentiator (2nd-order polynomial, window about
+  50 ms), recorded in ``df.attrs["omega_source"]``. When ``theta`` is missing but
+  ``counts`` is there, ``theta = 2 pi counts / counts_per_rev``.
+
+:func:`load_measurement` returns a :class:`pandas.DataFrame` with the columns in
+the order above and the metadata in ``df.attrs`` (``sample_time``,
+``counts_per_rev``, ``v_supply``, ``input``, ``omega_source``, ``source`` and
+every other header key). Each problem with a file raises one
+:class:`~labkit.errors.DataFileError` that says what is wrong, where, and how to
+fix it.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from labkit.errors import DataFileError
+
+#: Units labkit expects per column.
+COLUMN_UNITS = {
+    "t": "s",
+    "u": "V",
+    "torque": "N m",
+    "omega": "rad/s",
+    "theta": "rad",
+    "i": "A",
+    "counts": "counts",
+    "setpoint": "rad/s",
+}
+
+#: Column order of the returned DataFrame (extra columns follow).
+ORDER = ["t", "u", "torque", "omega", "theta", "i", "counts", "setpoint"]
+
+#: Spellings of units accepted as the expected one.
+_UNIT_ALIASES = {
+    "s": {"s", "sec", "second", "seconds"},
+    "V": {"v", "volt", "volts"},
+    "N m": {"n m", "nm", "n.m", "n*m", "newton metre", "newton meter"},
+    "rad/s": {"rad/s", "rad s^-1", "rad/sec", "rad s-1"},
+    "rad": {"rad", "radian", "radians"},
+    "A": {"a", "amp", "amps", "ampere", "amperes"},
+    "counts": {"counts", "count", "-", "cnt", ""},
+}
+
+#: Conversions suggested for common wrong units (column, unit) -> advice.
+_CONVERSIONS = {
+    "ms": "divide by 1000 to get seconds",
+    "us": "divide by 1e6 to get seconds",
+    "rpm": "multiply by 2*pi/60 = 0.10472 to get rad/s",
+    "deg/s": "multiply by pi/180 = 0.017453 to get rad/s",
+    "deg": "multiply by pi/180 = 0.017453 to get rad",
+    "rev": "multiply by 2*pi to get rad",
+    "ma": "divide by 1000 to get A",
+    "mv": "divide by 1000 to get V",
+    "pwm": "convert the duty value to volts: u = duty / 255 * v_supply",
+    "%": "convert percent of full scale to volts: u = percent / 100 * v_supply",
+    "mn m": "divide by 1000 to get N m",
+    "n mm": "divide by 1000 to get N m",
+    "kg cm": "multiply by 0.0980665 to get N m",
+}
+
+#: Largest plausible magnitudes for an EMG30 bench (output shaft), used to guess wrong units.
+#: No-load speed 216 rpm = 22.6 rad/s and stall current 2.5 A (EMG30 datasheet, REFERENCE.md).
+_SPEED_LIMIT = 60.0   # rad/s, about 2.5 x the no-load speed
+_CURRENT_LIMIT = 10.0  # A, 4 x the stall current
+_TORQUE_LIMIT = 5.0   # N m, far above the ~1.3 N m stall torque
+
+_META_RE = re.compile(r"^#\s*([A-Za-z_][\w .-]*?)\s*[:=]\s*(.*?)\s*$")
+_HEADER_RE = re.compile(r"^\s*([A-Za-z_][\w]*)\s*(?:[\[(]\s*([^\])]*?)\s*[\])])?\s*$")
+
+
+def _fail(source: str, msg: str) -> DataFileError:
+    return DataFileError(f"{source}: {msg}")
+
+
+def _parse_value(text: str):
+    try:
+        v = float(text)
+    except ValueError:
+        return text
+    if v.is_integer() and re.fullmatch(r"[+-]?\d+", text.strip()):
+        return int(v)
+    return v
+
+
+def _normalise_key(key: str) -> str:
+    return re.sub(r"[\s.-]+", "_", key.strip().lower())
+
+
+def _check_meta(meta: dict, source: str) -> None:
+    for key, kind in (("sample_time", float), ("v_supply", float), ("counts_per_rev", int)):
+        if key not in meta:
+            continue
+        v = meta[key]
+        if isinstance(v, str) or not math.isfinite(float(v)) or float(v) <= 0:
+            raise _fail(source, f"metadata {key!r} must be a positive number, got {v!r}. "
+                                f"Write e.g. '# {key}: {dict(sample_time=0.01, v_supply=12, counts_per_rev=360)[key]}'.")
+        if kind is int and float(v) != int(v):
+            raise _fail(source, f"metadata 'counts_per_rev' must be a whole number of counts, got {v!r}.")
+        meta[key] = kind(v)
+
+
+def _parse_header(cells: list[str], source: str, lineno: int) -> tuple[list[str], dict]:
+    names: list[str] = []
+    units: dict[str, str] = {}
+    for cell in cells:
+        m = _HEADER_RE.match(cell)
+        if not m:
+            raise _fail(source, f"line {lineno}: header cell {cell!r} is not a column name. "
+                                "Use names like t, u, omega, theta, i, counts (optionally 'omega [rad/s]').")
+        name, unit = m.group(1), m.group(2)
+        if name in names:
+            raise _fail(source, f"line {lineno}: column {name!r} appears twice in the header; keep one.")
+        names.append(name)
+        if unit is not None:
+            units[name] = unit
+    for name, unit in units.items():
+        want = COLUMN_UNITS.get(name)
+        if want is None:
+            continue
+        if unit.strip().lower() in _UNIT_ALIASES.get(want, {want.lower()}):
+            continue
+        advice = _CONVERSIONS.get(unit.strip().lower(), f"convert it to {want}")
+        raise _fail(source, f"column {name!r} is in [{unit}] but labkit expects [{want}]: "
+                            f"{advice}, and write the header as '{name} [{want}]'.")
+    return names, units
+
+
+def _read_text(path) -> tuple[str, str]:
+    if isinstance(path, io.StringIO):
+        return path.getvalue(), "<text>"
+    p = Path(os.fspath(path))
+    source = str(p)
+    if not p.exists():
+        raise DataFileError(f"measurement file {source!r} does not exist; check the path "
+                            f"(current folder: {os.getcwd()!r}).")
+    if p.is_dir():
+        raise DataFileError(f"{source!r} is a folder, not a measurement file; pass the .csv file inside it.")
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError:
+        raise DataFileError(f"{source!r} is not a text (UTF-8) CSV file; export the data as CSV.") from None
+    return text, source
+
+
+def load_measurement(path) -> pd.DataFrame:
+    """Read and check a measurement CSV file (format in the module docstring).
+
+    Parameters
+    ----------
+    path : str or os.PathLike (or io.StringIO with the file's text)
+        The CSV file.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Columns ``t`` [s], ``u`` [V] or ``torque`` [N m], ``omega`` [rad/s] and,
+        when available, ``theta`` [rad], ``i`` [A], ``counts``, ``setpoint``;
+        ``df.attrs`` holds the metadata (``sample_time`` [s], ``counts_per_rev``,
+        ``v_supply`` [V], ``input`` = ``"u"`` or ``"torque"``, ``omega_source``,
+        ``source``, plus every ``# key: value`` of the file).
+
+    Raises
+    ------
+    labkit.errors.DataFileError
+        Empty file, missing column, non-numeric or missing cell (with its line
+        number), time not strictly increasing, or values whose size shows the
+        wrong unit (milliseconds, rpm, PWM counts, mA, ...).
+    """
+    text, source = _read_text(path)
+    lines = text.splitlines()
+    if not any(line.strip() for line in lines):
+        raise DataFileError(f"{source}: the file is empty. Record a run (or export one) and try again.")
+    meta: dict = {}
+    k = 0
+    while k < len(lines) and (not lines[k].strip() or lines[k].lstrip().startswith("#")):
+        m = _META_RE.match(lines[k].strip())
+        if m:
+            meta[_normalise_key(m.group(1))] = _parse_value(m.group(2))
+        k += 1
+    if k >= len(lines):
+        raise _fail(source, "the file has only comment lines and no header row; the first line after the "
+                            "'#' lines must name the columns, e.g. 't,u,omega'.")
+    _check_meta(meta, source)
+    header_line = lines[k]
+    if "," not in header_line and (";" in header_line or "\t" in header_line):
+        sep = "semicolons" if ";" in header_line else "tabs"
+        raise _fail(source, f"line {k + 1}: the columns are separated by {sep}; labkit reads comma-separated "
+                            "files. Re-export with commas (and a '.' as decimal point).")
+    header_cells = next(csv.reader([header_line]))
+    names, _units = _parse_header(header_cells, source, k + 1)
+    _check_columns(names, source)
+
+    rows: list[list[float]] = []
+    row_lines: list[int] = []
+    for lineno, line in enumerate(lines[k + 1:], start=k + 2):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        cells = next(csv.reader([line]))
+        if len(cells) != len(names):
+            raise _fail(source, f"line {lineno} has {len(cells)} cells but the header names {len(names)} "
+                                f"columns {names!r}; every row needs one value per column.")
+        row = []
+        for name, cell in zip(names, cells):
+            c = cell.strip()
+            if c == "":
+                raise _fail(source, f"line {lineno}, column {name!r} is empty; every sample needs a value "
+                                    "(drop the row or fill the gap).")
+            try:
+                v = float(c)
+            except ValueError:
+                hint = " Use '.' as the decimal point." if re.fullmatch(r"[+-]?\d+,\d+", c) else ""
+                raise _fail(source, f"line {lineno}, column {name!r}: {cell!r} is not a number.{hint}") from None
+            if not math.isfinite(v):
+                raise _fail(source, f"line {lineno}, column {name!r} is {cell!r}; every value must be a finite "
+                                    "number (a NaN usually marks a lost sample: drop the row).")
+            row.append(v)
+        rows.append(row)
+        row_lines.append(lineno)
+    if not rows:
+        raise _fail(source, "the file has a header but no data rows.")
+    if len(rows) < 10:
+        raise _fail(source, f"only {len(rows)} samples; a measurement needs at least 10 (record a longer run).")
+    df = pd.DataFrame(rows, columns=names)
+    return _finish(df, meta, source, np.asarray(row_lines))
+
+
+def check_measurement(df: pd.DataFrame, meta: dict | None = None, source: str = "data") -> pd.DataFrame:
+    """Check an in-memory measurement (same rules as :func:`load_measurement`).
+
+    ``meta`` defaults to ``df.attrs``. Returns a new, checked DataFrame.
+    """
+    if not isinstance(df, pd.DataFrame):
+        raise DataFileError(f"expected a pandas DataFrame of samples, got {type(df).__name__} {df!r:.60}.")
+    names = [str(c) for c in df.columns]
+    _check_columns(names, source)
+    try:
+        data = df.astype(float)
+    except (TypeError, ValueError):
+        raise DataFileError(f"{source}: every column must be numeric; check {names!r}.") from None
+    for name in names:
+        bad = np.flatnonzero(~np.isfinite(data[name].to_numpy()))
+        if bad.size:
+            raise _fail(source, f"row {bad[0]}, column {name!r} is {data[name].iloc[bad[0]]!r}; every value "
+                                "must be a finite number (drop lost samples).")
+    if len(data) < 10:
+        raise _fail(source, f"only {len(data)} samples; a measurement needs at least 10.")
+    m = dict(df.attrs if meta is None else meta)
+    for key in ("omega_source", "theta_source"):
+        m.pop(key, None)
+    _check_meta(m, source)
+    return _finish(data.reset_index(drop=True), m, source, np.arange(len(data)), row_word="row")
+
+
+def _check_columns(names: list[str], source: str) -> None:
+    if "t" not in names:
+        raise _fail(source, f"no time column 't' [s] among {names!r}; the first column should be 't'.")
+    if "u" not in names and "torque" not in names:
+        raise _fail(source, f"no input column among {names!r}: add 'u' [V] (voltage drive) or "
+                            "'torque' [N m] (current-controlled drive).")
+    if "u" in names and "torque" in names:
+        raise _fail(source, "both 'u' and 'torque' are given; a run has one input. Keep 'u' for a voltage "
+                            "drive or 'torque' for a current-controlled drive.")
+    if not ({"omega", "theta", "counts"} & set(names)):
+        raise _fail(source, f"no output column among {names!r}: add 'omega' [rad/s] and/or 'theta' [rad] "
+                            "(or the encoder 'counts').")
+
+
+def _finish(df: pd.DataFrame, meta: dict, source: str, row_lines: np.ndarray, row_word: str = "line") -> pd.DataFrame:
+    t = df["t"].to_numpy()
+    steps = np.diff(t)
+    bad = np.flatnonzero(steps <= 0)
+    if bad.size:
+        j = bad[0]
+        what = "is repeated" if steps[j] == 0 else "goes backwards"
+        raise _fail(source, f"time {what} at {row_word}s {row_lines[j]} and {row_lines[j + 1]} "
+                            f"(t = {float(t[j])!r} then {float(t[j + 1])!r} s); t must increase strictly. Sort by time and "
+                            "drop duplicated samples.")
+    dt = float(np.median(steps))
+    span = float(t[-1] - t[0])
+    if dt >= 1.0 and span > 100.0:
+        raise _fail(source, f"t advances by {dt:g} per sample over {span:g} in total: it looks like "
+                            "milliseconds. labkit wants seconds: divide t by 1000.")
+    if "sample_time" in meta:
+        ts = meta["sample_time"]
+        if abs(dt - ts) > 0.05 * ts:
+            raise _fail(source, f"the header says sample_time {ts!r} s but the time column advances by "
+                                f"{dt:.6g} s per sample; fix the header or the time column.")
+    else:
+        meta["sample_time"] = dt
+    v_supply = float(meta.get("v_supply", 12.0))
+    meta["v_supply"] = v_supply
+    meta.setdefault("counts_per_rev", 360)
+
+    def peak(col):
+        return float(np.max(np.abs(df[col].to_numpy())))
+
+    if "u" in df and peak("u") > 1.5 * v_supply:
+        raise _fail(source, f"u reaches {peak('u'):g} but the supply is {v_supply:g} V: it looks like a PWM "
+                            "duty (0-255) or percent, not volts. Convert: u = duty / 255 * v_supply.")
+    if "omega" in df and peak("omega") > _SPEED_LIMIT:
+        w = peak("omega")
+        guess = ("rpm (multiply by 2*pi/60)" if w < 400 else
+                 "deg/s (multiply by pi/180) or the motor-side speed before the 30:1 gearbox (divide by 30)")
+        raise _fail(source, f"omega reaches {w:g}, far above the EMG30's no-load 22.6 rad/s at the output "
+                            f"shaft: it looks like {guess}. labkit wants rad/s at the output shaft.")
+    if "i" in df and peak("i") > _CURRENT_LIMIT:
+        raise _fail(source, f"i reaches {peak('i'):g} but the EMG30 stalls at 2.5 A: it looks like mA. "
+                            "Divide by 1000 to get A.")
+    if "torque" in df and peak("torque") > _TORQUE_LIMIT:
+        raise _fail(source, f"torque reaches {peak('torque'):g}, far above the EMG30's ~1.3 N m stall torque: "
+                            "it looks like N mm or mN m. Divide by 1000 to get N m.")
+
+    cpr = int(meta["counts_per_rev"])
+    if "theta" not in df and "counts" in df:
+        df["theta"] = df["counts"].to_numpy() * (2 * math.pi / cpr)
+        meta["theta_source"] = f"2 pi counts / {cpr}"
+    if "omega" in df and "theta" in df and len(df) > 20:
+        _check_theta_units(df, source, cpr)
+    if "omega" not in df:
+        df["omega"] = derive_speed(df["t"].to_numpy(), df["theta"].to_numpy())
+        w = _savgol_window(dt)
+        meta["omega_source"] = (f"derived from theta: zero-phase Savitzky-Golay differentiator, polynomial "
+                                f"order 2, {w} samples ({w * dt * 1e3:.0f} ms)")
+    else:
+        meta.setdefault("omega_source", "measured")
+    if "counts" in df:
+        df["counts"] = np.round(df["counts"].to_numpy()).astype(np.int64)
+    meta["input"] = "u" if "u" in df else "torque"
+    meta["source"] = source
+    cols = [c for c in ORDER if c in df] + [c for c in df.columns if c not in ORDER]
+    out = df[cols].copy()
+    out.attrs.update(meta)
+    return out
+
+
+def _check_theta_units(df: pd.DataFrame, source: str, cpr: int) -> None:
+    t = df["t"].to_numpy()
+    th = df["theta"].to_numpy()
+    w = df["omega"].to_numpy()
+    dth = np.gradient(th, t)
+    den = float(np.dot(w, w))
+    if den <= 1e-9 * len(w):
+        return
+    ratio = float(np.dot(dth, w) / den)
+    for factor, label in ((180 / math.pi, "degrees (multiply by pi/180)"),
+                          (cpr / (2 * math.pi), "encoder counts (put them in a 'counts' column)"),
+                          (1 / (2 * math.pi), "revolutions (multiply by 2*pi)")):
+        if abs(ratio / factor - 1) < 0.15:
+            raise _fail(source, f"theta changes {ratio:.3g} times faster than omega integrates: it looks like "
+                                f"{label}. labkit wants theta in rad.")
+
+
+def _savgol_window(dt: float) -> int:
+    w = int(round(0.05 / dt))
+    w = max(5, w)
+    return w if w % 2 else w + 1
+
+
+def derive_speed(t: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Speed [rad/s] from angle samples [rad] by a zero-phase Savitzky-Golay differentiator.
+
+    Fits a 2nd-order polynomial to a centred window of about 50 ms (at least 5
+    samples) and takes its slope; being symmetric, the filter adds no delay.
+    Assumes near-uniform sampling (the median step is used).
+    """
+    from scipy.signal import savgol_filter
+
+    t = np.asarray(t, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    dt = float(np.median(np.diff(t)))
+    w = _savgol_window(dt)
+    if theta.size < w:
+        return np.gradient(theta, t)
+    return savgol_filter(theta, w, 2, deriv=1, delta=dt, mode="interp")
+
+
+def write_measurement(df: pd.DataFrame, path, meta: dict | None = None, *, comment: str | None = None,
+                      float_format: str = "%.6g") -> Path:
+    """Write a measurement CSV with ``# key: value`` metadata lines (readable by :func:`load_measurement`).
+
+    Parameters
+    ----------
+    df : DataFrame with at least ``t``, an input and an output column.
+    path : output file.
+    meta : metadata to write (default ``df.attrs``; internal keys such as
+        ``source`` are skipped).
+    comment : optional first comment line (e.g. how the file was generated).
+    """
+    p = Path(os.fspath(path))
+    m = dict(df.attrs if meta is None else meta)
+    skip = {"source", "input", "omega_source", "theta_source"}
+    with p.open("w", encoding="utf-8", newline="") as fh:
+        if comment:
+            for line in comment.splitlines():
+                fh.write(f"# {line}\n")
+        for key, value in m.items():
+            if key in skip or isinstance(value, (dict, list, tuple)):
+                continue
+            fh.write(f"# {key}: {value}\n")
+        df.to_csv(fh, index=False, float_format=float_format, lineterminator="\n")
+    return p

@@ -1,0 +1,188 @@
+"""The PI(D) controller: the fixed algorithm (shared with the firmware), limits, modes, switching."""
+
+import math
+
+import numpy as np
+import pytest
+
+from labkit.controller import PID
+from labkit.errors import ParameterError, SignalError
+
+
+class FakeClock:
+    def __init__(self, t=0.0):
+        self.t = t
+
+    def __call__(self):
+        return self.t
+
+
+def reference_pid(Kc, Ti, Td, Ts, lo, hi, mode, Tt, sp, ys):
+    """The contract written out independently, for comparison."""
+    integ, y_prev, out = 0.0, None, []
+    for y in ys:
+        e = sp - y
+        P = Kc * e
+        D = 0.0 if y_prev is None else -Kc * Td * (y - y_prev) / Ts
+        uu = P + integ + D
+        u = min(max(uu, lo), hi)
+        Ki = Kc * Ts / Ti
+        if mode == "none":
+            integ += Ki * e
+        elif mode == "conditional":
+            if not ((uu > hi and e > 0) or (uu < lo and e < 0)):
+                integ += Ki * e
+        else:
+            integ += Ki * e + (Ts / (Tt or Ti)) * (u - uu)
+        y_prev = y
+        out.append(u)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("mode", ["none", "conditional", "back-calculation"])
+def test_matches_the_contract_on_a_random_measurement_sequence(mode):
+    rng = np.random.default_rng(3)
+    ys = np.cumsum(rng.normal(0, 3, 300))
+    pid = PID(0.8, 0.15, Td=0.01, setpoint=12.0, output_limits=(-5, 5), anti_windup=mode, Tt=0.3 if mode != "none" else None)
+    got = np.array([pid(float(y), dt=0.05) for y in ys])
+    want = reference_pid(0.8, 0.15, 0.01, 0.05, -5, 5, mode, 0.3, 12.0, ys)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+def test_first_step_by_hand():
+    pid = PID(Kc=0.9, Ti=0.15, setpoint=10.0)
+    assert pid(0.0, dt=0.05) == pytest.approx(9.0)
+    assert pid.components == pytest.approx((9.0, 0.0, 0.0))
+    assert pid.integral == pytest.approx(0.9 * 0.05 / 0.15 * 10)
+    # second step: y = 4 -> P = 5.4, I = 3.0
+    assert pid(4.0, dt=0.05) == pytest.approx(8.4)
+
+
+def test_derivative_on_measurement_has_no_setpoint_kick():
+    pid = PID(1.0, None, Td=0.1, setpoint=0.0)
+    pid(2.0, dt=0.05)
+    pid.setpoint = 50.0
+    u = pid(2.0, dt=0.05)
+    P, _, D = pid.components
+    assert D == 0.0 and P == pytest.approx(48.0) and u == 12.0   # no derivative kick from the setpoint step
+    pid(3.0, dt=0.05)
+    assert pid.components[2] == pytest.approx(-1.0 * 0.1 * 1.0 / 0.05)
+
+
+@pytest.mark.parametrize("mode", ["none", "conditional", "back-calculation"])
+def test_output_never_leaves_the_limits(mode):
+    rng = np.random.default_rng(11)
+    pid = PID(5.0, 0.05, Td=0.02, output_limits=(-12, 12), anti_windup=mode)
+    for k in range(2000):
+        if k % 50 == 0:
+            pid.setpoint = float(rng.uniform(-100, 100))
+        u = pid(float(rng.normal(0, 40)), dt=float(rng.uniform(0.01, 0.1)))
+        assert -12.0 <= u <= 12.0
+
+
+def test_without_integral_time_there_is_no_integral():
+    pid = PID(0.5, 0, setpoint=10.0)
+    for _ in range(10):
+        pid(0.0, dt=0.05)
+    assert pid.integral == 0.0
+    assert PID(0.5, None).Ti is None
+
+
+def test_conditional_stops_integrating_only_when_pushing_further_into_saturation():
+    pid = PID(1.0, 0.1, setpoint=100.0, output_limits=(-12, 12), anti_windup="conditional")
+    pid(0.0, dt=0.05)          # u_unsat = 100 > 12, e > 0: frozen
+    assert pid.integral == 0.0
+    pid.setpoint = -100.0
+    pid(0.0, dt=0.05)          # u_unsat = -100 < -12 and e < 0: frozen
+    assert pid.integral == 0.0
+    pid.setpoint = 5.0
+    pid(0.0, dt=0.05)          # not saturated: integrates
+    assert pid.integral == pytest.approx(1.0 * 0.05 / 0.1 * 5.0)
+
+
+def test_none_winds_up_and_back_calculation_bleeds_it_off():
+    runs = {}
+    for mode in ("none", "back-calculation"):
+        pid = PID(1.0, 0.1, setpoint=100.0, anti_windup=mode)
+        for _ in range(20):
+            pid(0.0, dt=0.05)
+        runs[mode] = pid.integral
+    assert runs["none"] == pytest.approx(20 * 0.5 * 100)
+    assert runs["back-calculation"] < 0.2 * runs["none"]
+
+
+def test_sample_time_from_the_injected_clock():
+    clock = FakeClock(0.0)
+    pid = PID(1.0, 0.5, setpoint=1.0, sample_time=0.05, time_fn=clock)
+    clock.t = 0.05
+    u1 = pid(0.0)
+    i1 = pid.integral
+    assert i1 == pytest.approx(1.0 * 0.05 / 0.5)
+    clock.t = 0.07            # too early: same output, no update
+    assert pid(0.5) == u1 and pid.integral == i1
+    clock.t = 0.15            # 100 ms since the last update
+    pid(0.0)
+    assert pid.integral == pytest.approx(i1 + 1.0 * 0.10 / 0.5)
+
+
+def test_bumpless_manual_to_auto():
+    pid = PID(0.9, 0.15, setpoint=20.0, auto_mode=False)
+    assert pid(14.0, dt=0.05) is None       # manual: remembers the measurement
+    pid.set_auto_mode(True, last_output=7.3)
+    u = pid(14.0, dt=0.05)
+    assert u == pytest.approx(7.3, abs=1e-12)
+    # and it then moves smoothly, not by a jump
+    u2 = pid(14.1, dt=0.05)
+    assert abs(u2 - u) < 0.9 * 0.2 + 0.9 * 0.05 / 0.15 * 6.0 + 1e-9
+
+
+def test_switching_without_last_output_clears_the_integral():
+    pid = PID(0.9, 0.15, setpoint=20.0)
+    for _ in range(5):
+        pid(0.0, dt=0.05)
+    pid.auto_mode = False
+    pid.auto_mode = True
+    assert pid.integral == 0.0
+
+
+def test_reset():
+    pid = PID(0.9, 0.15, setpoint=20.0, Td=0.01)
+    pid(1.0, dt=0.05)
+    pid(2.0, dt=0.05)
+    pid.reset()
+    assert pid.integral == 0.0 and pid.last_output is None
+    pid(5.0, dt=0.05)
+    assert pid.components[2] == 0.0
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        ({"Kc": -1.0, "Ti": 0.1}, "Kc must be > 0"),
+        ({"Kc": "fast", "Ti": 0.1}, "Kc must be a number"),
+        ({"Kc": 1.0, "Ti": -0.1}, "Ti must be > 0"),
+        ({"Kc": 1.0, "Ti": 0.1, "Td": -1}, "Td must be >= 0"),
+        ({"Kc": 1.0, "Ti": 0.1, "output_limits": (12, -12)}, "umin < umax"),
+        ({"Kc": 1.0, "Ti": 0.1, "output_limits": 12}, "pair"),
+        ({"Kc": 1.0, "Ti": 0.1, "anti_windup": "clamp-it"}, "anti_windup must be one of"),
+        ({"Kc": 1.0, "Ti": 0.1, "sample_time": 0}, "sample_time must be a positive"),
+        ({"Kc": 1.0, "Ti": 0.1, "Tt": -2}, "Tt must be a positive"),
+        ({"Kc": math.nan, "Ti": 0.1}, "finite"),
+    ],
+)
+def test_bad_settings_raise_clear_errors(kwargs, words):
+    with pytest.raises(ParameterError, match=words):
+        PID(**kwargs)
+
+
+def test_bad_calls_raise_clear_errors():
+    pid = PID(1.0, 0.1)
+    with pytest.raises(ParameterError, match="dt must be a positive"):
+        pid(1.0, dt=0.0)
+    with pytest.raises(SignalError, match="finite speed"):
+        pid(float("nan"), dt=0.05)
+
+
+def test_mode_aliases():
+    assert PID(1.0, 0.1, anti_windup="back_calculation").anti_windup == "back-calculation"
+    assert PID(1.0, 0.1, anti_windup="Conditional").anti_windup == "conditional"

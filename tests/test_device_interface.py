@@ -1,0 +1,251 @@
+"""One interface, two motors: every test here runs on the in-process simulated motor
+(labkit.simdevice) and on the serial driver talking to the real firmware on the
+simulated Arduino (labkit.hil, ``make firmware``).
+
+The simulated Arduino runs in real time, as a board. The driver is opened with the
+firmware's longest watchdog (5 s) so that a busy CI machine stalling this process
+cannot trip it; the watchdog itself is tested in test_serial_driver.py.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from labkit.device import Motor, Sample, open_motor
+from labkit.params import lab_motor
+from labkit.simdevice import SimulatedMotor
+
+try:
+    from labkit.hil import SimulatedArduino, build_dir
+except ImportError:  # pragma: no cover - the firmware engineer's module
+    SimulatedArduino = None
+
+PARAMS = lab_motor()      # what both simulations run (SimulatedArduino's default too)
+
+
+def firmware_missing() -> str | None:
+    if SimulatedArduino is None:
+        return "labkit.hil is not available"
+    for name in ("labkit-hil", "labkit_motor.elf"):
+        if not (build_dir() / name).is_file():
+            return f"firmware/build/{name} is missing: run `make firmware`"
+    return None
+
+
+class Rig:
+    """A motor under test and, for the serial driver, the simulated Arduino behind it."""
+
+    def __init__(self, kind: str, tmp_path) -> None:
+        self.kind = kind
+        self.board = None
+        if kind == "sim":
+            self.motor = SimulatedMotor(PARAMS)
+        else:
+            self.truth = tmp_path / "truth.csv"
+            self.board = SimulatedArduino(PARAMS, realtime=True, truth_log=self.truth, truth_period=0.01).start()
+            self.motor = open_motor(self.board.port, watchdog=5.0)
+
+    def close(self) -> None:
+        self.motor.close()
+        if self.board is not None:
+            self.board.close()
+
+
+@pytest.fixture(params=["sim", "hil"])
+def rig(request, tmp_path):
+    if request.param == "hil":
+        why = firmware_missing()
+        if why:
+            pytest.skip(why)
+    r = Rig(request.param, tmp_path)
+    yield r
+    r.close()
+
+
+def mean_omega(samples) -> float:
+    return float(np.mean([s.omega for s in samples]))
+
+
+def since(samples, pred) -> list:
+    """The samples from the first one for which ``pred`` holds: a command takes effect at the board's
+    next sample, and lines already on their way (a few in fast mode) still show the old state."""
+    i = next(i for i, s in enumerate(samples) if pred(s))
+    assert i <= 3, f"the command took {i} samples to show"
+    return samples[i:]
+
+
+def test_both_follow_the_protocol(rig):
+    m = rig.motor
+    assert isinstance(m, Motor)
+    assert m.sample_time == 0.05 and m.counts_per_rev == 360 and m.v_supply == 12.0
+    s = m.read()
+    assert isinstance(s, Sample) and s.fault == 0
+    meta = m.metadata
+    assert {"sample_time", "counts_per_rev", "v_supply", "source", "firmware"} <= set(meta)
+
+
+def test_open_loop_step_reaches_the_model_steady_speed(rig):
+    m = rig.motor
+    m.set_voltage(2.0)
+    low = list(m.samples(1.0))
+    m.set_voltage(10.0)
+    high = list(m.samples(2.0))
+    assert len(low) == 20 and len(high) == 40
+    high = since(high, lambda s: abs(s.u - 10.0) < 0.05)
+    assert all(abs(s.u - 10.0) < 0.05 for s in high)
+    # the last 0.5 s: ~3 time constants after the step
+    w2, w10 = mean_omega(low[-10:]), mean_omega(high[-10:])
+    assert w2 == pytest.approx(PARAMS.steady_speed(2.0), rel=0.10)
+    assert w10 == pytest.approx(PARAMS.steady_speed(10.0), rel=0.05)
+    # and it got there like a first-order system with tau ~ 157 ms: 63 % after ~tau
+    t_step = high[0].t - m.sample_time / 2     # the voltage changed within the period before
+    t63 = next(s.t for s in high if s.omega >= w2 + 0.632 * (w10 - w2)) - t_step
+    assert 0.08 < t63 < 0.30
+
+
+def test_stop_sets_zero_volts_and_the_shaft_coasts_to_rest(rig):
+    m = rig.motor
+    m.set_voltage(8.0)
+    running = list(m.samples(1.0))
+    assert mean_omega(running[-5:]) > 10
+    m.stop()
+    after = list(m.samples(1.2))
+    first_zero = next(i for i, s in enumerate(after) if s.u == 0.0)
+    assert first_zero <= 2                         # at most a sample line already on its way
+    assert all(s.u == 0.0 for s in after[first_zero:])
+    assert abs(after[-1].omega) < 0.4              # at rest (one encoder count per period is 0.35 rad/s)
+
+
+def test_on_board_pi_tracks_its_setpoint(rig):
+    m = rig.motor
+    # IMC (paper Eq. 7) with tau_cl = tau on the model's own first-order gain and time constant
+    K, tau = PARAMS.static_gain, PARAMS.tau_mechanical
+    kc, ti = tau / (K * tau), tau
+    m.run_pi(kc, ti, 10.0, anti_windup="conditional")
+    run = since(list(m.samples(2.5)), lambda s: s.setpoint != 0)
+    assert all(s.setpoint == pytest.approx(10.0) for s in run)
+    end = [s.omega for s in run if s.t - run[0].t >= 1.5]
+    assert np.mean(end) == pytest.approx(10.0, rel=0.03)
+    assert max(s.omega for s in run) < 12.0        # no wild overshoot
+    m.set_setpoint(6.0)
+    later = list(m.samples(1.5))
+    assert np.mean([s.omega for s in later[-10:]]) == pytest.approx(6.0, rel=0.05)
+
+
+def test_leaving_the_with_block_leaves_zero_volts(rig):
+    m = rig.motor
+    with pytest.raises(RuntimeError, match="student code"):
+        with m:
+            m.set_voltage(9.0)
+            last = list(m.samples(0.5))[-1]
+            raise RuntimeError("student code failed")
+    assert m.closed
+    if rig.kind == "sim":
+        assert m.voltage == 0.0
+        return
+    # the simulated motor's own record: 9 V while running, 0 V soon after the exit,
+    # long before the 5 s watchdog could have acted
+    t_exit = m.device_t0 + last.t
+    deadline = time.monotonic() + 10
+    while True:
+        truth = rig.board.read_truth()
+        if truth.t.iloc[-1] > t_exit + 0.5 or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
+    rig.board.close()
+    truth = rig.board.read_truth()
+    before = truth[(truth.t > t_exit - 0.3) & (truth.t < t_exit - 0.05)]
+    after = truth[truth.t > t_exit + 0.3]
+    assert len(before) and len(after)
+    assert np.all(np.abs(before.v - 9.0) < 0.1)
+    assert np.all(after.v == 0.0)
+
+
+def test_recorder_writes_every_sample(rig, tmp_path):
+    from labkit.measurement import load_measurement
+
+    m = rig.motor
+    out = tmp_path / "runs" / "rec.csv"
+    m.record_to(out, experiment="interface test")
+    m.set_voltage(6.0)
+    got = [m.read() for _ in range(30)]
+    m.close()
+    df = load_measurement(out)
+    assert len(df) >= 30                       # samples that came after the last read are kept too
+    assert df["counts"].iloc[:30].tolist() == [s.counts for s in got]
+    assert np.allclose(df["omega"].iloc[:30], [s.omega for s in got], rtol=1e-5)
+    assert np.allclose(df["t"].iloc[:30], [s.t - got[0].t for s in got], atol=1e-6)
+    assert df.attrs["sample_time"] == pytest.approx(0.05)
+    assert df.attrs["counts_per_rev"] == 360 and df.attrs["v_supply"] == pytest.approx(12.0)
+    assert m.lost_samples == 0
+
+
+def test_sim_and_board_agree(tmp_path):
+    """The in-process motor and the firmware on the simulated Arduino give the same step response."""
+    why = firmware_missing()
+    if why:
+        pytest.skip(why)
+    curves = {}
+    for kind in ("sim", "hil"):
+        r = Rig(kind, tmp_path)
+        try:
+            r.motor.set_voltage(2.0)
+            list(r.motor.samples(0.5))
+            r.motor.set_voltage(10.0)
+            run = since(list(r.motor.samples(1.5)), lambda s: s.u > 9)
+            curves[kind] = np.array([s.omega for s in run[:25]])
+        finally:
+            r.close()
+    a, b = curves["sim"], curves["hil"]
+    # the voltage changes at a sample instant in the simulator, a little after one on the board,
+    # so compare within about one encoder count per period (0.35 rad/s) on the transient
+    rms = math.sqrt(np.mean((a - b) ** 2))
+    assert rms < 1.0
+    assert abs(a[-10:].mean() - b[-10:].mean()) < 0.3
+
+
+def test_run_plot_follows_the_run():
+    """The live plot, driven from Python: every sample lands on its lines, redrawn every `every` samples."""
+    from labkit.device import run_step
+    from labkit.recorder import RunPlot
+
+    plot = RunPlot("test", every=5)
+    with SimulatedMotor(PARAMS) as m:
+        got = run_step(m, 2.0, 10.0, at=1.0, duration=3.0, on_sample=plot.add)
+    assert len(got) == 60 and plot.redraws == 12
+    t, w = plot.line_w.get_data()
+    assert list(w) == [s.omega for s in got]
+    assert t[0] == 0.0 and t[-1] == pytest.approx(2.95)
+    assert list(plot.line_u.get_data()[1]) == [s.u for s in got]
+    lo, hi = plot.ax_w.get_ylim()
+    assert lo <= min(w) and hi >= max(w)             # rescaled to the data
+
+
+def test_open_kit_uses_the_simulated_arduino_and_stops_it():
+    why = firmware_missing()
+    if why:
+        pytest.skip(why)
+    from labkit.device import open_kit
+
+    m = open_kit(None)
+    board = m._owned[0]
+    assert m.source.startswith("simulated Arduino") and board.alive
+    assert m.metadata["firmware"] == "labkit-motor 1.0.0"
+    m.close()
+    assert not board.alive
+
+
+def test_open_kit_falls_back_to_the_in_process_simulator(monkeypatch, tmp_path):
+    import labkit.hil
+    from labkit.device import open_kit
+
+    monkeypatch.setenv("LABKIT_FIRMWARE_BUILD", str(tmp_path))       # no firmware there
+    with pytest.warns(RuntimeWarning, match="make firmware"):
+        m = open_kit(None, realtime=False)
+    with m:
+        assert isinstance(m, SimulatedMotor)
+    assert labkit.hil.build_dir() == tmp_path

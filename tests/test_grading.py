@@ -1,0 +1,374 @@
+"""Grading: numbers recomputed from the student's own data; every kind of bad submission caught."""
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from labkit import classroom, grading, results
+from labkit.errors import DataFileError
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory):
+    """One made-up student who did every lesson correctly on the simulated kit."""
+    root = tmp_path_factory.mktemp("good")
+    keys = root / "keys"
+    st = classroom.do_lessons(root / "alice", "alice", seed=1, keys_dir=keys)
+    return st.folder, keys
+
+
+@pytest.fixture
+def variant(good, tmp_path):
+    """A copy of the good submission to break, in a fresh class folder."""
+    folder, keys = good
+
+    def make(name="bob"):
+        dst = tmp_path / "class" / name
+        shutil.copytree(folder, dst)
+        return dst
+
+    return make
+
+
+def grade_one(folder, keys=None):
+    g = grading.Grader(grading.AnswerKeys.load(keys) if keys else None)
+    return g.grade_folder(folder)
+
+
+def cells(grade):
+    return {k: o.cell() for k, o in grade.outcomes.items()}
+
+
+def test_correct_submission_passes_every_item(good):
+    folder, keys = good
+    g = grade_one(folder, keys)
+    assert g.problems == []
+    assert set(g.outcomes) == set(grading.all_items())
+    failing = {k: o.reason for k, o in g.outcomes.items() if not o.passed}
+    assert failing == {}
+    assert g.passed == g.graded == len(grading.all_items())
+
+
+def test_each_number_is_recomputed_from_the_students_own_file(variant, good):
+    """Same numbers, different (consistent) data: the grade follows the data, not a fixed answer."""
+    folder, keys = good
+    other = classroom.do_lessons(variant("carol").parent / "carol2", "carol", seed=7, keys_dir=keys,
+                                 diagnose=False).folder
+    mine = results.load(folder / "results.json")["lessons"]
+    theirs = results.load(other / "results.json")["lessons"]
+    # carol's kit (her own load) gives different K, tau, J values ...
+    assert theirs["03-step-test"]["values"]["tau"] != mine["03-step-test"]["values"]["tau"]
+    assert theirs["02-inertia"]["values"]["J_load"] != mine["02-inertia"]["values"]["J_load"]
+    assert all(o.passed for o in grade_one(other, keys).outcomes.values())
+    # ... and alice's numbers pasted over carol's data fail where they differ by more than the tolerance
+    doc = json.loads((other / "results.json").read_text())
+    for les in ("02-inertia", "03-step-test", "04-imc-tuning"):
+        doc["lessons"][les]["values"] = mine[les]["values"]
+    (other / "results.json").write_text(json.dumps(doc))
+    g = grade_one(other, keys)
+    assert not g.outcomes["02-inertia.J_load"].passed
+    assert "recomputed from runs/load.json" in g.outcomes["02-inertia.J_load"].reason
+
+
+@pytest.mark.parametrize(
+    "lesson, name, factor, words",
+    [("02-inertia", "J_load", 1e4, "cm^2 instead of m^2"),
+     ("02-inertia", "J_estimated", 1.3, "30% off, 2% allowed"),
+     ("02-inertia", "J_motor", 0.8, "20% off, 5% allowed"),
+     ("03-step-test", "K", 1.15, "off, 5% allowed"),
+     ("03-step-test", "tau", 1.0 / 0.632, "off, 10% allowed"),
+     ("04-imc-tuning", "Kc", 3.0, "off, 10% allowed"),
+     ("04-imc-tuning", "Ti", 0.7, "off, 10% allowed")],
+)
+def test_wrong_numbers_fail_with_the_reason(variant, lesson, name, factor, words):
+    bob = variant()
+    classroom.wrong_value(bob, lesson, name, factor)
+    g = grade_one(bob)
+    o = g.outcomes[f"{lesson}.{name}"]
+    assert o.status == "fail" and words in o.reason, o.reason
+    others = [k for k, v in g.outcomes.items() if not v.passed and not k.startswith("07-")]
+    assert others == [f"{lesson}.{name}"]
+
+
+def test_percent_gain_instead_of_physical_K_is_named(variant):
+    bob = variant()
+    ident = grading.Grader()
+    path = bob / "runs" / "step-03.csv"
+    from labkit.identify import step_632
+    from labkit.measurement import load_measurement
+    df = load_measurement(path)
+    classroom.set_value(bob, "03-step-test", "K", step_632(df.t, df.u, df.omega).K_percent)
+    o = ident.grade_folder(bob).outcomes["03-step-test.K"]
+    assert not o.passed and "percent gain" in o.reason
+
+
+def test_tampered_data_file_is_a_hash_mismatch(variant):
+    bob = variant()
+    classroom.tamper_data(bob, "runs/step-03.csv")
+    g = grade_one(bob)
+    for item in ("03-step-test.K", "03-step-test.tau", "04-imc-tuning.Kc", "04-imc-tuning.Ti"):
+        assert "changed after export (sha256 mismatch" in g.outcomes[item].reason
+    assert g.outcomes["02-inertia.J_load"].passed
+
+
+def test_missing_data_file_and_paths_leaving_the_folder(variant):
+    bob = variant()
+    (bob / "runs" / "load.json").unlink()
+    g = grade_one(bob)
+    assert "'runs/load.json' is missing" in g.outcomes["02-inertia.J_load"].reason
+    doc = json.loads((bob / "results.json").read_text())
+    doc["lessons"]["03-step-test"]["data_files"][0]["path"] = "../alice/runs/step-03.csv"
+    (bob / "results.json").write_text(json.dumps(doc))
+    assert "outside the submission" in grade_one(bob).outcomes["03-step-test.K"].reason
+
+
+def test_missing_item_and_missing_lesson(variant):
+    bob = variant()
+    classroom.drop_value(bob, "03-step-test", "tau")
+    classroom.drop_lesson(bob, "04-imc-tuning")
+    g = grade_one(bob)
+    assert g.outcomes["03-step-test.tau"].reason == "missing: 03-step-test exported no 'tau'"
+    assert g.outcomes["03-step-test.K"].passed
+    assert "lesson 04-imc-tuning not exported" in g.outcomes["04-imc-tuning.Kc"].reason
+
+
+def test_placeholder_exported_as_missing_is_reported(variant):
+    bob = variant()
+    classroom.set_value(bob, "03-step-test", "K", None)
+    assert "K = None is not a finite number" in grade_one(bob).outcomes["03-step-test.K"].reason
+
+
+@pytest.mark.parametrize(
+    "breakage, words",
+    [(classroom.malform, "is not valid JSON"),
+     (classroom.future_schema, "unknown schema version 'labkit-results/2'"),
+     (lambda f: (f / "results.json").unlink(), "no results file"),
+     (lambda f: (f / "results.json").write_text('{"schema": "labkit-results/1", "lessons": []}'),
+      "no 'lessons' object")],
+)
+def test_broken_results_file_is_reported_in_the_row_not_raised(variant, breakage, words):
+    bob = variant()
+    breakage(bob)
+    g = grade_one(bob)
+    assert len(g.problems) == 1 and words in g.problems[0]
+    assert str(bob.parent) not in g.problems[0]  # reported relative to the class folder
+    assert all(o.status == "fail" for o in g.outcomes.values())
+    assert g.passed == 0
+
+
+def test_unreadable_data_file_is_a_reason_not_a_crash(variant):
+    bob = variant()
+    p = bob / "runs" / "step-03.csv"
+    p.write_text("t,u,omega\n0,1,zero\n" * 20)
+    doc = json.loads((bob / "results.json").read_text())
+    for les in ("03-step-test", "04-imc-tuning"):
+        doc["lessons"][les]["data_files"][0]["sha256"] = results.sha256_file(p)  # re-hashed by the student
+    (bob / "results.json").write_text(json.dumps(doc))
+    o = grade_one(bob).outcomes["03-step-test.K"]
+    assert o.status == "fail" and o.reason.startswith("cannot recompute:") and "not a number" in o.reason
+
+
+def test_grader_bug_is_reported_not_raised(variant, monkeypatch):
+    bob = variant()
+
+    def broken(ctx):
+        raise ZeroDivisionError("oops")
+
+    les = grading.LESSONS["03-step-test"]
+    monkeypatch.setitem(grading.LESSONS, "03-step-test", grading.Lesson(les.name, les.items, broken))
+    g = grade_one(bob)
+    assert "internal grader error in 03-step-test: ZeroDivisionError" in g.problems[0]
+    assert g.outcomes["03-step-test.K"].status == "fail"
+    assert g.outcomes["02-inertia.J_load"].passed
+
+
+def test_class_table_summary_and_chart(variant, tmp_path):
+    a, b, c = variant("a"), variant("b"), variant("c")
+    classroom.wrong_value(b, "03-step-test", "K", 1.5)
+    classroom.malform(c)
+    (tmp_path / "class" / ".ipynb_checkpoints").mkdir()
+    grades = grading.Grader().grade_class(tmp_path / "class")
+    assert [s.folder for s in grades.students] == ["a", "b", "c"]
+    # a and b are copies of one student: the same id twice is flagged
+    assert any("also in ['b']" in p for p in grades.students[0].problems)
+    rates = grades.pass_rates()
+    assert rates["03-step-test.K"] == (1, 3)
+    assert rates["03-step-test.tau"] == (2, 3)
+    out = grades.to_csv(tmp_path / "grades.csv")
+    import csv
+    rows = list(csv.DictReader(out.open()))
+    assert list(rows[0])[:4] == ["folder", "student_id", "score", "problems"]
+    assert list(rows[0])[4:] == grading.all_items()
+    assert rows[1]["03-step-test.K"].startswith("fail: K ")
+    assert rows[2]["score"] == f"0/{len(grading.all_items())}"
+    text = grades.summary()
+    assert "03-step-test.K" in text and " 1/3 " in text
+    fig = grades.plot_summary()
+    bars = fig.axes[1].patches
+    hist = grades.score_histogram()
+    assert [b.get_height() for b in bars] == [hist.get(k, 0) for k in range(len(grading.all_items()) + 1)]
+
+
+def test_folder_errors():
+    with pytest.raises(DataFileError, match="does not exist"):
+        grading.submission_folders(Path("/nonexistent/class"))
+
+
+def test_a_single_submission_given_as_the_class_folder(good):
+    folder, _ = good
+    with pytest.raises(DataFileError, match="one folder per student"):
+        grading.submission_folders(folder)
+
+
+# --- lesson 07: the mystery effect against the answer key --------------------------------------
+M = "07-model-vs-measurement"
+
+
+def test_the_key_is_matched_by_content_and_the_truth_is_not_in_the_submission(good):
+    folder, keys = good
+    ak = grading.AnswerKeys.load(keys)
+    key = ak.for_file(folder / "runs" / "mystery.csv")
+    assert key is not None and key["key_file"] == "alice.key.json"
+    assert key["effect"] in results.load(folder / "results.json")["lessons"][M]["values"]["effect"]
+    assert not list(folder.rglob("*.key.json"))
+
+
+def test_wrong_effect_fails_both_effect_items(variant, good):
+    _, keys = good
+    bob = variant()
+    truth = grading.AnswerKeys.load(keys).for_file(bob / "runs" / "mystery.csv")["effect"]
+    wrong = "deadzone" if truth != "deadzone" else "delay"
+    classroom.set_value(bob, M, "effect", wrong)
+    g = grade_one(bob, keys)
+    assert g.outcomes[f"{M}.effect"].reason.startswith(f"'{wrong}', but the hidden effect is '{truth}'")
+    assert "wrong effect" in g.outcomes[f"{M}.effect_params"].reason
+
+
+def test_effect_parameter_far_from_the_key_fails(variant, good):
+    _, keys = good
+    bob = variant()
+    doc = results.load(bob / "results.json")
+    params = doc["lessons"][M]["values"]["effect_params"]
+    name = next(k for k in params if k not in ("counts_per_rev", "ripple_n"))
+    from labkit.effects import REGISTRY
+    spec = {p.name: p for p in REGISTRY[doc["lessons"][M]["values"]["effect"]].parameters}[name]
+    if name == "count_phase":  # cyclic: half a count away is the farthest
+        far = (params[name] + 0.5) % 1.0
+    else:  # the end of the possible range farther from the fitted value
+        far = max(spec.bounds, key=lambda b: abs(b - params[name]))
+    classroom.set_value(bob, M, "effect_params", {**params, name: far})
+    o = grade_one(bob, keys).outcomes[f"{M}.effect_params"]
+    assert not o.passed and f"{name} " in o.reason and "vs key" in o.reason
+
+
+def test_mystery_file_not_handed_out_matches_no_key(variant, good):
+    _, keys = good
+    bob = variant()
+    p = bob / "runs" / "mystery.csv"
+    p.write_text(p.read_text().replace("\n0.01,", "\n0.0100,", 1))
+    doc = json.loads((bob / "results.json").read_text())
+    doc["lessons"][M]["data_files"][0]["sha256"] = results.sha256_file(p)  # re-hashed: no mismatch ...
+    (bob / "results.json").write_text(json.dumps(doc))
+    o = grade_one(bob, keys).outcomes[f"{M}.effect"]
+    assert o.status == "fail" and "matches none of the" in o.reason  # ... but no key knows the file
+
+
+def test_without_keys_the_effect_items_are_skipped_not_failed(good):
+    folder, _ = good
+    g = grade_one(folder)
+    assert g.outcomes[f"{M}.effect"].status == "skip"
+    assert g.outcomes[f"{M}.rmse_after"].passed  # recomputed from the data, no key needed
+    assert g.graded == len(grading.all_items()) - 2
+
+
+def test_claimed_rmse_is_recomputed_from_the_fitted_parameters(variant, good):
+    _, keys = good
+    bob = variant()
+    classroom.wrong_value(bob, M, "rmse_after", 0.5)
+    o = grade_one(bob, keys).outcomes[f"{M}.rmse_after"]
+    assert not o.passed and "with the exported params_after" in o.reason and "50% off" in o.reason
+    # fitted parameters that do not give the claimed error
+    bob2 = variant("bob2")
+    doc = results.load(bob2 / "results.json")
+    before = doc["lessons"][M]["values"]["params_before"]
+    classroom.set_value(bob2, M, "params_before", {**before, "J": before["J"] * 1.5})
+    assert not grade_one(bob2, keys).outcomes[f"{M}.rmse_before"].passed
+
+
+def test_missing_fitted_parameters_and_no_improvement(variant, good):
+    _, keys = good
+    bob = variant()
+    classroom.drop_value(bob, M, "params_after")
+    o = grade_one(bob, keys).outcomes[f"{M}.rmse_after"]
+    assert o.reason.startswith("missing:") and "params_after" in o.reason
+    # an effect that changes nothing (a deadzone of 0 V): the recomputed error does not fall
+    bob2 = variant("bob2")
+    v = results.load(bob2 / "results.json")["lessons"][M]["values"]
+    classroom.set_value(bob2, M, "effect", "deadzone")
+    classroom.set_value(bob2, M, "params_after", {**v["params_before"], "u_dead": 0.0})
+    classroom.set_value(bob2, M, "rmse_after", v["rmse_before"])
+    o = grade_one(bob2, keys).outcomes[f"{M}.rmse_after"]
+    assert not o.passed and "not below rmse_before" in o.reason
+
+
+def test_answer_key_folder_errors(tmp_path):
+    with pytest.raises(DataFileError, match="does not exist"):
+        grading.AnswerKeys.load(tmp_path / "nope")
+    (tmp_path / "k").mkdir()
+    (tmp_path / "k" / "notes.json").write_text('{"hello": 1}')
+    with pytest.raises(DataFileError, match="no answer keys"):
+        grading.AnswerKeys.load(tmp_path / "k")
+    (tmp_path / "k" / "bad.key.json").write_text("{")
+    with pytest.raises(DataFileError, match="not valid JSON"):
+        grading.AnswerKeys.load(tmp_path / "k")
+
+
+def test_reconstructed_model_reproduces_the_diagnosis_rmse(good):
+    """The grader rebuilds the student's fitted models from their flat parameters; that must give
+    exactly the RMSE labkit.diagnose reported (else the rmse items could not be graded)."""
+    folder, _ = good
+    v = results.load(folder / "results.json")["lessons"][M]["values"]
+    from labkit.fit import evaluate
+    from labkit.measurement import load_measurement
+    df = load_measurement(folder / "runs" / "mystery.csv")
+    assert evaluate(df, grading._model_from(v["params_after"], v["effect"]))["rmse"] == pytest.approx(
+        v["rmse_after"], rel=1e-9)
+    assert evaluate(df, grading._model_from(v["params_before"], None))["rmse"] == pytest.approx(
+        v["rmse_before"], rel=1e-9)
+
+
+# --- the shipped example class (data/submissions) ---------------------------------------------
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_shipped_example_class_grades_as_its_manifest_says():
+    ex = ROOT / "data" / "submissions"
+    manifest = json.loads((ex / "MANIFEST.json").read_text())
+    assert "GENERATED" in manifest["note"]
+    grades = grading.grade(ex / "class", ex / "keys")
+    by = {s.folder: s for s in grades.students}
+    assert sorted(by) == sorted(m["folder"] for m in manifest["students"])
+    n = len(grading.all_items())
+    for m in manifest["students"]:
+        g, did = by[m["folder"]], m["did"]
+        failed = {k: o.reason for k, o in g.outcomes.items() if not o.passed}
+        if did == "correct":
+            assert failed == {} and g.problems == [], (m["folder"], failed, g.problems)
+        elif did.startswith("wrong"):
+            assert "cm^2 instead of m^2" in failed.pop("02-inertia.J_load")
+            assert "percent gain" in failed.pop("03-step-test.K")
+            assert "but the hidden effect is" in failed.pop(f"{M}.effect")
+            assert set(failed) <= {f"{M}.effect_params", f"{M}.rmse_after"}
+        elif did.startswith("tampered"):
+            assert set(failed) == {"03-step-test.K", "03-step-test.tau", "04-imc-tuning.Kc", "04-imc-tuning.Ti"}
+            assert all("sha256 mismatch" in r for r in failed.values())
+        elif did.startswith("malformed"):
+            assert len(failed) == n and "not valid JSON" in g.problems[0]
+        elif did.startswith("incomplete"):
+            assert failed.pop("03-step-test.tau").startswith("missing:")
+            assert all("not exported" in r for r in failed.values())
+            assert {k.split(".")[0] for k in failed} == {"05-windup", M}
+        else:  # pragma: no cover
+            raise AssertionError(f"manifest entry {did!r} has no expectation")

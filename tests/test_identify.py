@@ -1,0 +1,229 @@
+"""Step-test identification: known FOPDT plants (clean and encoder-quantised), the motor model, steady state."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from labkit.errors import ParameterError, SignalError
+from labkit.identify import (
+    CO_SPAN, PV_SPAN, fit_fopdt, fit_steady_state, fopdt_step, identify_step, step_632, step_test,
+    step_two_point, steady_state_test,
+)
+from labkit.params import lab_motor
+
+PLANTS = [  # K [(rad/s)/V], tau [s], td [s]
+    (1.91, 0.157, 0.0),     # the lab motor with its load
+    (0.80, 0.30, 0.02),
+    (3.00, 0.08, 0.0),
+    (1.20, 0.20, 0.04),
+]
+
+
+def fopdt_record(K, tau, td, Ts, *, u0=2.0, u1=10.0, t_step=1.0, duration=3.0, y_init=None):
+    """Exact samples of Eq. (6') and the exact shaft angle (its integral), settled at u0 before the step."""
+    t = Ts * np.arange(int(round(duration / Ts)) + 1)
+    u = np.where(t < t_step - 1e-9, u0, u1)
+    y0 = K * u0 if y_init is None else y_init
+    A = K * (u1 - u0)
+    y = fopdt_step(t, K, tau, td, t_step=t_step, u0=u0, u1=u1, y0=y0)
+    x = np.maximum(t - t_step - td, 0.0)
+    theta = y0 * t + A * (x + tau * np.expm1(-x / tau))
+    return t, u, y, theta
+
+
+def encoder_record(K, tau, td, Ts, cpr=360, noise=0.0, seed=0, **kw):
+    """Speed as the firmware measures it: counts per period, plus optional extra noise."""
+    t, u, y, theta = fopdt_record(K, tau, td, Ts, **kw)
+    rng = np.random.default_rng(seed)
+    theta = theta + rng.uniform(0, 2 * math.pi / cpr)   # unknown encoder phase
+    counts = np.floor(theta * cpr / (2 * math.pi))
+    w = np.zeros_like(t)
+    w[1:] = np.diff(counts) * 2 * math.pi / (cpr * Ts)
+    w[0] = w[1]
+    return t, u, w + rng.normal(0, noise, t.size)
+
+
+def rel(a, b):
+    return abs(a - b) / abs(b)
+
+
+@pytest.mark.parametrize("K, tau, td", PLANTS)
+@pytest.mark.parametrize("Ts", [0.01, 0.05])
+def test_clean_data_within_2_percent(K, tau, td, Ts):
+    t, u, y, _ = fopdt_record(K, tau, td, Ts)
+    fit = fit_fopdt(t, u, y)
+    assert rel(fit.K, K) < 0.02 and rel(fit.tau, tau) < 0.02
+    assert abs(fit.td - td) < 0.02 * tau + 1e-6
+    assert fit.fit_percent > 99
+    two = step_two_point(t, u, y)
+    assert rel(two.K, K) < 0.02 and rel(two.tau, tau) < 0.02 + 0.1 * Ts / tau
+    if td == 0:
+        p = step_632(t, u, y)      # the paper's method is exact when there is no dead time
+        assert rel(p.K, K) < 0.02 and rel(p.tau, tau) < 0.02
+
+
+@pytest.mark.parametrize("K, tau, td", PLANTS)
+@pytest.mark.parametrize("Ts", [0.01, 0.02, 0.05])
+def test_noisy_quantised_encoder_within_10_percent(K, tau, td, Ts):
+    """360 counts/rev read every Ts, random encoder phase, plus 0.1 rad/s extra noise; five seeds each."""
+    for seed in range(5):
+        t, u, w = encoder_record(K, tau, td, Ts, cpr=360, noise=0.1, seed=seed)
+        fit = fit_fopdt(t, u, w)
+        assert rel(fit.K, K) < 0.10, (seed, fit.K, K)
+        assert rel(fit.tau, tau) < 0.10, (seed, fit.tau, tau)
+        # the per-period average lags by about half a period: it shows up as dead time
+        assert abs(fit.td - (td + Ts / 2)) < 0.25 * tau + Ts / 2
+
+
+def test_identification_fails_when_it_should():
+    """The tolerance tests can fail: a wrong plant is not 'recovered'."""
+    t, u, w = encoder_record(1.91, 0.157, 0.0, 0.05, noise=0.1, seed=1)
+    fit = fit_fopdt(t, u, w)
+    assert rel(fit.tau, 0.157 * 1.2) > 0.10 and rel(fit.K, 1.91 * 1.2) > 0.10
+
+
+def test_the_632_method_with_td_zero_absorbs_the_encoder_lag():
+    t, u, w = encoder_record(1.91, 0.157, 0.0, 0.05, noise=0.0, seed=3)
+    p = step_632(t, u, w)
+    lsq = fit_fopdt(t, u, w)
+    assert p.td == 0.0
+    assert p.tau - lsq.tau == pytest.approx(lsq.td, abs=0.02)
+
+
+def test_the_simulated_motor_gives_its_own_gain_and_time_constant():
+    p = lab_motor()
+    df = step_test(p, sample_time=0.05)          # 2 V -> 10 V, encoder speed
+    ident = identify_step(df)
+    assert rel(ident.lsq.K, p.static_gain) < 0.02
+    assert rel(ident.lsq.tau, p.tau_mechanical) < 0.05
+    assert 0.0 < ident.lsq.td < 0.05
+    tab = ident.table()
+    assert list(tab.index) == ["63.2%", "two-point", "least squares"]
+    assert "K [%/%]" in tab.columns
+
+
+def test_percent_gain_uses_the_stated_spans():
+    t, u, y, _ = fopdt_record(1.9, 0.15, 0.0, 0.01)
+    f = fit_fopdt(t, u, y)
+    assert f.co_span == CO_SPAN == (0.0, 12.0)
+    assert PV_SPAN[1] == pytest.approx(216 * 2 * math.pi / 60)
+    assert f.K_percent == pytest.approx(f.K * 12.0 / PV_SPAN[1])
+    g = fit_fopdt(t, u, y, co_span=(0, 10), pv_span=(0, 20))
+    assert g.K_percent == pytest.approx(g.K * 10 / 20)
+
+
+def test_fitted_curve_follows_the_data():
+    t, u, w = encoder_record(1.9, 0.157, 0.0, 0.02, noise=0.2, seed=5)
+    f = fit_fopdt(t, u, w)
+    yhat = f.response(t)
+    late = t > 2.0
+    assert abs(np.mean(yhat[late] - w[late])) < 0.1
+    assert f.rmse < 1.0
+
+
+def test_dataframe_input_and_column_errors():
+    t, u, y, _ = fopdt_record(1.9, 0.15, 0.0, 0.05)
+    ident = identify_step(pd.DataFrame({"t": t, "u": u, "omega": y}))
+    assert rel(ident.best.K, 1.9) < 0.02
+    with pytest.raises(SignalError, match=r"no column\(s\) \['omega'\]"):
+        identify_step(pd.DataFrame({"t": t, "u": u, "speed": y}))
+
+
+@pytest.mark.parametrize(
+    "mutate, words",
+    [
+        (lambda t, u, y: (t, np.full_like(u, 5.0), y), "u never changes"),
+        (lambda t, u, y: (t, u, np.where(np.arange(t.size) == 7, np.nan, y)), r"omega\[7\] is nan"),
+        (lambda t, u, y: (t[::-1].copy(), u, y), "t must increase strictly"),
+        (lambda t, u, y: (t, u, y[:-1]), "same length"),
+        (lambda t, u, y: (t, u, np.full_like(y, 3.0)), "did not respond"),
+        (lambda t, u, y: (t[:30], u[:30], y[:30]), "has not settled"),
+    ],
+)
+def test_bad_step_data_raise_clear_errors(mutate, words):
+    t, u, y, _ = fopdt_record(1.9, 0.15, 0.0, 0.05, t_step=1.0, duration=3.0)
+    # for the 'not settled' case, make the step nearly at the end of the kept samples
+    with pytest.raises(SignalError, match=words):
+        identify_step(*mutate(t, u, y))
+
+
+def test_bad_spans():
+    t, u, y, _ = fopdt_record(1.9, 0.15, 0.0, 0.05)
+    with pytest.raises(ParameterError, match="co_span"):
+        fit_fopdt(t, u, y, co_span=(12, 0))
+
+
+def test_steady_state_line_and_where_it_fails():
+    p = lab_motor()
+    df = steady_state_test(p, [0.25, 0.5, 1.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0])
+    np.testing.assert_allclose(df["omega"], df["omega_model"], atol=2 * math.pi / 360 + 0.02)
+    fit = fit_steady_state(df["u"], df["omega"])
+    assert rel(fit.slope, p.static_gain) < 0.01
+    threshold = p.Tc * p.Ra / p.Ks              # Eq. (2) at rest: Ks U / Ra = Tc
+    assert fit.u_threshold == pytest.approx(threshold, rel=0.05)
+    # below the threshold the shaft sticks; the proportional line is badly off at low voltage
+    assert not fit.data.loc[fit.data.u < threshold, "moving"].any()
+    assert fit.fails_below >= 1.0
+    assert abs(fit.data.loc[fit.data.u == 12.0, "origin_error_percent"].item()) < 10
+    assert fit.predict([0.25])[0] == 0.0
+    with pytest.raises(SignalError, match="at least two voltages"):
+        fit_steady_state([0.1, 0.2, 3.0], [0.0, 0.0, 5.0])
+
+
+def test_step_test_options_are_checked():
+    with pytest.raises(ParameterError, match="t_step"):
+        step_test(t_step=5.0, duration=3.0)
+    with pytest.raises(ParameterError, match="sample_time"):
+        step_test(sample_time=0)
+    df = step_test(noise=0.5, seed=1, duration=1.5)
+    assert set(df.columns) == {"t", "u", "omega", "omega_true", "counts"}
+    assert np.all(np.diff(df["counts"]) >= 0)
+
+
+@pytest.mark.parametrize("Ts", [0.01, 0.02, 0.05])
+@pytest.mark.parametrize("K, tau, td", PLANTS)
+def test_u_timing_is_detected(K, tau, td, Ts):
+    """A record whose u row reports the voltage of the period ending there ("end") is recognised.
+
+    Only without real dead time: a dead time of a period looks the same as the
+    other convention, so then only the fit's K and tau are checked.
+    """
+    from labkit.identify import find_step
+
+    t, u, w = encoder_record(K, tau, td, Ts, noise=0.1, seed=4)
+    assert find_step(t, u, w).u_timing == "start"
+    u_end = np.empty_like(u)           # the same run logged the board's way: u one row later
+    u_end[1:], u_end[0] = u[:-1], u[0]
+    win = find_step(t, u_end, w)
+    if td == 0:
+        assert win.u_timing == "end" and win.t_step == pytest.approx(1.0)
+    fit = fit_fopdt(t, u_end, w)
+    assert rel(fit.K, K) < 0.10 and rel(fit.tau, tau) < 0.10
+    forced = fit_fopdt(t, u_end, w, u_timing="start")     # the wrong convention cannot fit better
+    assert forced.fit_percent <= fit.fit_percent + 1e-9
+    with pytest.raises(ParameterError, match="u_timing must be one of"):
+        find_step(t, u, w, u_timing="middle")
+
+
+def test_recorded_step_on_the_simulated_board():
+    """The kit's workflow: open_motor('sim'), step 2 -> 10 V, recorded CSV, identified."""
+    device = pytest.importorskip("labkit.device")
+    measurement = pytest.importorskip("labkit.measurement")
+    import os
+    import tempfile
+
+    p = lab_motor()
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "step.csv")
+        with device.open_motor("sim", record=path) as m:
+            m.set_voltage(2.0)
+            for s in m.samples(3.0):
+                if s.t >= 1.0 - 1e-9 and s.u != 10.0:
+                    m.set_voltage(10.0)
+        df = measurement.load_measurement(path)
+    ident = identify_step(df)
+    assert ident.lsq.window.u_timing == "end"
+    assert rel(ident.lsq.K, p.static_gain) < 0.02
+    assert rel(ident.lsq.tau, p.tau_mechanical) < 0.05
