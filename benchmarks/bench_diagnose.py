@@ -24,11 +24,12 @@ import statistics
 import sys
 import time
 
-import numpy as np
-
 from labkit.diagnose import diagnose
 from labkit.effects import CATALOGUE
-from labkit.fit import Data, Simulator, fit_inverse_dynamics
+from labkit.effects import create
+from labkit.fit import Data, Simulator, evaluate, fit_inverse_dynamics
+from labkit.model import MotorModel
+from labkit.params import EMG30
 from labkit.mystery import make_mystery
 from labkit.sim import simulate_arrays
 
@@ -36,9 +37,17 @@ from labkit.sim import simulate_arrays
 class _NaiveSimulator(Simulator):
     """Every evaluation through simulate_arrays (input grid rebuilt each time)."""
 
-    def run(self, model):
+    def run(self, model, before_sense=None):
         self.evaluations += 1
-        out = simulate_arrays(model, self.data.u, self.data.t, dt=self.dt, x0={"theta": self.theta0})
+        if before_sense is None:
+            return simulate_arrays(model, self.data.u, self.data.t, dt=self.dt, x0={"theta": self.theta0})
+        sensors = [e.name for e in model.effects if getattr(e, "fit_output", None)]
+        out = simulate_arrays(model.without(*sensors), self.data.u, self.data.t, dt=self.dt,
+                              x0={"theta": self.theta0})
+        before_sense(out)
+        for e in model.effects:
+            if e.name in sensors:
+                e.sense(out, counts_per_rev=model.params.counts_per_rev, dt=self.data.sample_time)
         return out
 
 
@@ -71,16 +80,40 @@ def sweep(effects, seeds) -> dict:
     for eff in effects:
         for seed in seeds:
             df, key = make_mystery(eff, seed)
-            d = diagnose(Data.from_frame(df))
+            data = Data.from_frame(df)
+            d = diagnose(data)
             rank = [c.effect for c in d.candidates].index(eff) + 1 if eff != "none" else 0
             red = d.candidate(eff).improvement if eff != "none" else float("nan")
+            oracle = 1.0 - evaluate(data, truth_model(key))["rmse"] / d.baseline.rmse
             rows.append({"effect": eff, "seed": seed, "rank": rank, "verdict": d.verdict, "reduction": red,
                          "seconds": d.seconds, "best_rmse_rule": d.candidates[0].effect,
                          "naive_rmse_rule": min(d.candidates, key=lambda c: c.rmse).effect,
-                         "plain_bic": _plain_bic_verdict(d), "Ts": key["sample_time"]})
+                         "plain_bic": _plain_bic_verdict(d), "Ts": key["sample_time"], "oracle": oracle,
+                         "param_err": _param_errors(d, key) if eff != "none" else {}})
             print(f"  {eff:22s} seed {seed:3d} Ts {key['sample_time']:.2f}: rank {rank}, verdict {d.verdict:20s} "
-                  f"RMSE -{100 * red:5.1f} %  ({d.seconds:.1f} s)", flush=True)
+                  f"RMSE -{100 * red:5.1f} % (true model: -{100 * oracle:5.1f} %)  ({d.seconds:.1f} s)", flush=True)
     return rows
+
+
+def truth_model(key) -> MotorModel:
+    """The model that generated a mystery file (true motor and effects), from its answer key."""
+    m = key["motor"]
+    p = EMG30.replace(**{k: m[k] for k in ("Ra", "La", "Ks", "J", "B", "Tc")})
+    return MotorModel(p, tuple(create(n, **key["params_by_effect"][n]) for n in key["effects"]))
+
+
+def _param_errors(d, key) -> dict:
+    eff = key["effect"]
+    got = d.candidate(eff).params
+    out = {}
+    for name, true in key["params"].items():
+        if name in ("counts_per_rev",):
+            continue
+        scale = abs(true) if name != "count_phase" else 1.0
+        if name in ("T_sin", "T_cos"):
+            scale = math.hypot(key["params"]["T_sin"], key["params"]["T_cos"])
+        out[name] = abs(got[name] - true) / max(scale, 1e-12)
+    return out
 
 
 def _plain_bic_verdict(d) -> str:
@@ -115,7 +148,7 @@ def main(argv=None) -> int:
     print(f"\n2. hidden effect found ({len(seeds)} seeds each, seeds {seeds[0]}-{seeds[-1]})")
     rows = sweep(a.effects.split(","), seeds)
     print(f"\n   {'effect':22s} {'ranked 1st':>10s} {'verdict':>8s} {'RMSE -50%':>9s} {'median RMSE cut':>15s} "
-          f"{'min':>6s}")
+          f"{'min':>6s} {'true model min':>14s}  median parameter error vs key")
     total_ok = 0
     for eff in a.effects.split(","):
         rs = [r for r in rows if r["effect"] == eff]
@@ -124,9 +157,13 @@ def main(argv=None) -> int:
         half = sum(r["reduction"] >= 0.5 for r in rs)
         total_ok += sum(r["rank"] == 1 and r["reduction"] >= 0.5 for r in rs)
         reds = [100 * r["reduction"] for r in rs]
+        orc = [100 * r["oracle"] for r in rs]
+        perr = {k: statistics.median(r["param_err"][k] for r in rs) for k in rs[0]["param_err"]}
+        pe = ", ".join(f"{k} {100 * v:.1f}%" for k, v in perr.items())
         print(f"   {eff:22s} {first:>4d}/{len(rs):<5d} {verdict:>3d}/{len(rs):<4d} {half:>4d}/{len(rs):<4d} "
-              f"{statistics.median(reds):14.1f}% {min(reds):5.1f}%")
-    print(f"   all: {total_ok}/{len(rows)} ranked first with RMSE -50 % or more")
+              f"{statistics.median(reds):14.1f}% {min(reds):5.1f}% {min(orc):13.1f}%  {pe}")
+    print(f"   all: {total_ok}/{len(rows)} ranked first with RMSE -50 % or more; "
+          f"{sum(r['oracle'] >= 0.5 for r in rows)}/{len(rows)} files where the true model itself halves it")
 
     print(f"\n3. no hidden effect ({a.none_seeds} seeds)")
     none_rows = sweep(["none"], list(range(a.first_seed, a.first_seed + a.none_seeds)))

@@ -84,7 +84,7 @@ def main() -> int:
 
         t0 = time.perf_counter()
         for k in range(N_REFIT):
-            diagnose(load_measurement(subs / f"s{k:03d}" / "runs" / "mystery.csv"))
+            diagnose(load_measurement(subs / f"s{k:03d}" / "runs" / "mystery-07.csv"))
         t_refit = (time.perf_counter() - t0) / N_REFIT
         t07 = per["07-model-vs-measurement"] / N
         print(f"lesson 07 per submission: against the key {1e3 * t07:.1f} ms, refitted with labkit.diagnose "

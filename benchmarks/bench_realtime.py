@@ -10,6 +10,9 @@ over the pty). 600 periods (30 s) each:
 * labkit.realtime.RealTimeLoop: absolute deadlines t0 + k Ts on the monotonic clock;
 * the alternative one writes first: the same body followed by ``time.sleep(Ts)``.
 
+The two run in alternating blocks of 100 periods, so both see the same machine
+load (on a shared machine the load changes by the minute).
+
 Period error = measured time between consecutive period starts minus Ts. Target
 (issue 5): p99 of |period error| <= 2 ms over 600 samples. Prints p50/p99/max of
 |period error|, the drift after 600 periods, missed deadlines, and the ratio of
@@ -49,35 +52,52 @@ def body(motor, pid, dt, rtt):
     return s
 
 
-def stats(starts: np.ndarray, ks: np.ndarray) -> dict:
-    pe = np.abs(np.diff(starts) - TS * np.diff(ks))
-    late = starts - TS * ks
-    return {"p50": np.percentile(pe, 50), "p99": np.percentile(pe, 99), "max": pe.max(),
-            "drift": late[-1] - late[0], "n": len(starts)}
+class Tally:
+    """Period errors and drift collected over blocks."""
+
+    def __init__(self) -> None:
+        self.errors: list[float] = []
+        self.drift = 0.0
+        self.periods = 0
+        self.rtt: list[float] = []
+        self.missed = 0
+        self.skipped = 0
+
+    def add_block(self, starts, ks) -> None:
+        starts, ks = np.asarray(starts), np.asarray(ks, dtype=float)
+        self.errors += list(np.abs(np.diff(starts) - TS * np.diff(ks)))
+        late = starts - TS * ks
+        self.drift += late[-1] - late[0]
+        self.periods += len(starts) - 1
+
+    def summary(self) -> dict:
+        pe = np.asarray(self.errors)
+        return {"p50": np.percentile(pe, 50), "p99": np.percentile(pe, 99), "max": pe.max(),
+                "drift": self.drift, "n": self.periods}
 
 
-def run_realtime(motor, n: int) -> tuple[dict, list, object]:
-    pid, rtt = imc_pid(10.0), []
+def block_realtime(motor, pid, n: int, tally: Tally) -> None:
     loop = RealTimeLoop(TS, n=n)
     for tick in loop:
-        body(motor, pid, tick.dt, rtt)
-    st = loop.stats
-    return stats(np.asarray(st.starts), np.asarray(st.ks, dtype=float)), rtt, st
+        body(motor, pid, tick.dt, tally.rtt)
+    tally.add_block(loop.stats.starts, loop.stats.ks)
+    tally.missed += loop.stats.n_missed
+    tally.skipped += loop.stats.n_skipped
 
 
-def run_naive(motor, n: int) -> tuple[dict, list]:
-    pid, rtt, starts = imc_pid(10.0), [], []
+def block_naive(motor, pid, n: int, tally: Tally) -> None:
+    starts = []
     t0 = time.monotonic()
     for _ in range(n):
         starts.append(time.monotonic() - t0)
-        body(motor, pid, TS, rtt)
+        body(motor, pid, TS, tally.rtt)
         time.sleep(TS)
-    return stats(np.asarray(starts), np.arange(n, dtype=float)), rtt
+    tally.add_block(starts, np.arange(n))
 
 
 def show(name: str, s: dict, rtt: list) -> None:
     print(f"{name:<28} |period error| p50 {s['p50'] * 1e3:6.3f} ms  p99 {s['p99'] * 1e3:6.3f} ms  "
-          f"max {s['max'] * 1e3:6.3f} ms  drift after {s['n']} periods {s['drift'] * 1e3:8.1f} ms  "
+          f"max {s['max'] * 1e3:6.3f} ms  drift over {s['n']} periods {s['drift'] * 1e3:8.1f} ms  "
           f"(V round trip median {np.median(rtt) * 1e3:.2f} ms)")
 
 
@@ -94,20 +114,25 @@ def main(argv=None) -> int:
         return 0
     from labkit.serial_motor import SerialMotor
 
+    blocks = max(1, round(args.n / 100))
+    per = args.n // blocks + 1           # +1: each block of `per` starts gives per - 1 periods
+    rt_t, naive_t = Tally(), Tally()
     try:
         with SerialMotor(board.port) as motor:
             motor.latest()
-            rt, rtt_rt, loop_stats = run_realtime(motor, args.n)
-            motor.stop()
-            naive, rtt_naive = run_naive(motor, args.n)
+            pid_rt, pid_naive = imc_pid(10.0), imc_pid(10.0)
+            for _ in range(blocks):
+                block_realtime(motor, pid_rt, per, rt_t)
+                block_naive(motor, pid_naive, per, naive_t)
             lost = motor.lost_samples
     finally:
         board.close()
-    print(f"host loop at Ts = {TS * 1e3:.0f} ms against the simulated Arduino (real time), {args.n} periods each, "
-          f"{lost} sample lines lost")
-    show("labkit RealTimeLoop", rt, rtt_rt)
-    show("naive time.sleep(Ts) loop", naive, rtt_naive)
-    print(f"labkit loop: {loop_stats.n_missed} missed deadlines ({loop_stats.n_skipped} skipped)")
+    rt, naive = rt_t.summary(), naive_t.summary()
+    print(f"host loop at Ts = {TS * 1e3:.0f} ms against the simulated Arduino (real time), {rt['n']} periods each "
+          f"in {blocks} alternating blocks, {lost} sample lines lost")
+    show("labkit RealTimeLoop", rt, rt_t.rtt)
+    show("naive time.sleep(Ts) loop", naive, naive_t.rtt)
+    print(f"labkit loop: {rt_t.missed} missed deadlines ({rt_t.skipped} skipped)")
     ratio = naive["p99"] / rt["p99"] if rt["p99"] > 0 else float("inf")
     print(f"ratio naive/labkit p99 |period error|: {ratio:.1f}x")
     ok = rt["p99"] <= TARGET_P99

@@ -23,8 +23,9 @@ SKETCH_DEPS := $(SKETCH)/$(SKETCH).ino $(CORE_SRCS) $(CORE_HDRS) sketch.mk
 CC          ?= cc
 HOST_CFLAGS := -std=c99 -O2 -g -Wall -Wextra -Wpedantic -Wshadow -Werror -I$(SRC_DIR)
 SAN_FLAGS   := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
-SIMAVR_CFLAGS := $(shell pkg-config --cflags simavr simavrparts 2>/dev/null)
-SIMAVR_LIBS   := $(shell pkg-config --libs simavr simavrparts 2>/dev/null) -lelf -lpthread -lutil -lm
+SIMAVR_CFLAGS := $(shell pkg-config --cflags simavr 2>/dev/null)
+SIMAVR_LIBS   := $(shell pkg-config --libs simavr 2>/dev/null) -lelf -lm
+HIL_SRCS      := hil/labkit_hil.c hil/motor.c hil/uart_bridge.c
 
 PORT        ?= /dev/ttyACM0
 
@@ -72,10 +73,10 @@ $(BUILD)/pi_stdin: tests/pi_stdin.c $(SRC_DIR)/lk_pi.c $(SRC_DIR)/lk_pi.h | $(BU
 	$(CC) $(HOST_CFLAGS) -o $@ tests/pi_stdin.c $(SRC_DIR)/lk_pi.c -lm
 
 # ---- the simulated Arduino -------------------------------------------------
-$(BUILD)/labkit-hil: hil/labkit_hil.c hil/motor.c hil/motor.h | $(BUILD)
-	@pkg-config --exists simavr simavrparts || { echo "simavr development files missing: run scripts/system-deps.sh" >&2; exit 1; }
+$(BUILD)/labkit-hil: $(HIL_SRCS) hil/motor.h hil/uart_bridge.h | $(BUILD)
+	@pkg-config --exists simavr || { echo "simavr development files missing: run scripts/system-deps.sh" >&2; exit 1; }
 	$(CC) -std=gnu99 -O2 -g -Wall -Wextra -Werror -Wno-unused-parameter $(SIMAVR_CFLAGS) \
-	    -o $@ hil/labkit_hil.c hil/motor.c $(SIMAVR_LIBS)
+	    -o $@ $(HIL_SRCS) $(SIMAVR_LIBS)
 
 # ---- convenience -----------------------------------------------------------
 check: host

@@ -1,7 +1,7 @@
 """Check cells: tell a student whether an answer is right, and why.
 
 Each check prints one line starting with a tick or a cross, then the reason,
-and returns ``True``/``False`` so tests and graders can use it too.
+and returns a :class:`CheckResult` (truthy when right) so tests and graders can use it too.
 """
 
 from __future__ import annotations
@@ -9,12 +9,46 @@ from __future__ import annotations
 import math
 
 
+class CheckResult:
+    """The outcome of a check: truthy when right; ``message`` holds the printed line.
+
+    In a notebook it shows nothing more (the line is already printed), so a
+    check cell does not end with a stray ``True``/``False``.
+    """
+
+    def __init__(self, ok: bool, message: str) -> None:
+        self.ok = bool(ok)
+        self.message = message
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+    def __eq__(self, other) -> bool:
+        if isinstance(other, CheckResult):
+            return self.ok == other.ok
+        return self.ok == other
+
+    def __hash__(self) -> int:
+        return hash(self.ok)
+
+    def __repr__(self) -> str:
+        return f"CheckResult(ok={self.ok}, message={self.message!r})"
+
+    def _ipython_display_(self) -> None:
+        pass
+
+
+def _say(ok: bool, message: str) -> CheckResult:
+    print(message)
+    return CheckResult(ok, message)
+
+
 def _fmt(x) -> str:
     return f"{x:.4g}" if isinstance(x, (int, float)) else repr(x)
 
 
 def check_close(name: str, answer, expected: float, rtol: float = 0.05, *, unit: str = "",
-                why: str = "", hint: str = "") -> bool:
+                why: str = "", hint: str = "") -> CheckResult:
     """Compare a student's number with the value labkit computes from the same data.
 
     Parameters
@@ -29,20 +63,16 @@ def check_close(name: str, answer, expected: float, rtol: float = 0.05, *, unit:
     """
     u = f" {unit}" if unit else ""
     if answer is None or answer is Ellipsis:
-        print(f"✗ {name}: no answer yet. Replace the ... with your value" + (f" (in{u})." if u else "."))
-        return False
+        return _say(False, f"✗ {name}: no answer yet. Replace the ... with your value" + (f" (in{u})." if u else "."))
     try:
         a = float(answer)
     except (TypeError, ValueError):
-        print(f"✗ {name}: {answer!r} is not a number. Enter a number{u}.")
-        return False
+        return _say(False, f"✗ {name}: {answer!r} is not a number. Enter a number{u}.")
     if not math.isfinite(a):
-        print(f"✗ {name}: {a!r} is not finite.")
-        return False
+        return _say(False, f"✗ {name}: {a!r} is not finite.")
     err = abs(a - expected) / max(abs(expected), 1e-300)
     if err <= rtol:
-        print(f"✓ {name} = {_fmt(a)}{u} is right (reference {_fmt(expected)}{u}, within {rtol:.0%}). {why}".rstrip())
-        return True
+        return _say(True, f"✓ {name} = {_fmt(a)}{u} is right (reference {_fmt(expected)}{u}, within {rtol:.0%}). {why}".rstrip())
     direction = "high" if a > expected else "low"
     ratio = a / expected if expected else math.inf
     extra = ""
@@ -51,6 +81,5 @@ def check_close(name: str, answer, expected: float, rtol: float = 0.05, *, unit:
         if abs(ratio / factor - 1) < rtol or abs(ratio * factor - 1) < rtol:
             extra = f" You are off by {label}."
             break
-    print(f"✗ {name} = {_fmt(a)}{u} is too {direction}: the reference is {_fmt(expected)}{u} "
-          f"({err:.0%} off, {rtol:.0%} allowed).{extra} {hint}".rstrip())
-    return False
+    return _say(False, f"✗ {name} = {_fmt(a)}{u} is too {direction}: the reference is {_fmt(expected)}{u} "
+                       f"({err:.0%} off, {rtol:.0%} allowed).{extra} {hint}".rstrip())

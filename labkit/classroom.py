@@ -15,7 +15,6 @@ Everything here is **generated example data**, never real students' work:
 from __future__ import annotations
 
 import json
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -119,13 +118,45 @@ def lesson_05(st: Student, rng: np.random.Generator) -> None:
             [f"{RUNS}/windup-05.csv"])
 
 
+def lesson_06(st: Student, rng: np.random.Generator) -> None:
+    """06-hardware-run: step test and on-board PI run on the kit (here the in-process simulated kit,
+    ``open_kit("sim")``, instead of the simulated Arduino, for speed), compared with the simulation."""
+    from labkit.closedloop import simulate_closed_loop, steps
+    from labkit.controller import PID
+    from labkit.device import open_kit, run_pi_steps, run_step
+    from labkit.identify import identify_step
+    from labkit.measurement import load_measurement
+    from labkit.params import lab_motor
+    from labkit.tuning import imc_tuning
+
+    runs = st.folder / RUNS
+    step_file, pi_file = runs / "step-06.csv", runs / "pi-06.csv"
+    with open_kit("sim", params=st.kit) as motor:
+        run_step(motor, 2.0, 10.0, at=1.0, duration=3.0, record=step_file)
+    model = identify_step(load_measurement(step_file)).p632
+    gains = imc_tuning(model.K, model.tau)
+    with open_kit("sim", params=st.kit) as motor:
+        run_pi_steps(motor, gains.Kc, gains.Ti, [(0.0, 0.0), (0.5, 10.0)], duration=3.0, record=pi_file)
+    run = load_measurement(pi_file)
+    t_sp = float(run.t[run.setpoint > 0].iloc[0])
+    sim = simulate_closed_loop(lab_motor(), PID(gains.Kc, gains.Ti, sample_time=0.05, output_limits=(-12, 12)),
+                               steps((0.0, 0.0), (t_sp, 10.0)), float(run.t.iloc[-1]) + 0.05)
+    n = min(len(run), len(sim.t))
+    rmse = float(np.sqrt(np.mean((run.omega.to_numpy()[:n] - sim.y[:n]) ** 2)))
+    _export(st, "06-hardware-run", {"Kc": gains.Kc, "Ti": gains.Ti, "rmse_vs_simulation": rmse,
+                                    "K": model.K, "tau": model.tau},
+            [f"{RUNS}/step-06.csv", f"{RUNS}/pi-06.csv"])
+
+
 def lesson_07(st: Student, rng: np.random.Generator, *, diagnose: bool = True) -> None:
-    """07-model-vs-measurement: the student's own mystery file (``labkit mystery``, key kept by the
-    instructor), diagnosed with :func:`labkit.diagnose.diagnose` as notebook 07 does.
+    """07-model-vs-measurement: the student's own mystery file (``labkit mystery``, the key kept by
+    the instructor), fitted and diagnosed as notebook 07 does (base fit, diagnosis, refit with the
+    answer), exported with the fitted parameters.
 
     With ``diagnose=False`` (benchmarks, quick examples) the student reports the answer key's
     truth as their fit, with its RMSE computed the same way; the grader's work is the same.
     """
+    from labkit.effects import REGISTRY
     from labkit.fit import evaluate
     from labkit.measurement import load_measurement
     from labkit.mystery import write_mystery
@@ -134,42 +165,42 @@ def lesson_07(st: Student, rng: np.random.Generator, *, diagnose: bool = True) -
     runs.mkdir(parents=True, exist_ok=True)
     keys = st.keys_dir if st.keys_dir is not None else st.folder.parent / "keys"
     keys.mkdir(parents=True, exist_ok=True)
-    csv, key_path = write_mystery(runs / "mystery.csv", "random", int(rng.integers(1 << 31)),
-                                  key_out=keys / f"{st.student_id}.key.json",
-                                  command=f"labkit mystery --effect random (student {st.student_id})")
-    df = load_measurement(csv)
+    seed = int(rng.integers(1 << 31))
+    data_file, key_path = write_mystery(runs / "mystery-07.csv", "random", seed,
+                                        key_out=keys / f"{st.student_id}.key.json",
+                                        command=f"labkit mystery --effect random --seed {seed} "
+                                                f"(student {st.student_id})")
+    df = load_measurement(data_file)
     if diagnose:
         from labkit.diagnose import diagnose as run_diagnosis
+        from labkit.fit import fit_model, fit_with_effect
 
-        d = run_diagnosis(df)
-        effect = d.verdict
-        before = dict(d.baseline.params)
-        if effect == "none":
-            after, rmse_after = before, d.baseline.rmse
+        base = fit_model(df)
+        answer = run_diagnosis(df, baseline=base).verdict
+        before, rmse_before = dict(base.params), base.rmse
+        if answer == "none":
+            effect_params, rmse_after, after = {}, base.rmse, dict(base.params)
         else:
-            c = d.candidate(effect)
-            after, rmse_after = dict(c.params), c.rmse
-        rmse_before = d.baseline.rmse
-        from labkit.effects import REGISTRY
-        names = {p.name for p in REGISTRY[effect].parameters} if effect != "none" else set()
-        effect_params = {k: v for k, v in after.items() if k in names}
+            final = fit_with_effect(df, base, answer)
+            effect_params = {p.name: final.params[p.name] for p in REGISTRY[answer].parameters}
+            rmse_after, after = final.rmse, dict(final.params)
     else:
-        from labkit.grading import _model_from
+        from labkit.grading_lessons import model_from_params
 
         key = json.loads(key_path.read_text(encoding="utf-8"))
-        effect = key["effect"]
-        base = {k: key["motor"][k] for k in ("Ks", "J", "B", "Tc", "Ra", "La")}
-        before, effect_params = base, dict(key["params"])
-        after = {**base, **effect_params}
-        rmse_before = evaluate(df, _model_from(before, None))["rmse"]
-        rmse_after = evaluate(df, _model_from(after, effect))["rmse"]
+        answer = key["effect"]
+        before = {k: key["motor"][k] for k in ("Ks", "J", "B", "Tc", "Ra", "La")}
+        effect_params = dict(key["params"])
+        after = {**before, **effect_params}
+        rmse_before = evaluate(df, model_from_params(before, None))["rmse"]
+        rmse_after = evaluate(df, model_from_params(after, answer))["rmse"]
     _export(st, "07-model-vs-measurement",
-            {"effect": effect, "effect_params": effect_params, "rmse_before": rmse_before,
+            {"effect": answer, "effect_params": effect_params, "rmse_before": rmse_before,
              "rmse_after": rmse_after, "params_before": before, "params_after": after},
-            [f"{RUNS}/mystery.csv"])
+            [f"{RUNS}/mystery-07.csv"])
 
 
-LESSONS = (lesson_02, lesson_03_04, lesson_05, lesson_07)
+LESSONS = (lesson_02, lesson_03_04, lesson_05, lesson_06, lesson_07)
 
 
 def do_lessons(folder: str | os.PathLike, student_id: str, seed: int, *,

@@ -9,9 +9,32 @@ Two methods, as used for drives and industrial robots:
 * :func:`fit_model` -- output-error (simulation-error) fit: the model is
   *simulated* from the input alone and its speed compared with the measured
   speed (as MATLAB ``compare``), minimised with
-  :func:`scipy.optimize.least_squares` from several starts. Standard errors come
-  from the Jacobian at the optimum, ``cov = s^2 (J^T J)^-1``, inflated by
-  ``sqrt(N / N_eff)`` for correlated residuals.
+  :func:`scipy.optimize.least_squares` from several starts (the inverse-dynamics
+  estimate, the datasheet, and the estimate with its inertia halved and doubled;
+  the best by one simulation each goes first). Standard errors come from the
+  Jacobian at the optimum, ``cov = (J^T J / s^2)^-1``, with the data's
+  information divided by ``N / N_eff`` for correlated residuals.
+* :func:`fit_with_effect` -- the same with one more effect: a coarse grid over
+  the effect's realistic range (``Param.typical``), one simulation per point,
+  picks the start; everything is then refitted.
+
+How the search is set up
+------------------------
+The base parameters are searched in the coordinates the speed data see:
+``ln alpha = ln(Ks / (Ra J))``, ``ln beta = ln((Ks^2/Ra + B) / J)``,
+``ln gamma = ln(Tc / J)`` and ``Ks = (beta/alpha) sigmoid(z)`` (so ``B >= 0``
+always holds without a bound the search could stick on); the weakly determined
+direction is then one coordinate, ``z``. Models run on a fixed internal step
+(:func:`fit_dt`: 1 ms, 2 ms from 20 ms samples; 1 ms whenever encoder counts
+are reproduced). Two effects need more than the speed residual:
+
+* ``encoder_quantization`` is fitted on the counts (the quantity the encoder
+  reports): first the model's counter position against the centre of each
+  measured count, then refined until the model's counter reads what the real
+  one read; the reported RMSE is that of the speed computed from the counts.
+* ``position_ripple`` depends on the shaft angle; its simulated angle is reset
+  to the measured one every 0.5 s (:class:`Simulator`), so that a small speed
+  error does not scramble the ripple's phase over a long run.
 
 What the data can tell (identifiability)
 ----------------------------------------
@@ -39,7 +62,7 @@ import pandas as pd
 from scipy.optimize import least_squares
 
 from labkit import kernel
-from labkit.effects import REGISTRY, Effect
+from labkit.effects import REGISTRY
 from labkit.errors import DataFileError, ParameterError
 from labkit.model import MotorModel
 from labkit.params import EMG30, UNITS, MotorParams
@@ -161,30 +184,48 @@ class Simulator:
 
     def __init__(self, data: Data, dt: float | None = None, anchor_s: float = 0.5) -> None:
         self.data = data
-        self.dt = dt = fit_dt(data.sample_time) if dt is None else dt
-        t = data.t
-        t0 = t[0]
-        n = max(1, math.ceil((t[-1] - t0) / dt - 1e-9))
-        tau = t0 + dt * np.arange(n)
-        idx = np.searchsorted(t, tau + 1e-9 * dt, side="right") - 1
-        self.v_cmd = np.ascontiguousarray(data.u[np.clip(idx, 0, t.size - 1)])
-        pos = (t - t0) / dt
-        k = np.clip(np.floor(pos + 1e-9).astype(np.int64), 0, n)
-        self.k = k
-        self.frac = np.clip(pos - k, 0.0, 1.0)
-        self.k1 = np.minimum(k + 1, n)
-        self.n = n
-        self.theta0 = float(data.theta[0]) if data.theta is not None else 0.0
-        self.grid = tuple(np.empty(m) for m in (n, n + 1, n + 1, n + 1))
+        self.fixed_dt = dt
         self.anchor_s = anchor_s
         self.evaluations = 0
+        self.theta0 = float(data.theta[0]) if data.theta is not None else 0.0
+        self._grids: dict[float, tuple] = {}
+        self._use(dt if dt is not None else fit_dt(data.sample_time))
+
+    def dt_for(self, model: MotorModel) -> float:
+        """Internal step for ``model``: :func:`fit_dt`, but 1 ms when the model reproduces encoder
+        counts (the counter must tick within the same sample as the real one)."""
+        if self.fixed_dt is not None:
+            return self.fixed_dt
+        if any(getattr(e, "fit_output", None) == "counts" for e in model.effects):
+            return min(FIT_DT, fit_dt(self.data.sample_time))
+        return fit_dt(self.data.sample_time)
+
+    def _use(self, dt: float) -> None:
+        if dt not in self._grids:
+            t = self.data.t
+            t0 = t[0]
+            n = max(1, math.ceil((t[-1] - t0) / dt - 1e-9))
+            tau = t0 + dt * np.arange(n)
+            idx = np.searchsorted(t, tau + 1e-9 * dt, side="right") - 1
+            v_cmd = np.ascontiguousarray(self.data.u[np.clip(idx, 0, t.size - 1)])
+            pos = (t - t0) / dt
+            k = np.clip(np.floor(pos + 1e-9).astype(np.int64), 0, n)
+            frac = np.clip(pos - k, 0.0, 1.0)
+            grid = tuple(np.empty(m) for m in (n, n + 1, n + 1, n + 1))
+            self._grids[dt] = (v_cmd, k, frac, np.minimum(k + 1, n), n, grid)
+        self.dt = dt
+        self.v_cmd, self.k, self.frac, self.k1, self.n, self.grid = self._grids[dt]
 
     def _at(self, g: np.ndarray) -> np.ndarray:
         return g[self.k] + self.frac * (g[self.k1] - g[self.k])
 
-    def run(self, model: MotorModel) -> dict:
-        """Simulate ``model`` on the measurement's input; outputs at the sample times."""
+    def run(self, model: MotorModel, before_sense=None) -> dict:
+        """Simulate ``model`` on the measurement's input; outputs at the sample times.
+
+        ``before_sense(out)``, if given, sees the outputs before the effects' sensor stages.
+        """
         self.evaluations += 1
+        self._use(self.dt_for(model))
         coef = model.coefficients().to_array(self.dt)
         state = np.zeros(kernel.N_STATE)
         state[kernel.S_THETA] = self.theta0
@@ -212,6 +253,8 @@ class Simulator:
         out = {"t": self.data.t, "u": self.data.u, "omega": self._at(gw), "theta": self._at(gth),
                "i": self._at(gi), "v": gv[np.minimum(self.k, self.n - 1)]}
         out["counts"] = np.floor(out["theta"] * (cpr / (2 * math.pi)) + 1e-9).astype(np.int64)
+        if before_sense is not None:
+            before_sense(out)
         for e in model.effects:
             e.sense(out, counts_per_rev=cpr, dt=self.data.sample_time)
         return out
@@ -412,16 +455,19 @@ class _Problem:
             enc = next(e for e in model.effects if getattr(e, "fit_output", None) == "counts")
             self.enc_index = model.effects.index(enc)
 
+    def _keep(self, out: dict) -> None:
+        # the simulated angle and speed before the sensor stage replaces the speed
+        self._theta, self._omega = out["theta"].copy(), out["omega"].copy()
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
         try:
             m = _build(self.model, self.free, x)
         except ParameterError:
             return np.full(self.size, 1e6)
-        out = self.sim.run(m)
+        out = self.sim.run(m, before_sense=self._keep) if self.mode in ("counts", "interval") else self.sim.run(m)
         if self.mode in ("counts", "interval"):
             enc = m.effects[self.enc_index]
-            cpr = enc.values["counts_per_rev"]
-            pos = out["theta"] * (cpr / (2 * math.pi)) + enc.values["count_phase"]
+            pos = enc.count_position(self._theta, self._omega)
             if self.mode == "counts":
                 # stage 1: the model's count position against the centre of each measured count
                 parts = [(pos - self.target) * math.sqrt(12.0)]
@@ -471,13 +517,20 @@ def _finish(data: Data, sim: Simulator, problem: _Problem, x: np.ndarray, res, m
     n = data.n
     k = len(problem.free)
     n_eff = effective_samples(e)
-    # covariance from the Jacobian of the normalised residuals: cov = s^2 (J^T J)^-1
-    Jm = res.jac
-    dof = max(1, res.fun.size - k)
-    s2 = float(np.dot(res.fun, res.fun)) / dof
+    # covariance from the Jacobian of the normalised residuals: the data rows carry the information
+    # J_d^T J_d / (s^2 N/N_eff) (s^2 their mean square, N/N_eff for correlated residuals), the Ks
+    # prior row (last, when present) its fixed 1/sigma_prior^2
+    Jm = np.asarray(res.jac)
+    fun = np.asarray(res.fun)
+    n_prior = 1 if (problem.ks_prior is not None and problem.ks_index is not None) else 0
+    Jd, rd = (Jm[:-n_prior], fun[:-n_prior]) if n_prior else (Jm, fun)
+    s2 = float(np.dot(rd, rd)) / max(1, rd.size - k)
+    info = Jd.T @ Jd / (s2 * max(1.0, n / n_eff))
+    if n_prior:
+        info = info + np.outer(Jm[-1], Jm[-1])
     values = _flat(problem.model, problem.free, x)
     try:
-        cov_x = np.linalg.pinv(Jm.T @ Jm) * s2 * max(1.0, n / n_eff)
+        cov_x = np.linalg.pinv(info)
         # delta method: cov of the physical values = G cov_x G^T, G = d(values)/dx
         G = np.empty((k, k))
         for j in range(k):
@@ -616,42 +669,54 @@ def fit_inverse_dynamics(data, *, Ra: float | None = None, Ks: float | None = No
 
         T_d(k) = J a(k) + B omega(k) + T_c sgn(omega(k))
 
-    is regressed on ``[a, omega, sgn(omega)]``, with the acceleration ``a`` from a
-    zero-phase Savitzky-Golay differentiator (``window_s``, default 60 ms). The
-    driving torque is ``T_d = K_s i`` when the current is measured (then ``K_s`` and
-    ``R_a`` come first from the voltage balance ``u = R_a i + K_s omega``, Eqs. 1 and 4,
-    with ``L_a di/dt`` neglected); otherwise ``T_d = K_s (u - K_s omega) / R_a`` with
-    ``K_s`` and ``R_a`` from the datasheet (Eqs. 1, 3, 4 with ``L_a`` neglected).
+    is regressed on ``[a, omega, sgn(omega)]``. Both sides are passed through the
+    same zero-phase Savitzky-Golay filter (``window_s``, default 60 ms), whose
+    derivative gives the acceleration ``a``; filtering both sides alike keeps the
+    balance linear. The driving torque is ``T_d = K_s i`` when the current is
+    measured (then ``K_s`` and ``R_a`` come first from the voltage balance
+    ``u = R_a i + K_s omega``, Eqs. 1 and 4, with ``L_a di/dt`` neglected: ``L_a / R_a``
+    is far below the sample time); otherwise ``T_d = K_s (u - K_s omega) / R_a``
+    with ``K_s`` and ``R_a`` from the datasheet (Eqs. 1, 3, 4 with ``L_a`` neglected).
+    The command is held between samples, so the voltage that produced the current
+    sampled at ``t_k`` is ``u[k-1]``.
 
-    Samples with ``|omega|`` below ``min_speed`` (default 5 % of the largest speed)
-    are left out: there the sign of the friction is unknown (the shaft may stick).
+    Windows in which ``|omega|`` drops below ``min_speed`` (default 5 % of the
+    largest speed) are left out: where the shaft sticks, the friction is not
+    ``T_c sgn(omega)`` but whatever holds it.
     """
+    from scipy.ndimage import minimum_filter1d
+
     d = as_data(data) if not isinstance(data, Data) else data
     w = d.omega
+    dt = float(np.median(np.diff(d.t)))
+    win = max(5, int(round(window_s / dt)) | 1)
     a = smooth_derivative(d.t, w, window_s)
     wf = _smooth(d.t, w, window_s)
     if min_speed is None:
         min_speed = 0.05 * float(np.max(np.abs(wf)))
-    moving = np.abs(wf) > min_speed
+    moving = minimum_filter1d(np.abs(w), win) > min_speed
+    moving[: win // 2] = moving[-(win // 2):] = False
     notes = []
     ks0 = EMG30.Ks if Ks is None else Ks
     ra0 = EMG30.Ra if Ra is None else Ra
+    u_prev = np.concatenate([[d.u[0]], d.u[:-1]])
     if d.i is not None:
-        i_f = _smooth(d.t, d.i, window_s)
-        X = np.column_stack([i_f, wf])
-        coef, *_ = np.linalg.lstsq(X, d.u, rcond=None)
+        X = np.column_stack([d.i, w])
+        coef, *_ = np.linalg.lstsq(X, u_prev, rcond=None)
         ra0, ks0 = float(coef[0]), float(coef[1])
         notes.append(f"voltage balance u = Ra i + Ks omega: Ra = {ra0:.3g} ohm, Ks = {ks0:.3g} V s/rad")
-        torque = ks0 * i_f
+        torque = _smooth(d.t, ks0 * d.i, window_s)
     else:
-        u_f = d.u
-        torque = ks0 * (u_f - ks0 * wf) / ra0
+        # current at t_k from the voltage held before it; at a command step the speed's smoothing
+        # window straddles both voltages, as the smoothed torque does
+        torque = _smooth(d.t, ks0 * (u_prev - ks0 * w) / ra0, window_s)
         notes.append(f"no current measured: Ks = {ks0:.3g} V s/rad and Ra = {ra0:.3g} ohm from the datasheet")
+    sg = _smooth(d.t, np.sign(w), window_s)
     m = moving
     if m.sum() < 10:
         raise DataFileError(f"{d.source}: the shaft hardly turns (|omega| > {min_speed:.3g} rad/s in only "
                             f"{int(m.sum())} samples); record a run with larger voltages.")
-    X = np.column_stack([a[m], wf[m], np.sign(wf[m])])
+    X = np.column_stack([a[m], wf[m], sg[m]])
     y = torque[m]
     coef, *_ = np.linalg.lstsq(X, y, rcond=None)
     res = y - X @ coef
@@ -730,12 +795,13 @@ def effect_starts(name: str, base: FitResult, data: Data, sim: Simulator, n_grid
         except ParameterError:
             continue
         m = base.model.with_effects(eff)
-        out = sim.run(m)
         if getattr(cls, "fit_output", None) == "counts":
-            cpr = eff.values["counts_per_rev"]
-            cost = float(np.mean((out["theta"] * cpr / (2 * math.pi) + eff.values["count_phase"]
-                                  - data.encoder_counts() - 0.5) ** 2))
+            keep = {}
+            sim.run(m, before_sense=lambda o, keep=keep: keep.update(theta=o["theta"].copy(), omega=o["omega"].copy()))
+            pos = eff.count_position(keep["theta"], keep["omega"])
+            cost = float(np.mean((pos - data.encoder_counts() - 0.5) ** 2))
         else:
+            out = sim.run(m)
             cost = float(np.mean((out["omega"] - data.omega) ** 2))
         scored.append((cost, m))
     scored.sort(key=lambda s: s[0])

@@ -9,6 +9,14 @@ and direction pin set the voltage, the simulated shaft drives the encoder pins
 a pseudo-terminal, so :class:`labkit.serial_motor.SerialMotor`, ``labkit step``
 and the notebooks talk to it exactly as to a real board.
 
+No byte is lost on that link: when the host reads slower than the firmware
+writes (a loaded machine, a paused notebook), the simulation stops and waits
+for it, so the board's clock stands still meanwhile (in real-time mode the
+pause is taken out of the pacing: the device clock then runs on at 1x, behind
+the wall clock by the pause). The host's input reaches the UART only as fast
+as its receive buffer takes it. What the board sends while no program has the
+port open is discarded, as on a real board.
+
 The motor parameters come from :mod:`labkit.params` and are passed on the
 harness's command line, so there is one source of truth.
 

@@ -281,7 +281,7 @@ def check_measurement(df: pd.DataFrame, meta: dict | None = None, source: str = 
     for name in names:
         bad = np.flatnonzero(~np.isfinite(data[name].to_numpy()))
         if bad.size:
-            raise _fail(source, f"row {bad[0]}, column {name!r} is {data[name].iloc[bad[0]]!r}; every value "
+            raise _fail(source, f"row {bad[0]}, column {name!r} is {float(data[name].iloc[bad[0]])!r}; every value "
                                 "must be a finite number (drop lost samples).")
     if len(data) < 10:
         raise _fail(source, f"only {len(data)} samples; a measurement needs at least 10.")

@@ -16,7 +16,7 @@ What is realistic here
 * Sampling at 10 or 20 ms, 3000 samples by default (30 or 60 s).
 * Sensors: the 360-count encoder counter (``counts``), and a speed estimate
   ``omega`` with white noise (the firmware times the
-  encoder edges; 0.02-0.08 rad/s); when the hidden effect is ``encoder_quantization`` the
+  encoder edges; 0.015-0.05 rad/s); when the hidden effect is ``encoder_quantization`` the
   firmware instead reports counts per sample, as the paper's does. Optional
   current sense (``with_current``): MC33926 feedback, 525 mV/A into a 10-bit
   ADC (9.3 mA steps) plus 15 mA noise.
@@ -197,9 +197,10 @@ def make_mystery(effect: str = "random", seed: int = 0, *, n_samples: int = 3000
 
     Parameters
     ----------
-    effect : str
+    effect : str or list of str
         A name of :data:`labkit.effects.CATALOGUE`, ``"none"`` (the base model
-        only) or ``"random"`` (one of the catalogue, drawn from the seed).
+        only) or ``"random"`` (one of the catalogue, drawn from the seed); several
+        names (a list or ``"a,b"``) hide several effects at once.
     seed : int
         Seed of every random choice; the same seed gives the same file.
     n_samples : int
@@ -224,27 +225,40 @@ def make_mystery(effect: str = "random", seed: int = 0, *, n_samples: int = 3000
     # effect, so the excitation says nothing about the hidden effect
     streams = np.random.SeedSequence([int(seed), 20240917]).spawn(5)
     rng_pick, rng_motor, rng_effect, rng_exc, rng_noise = (np.random.default_rng(s) for s in streams)
-    if effect == "random":
-        effect = str(CATALOGUE[int(rng_pick.integers(len(CATALOGUE)))])
-    if effect != "none" and effect not in CATALOGUE:
-        raise ParameterError(f"unknown effect {effect!r}; use one of {list(CATALOGUE)!r}, 'none' or 'random'.")
+    names = [effect] if isinstance(effect, str) else list(effect)
+    names = [n.strip() for part in names for n in str(part).split(",") if n.strip()]
+    names = [str(CATALOGUE[int(rng_pick.integers(len(CATALOGUE)))]) if n == "random" else n for n in names]
+    for n in names:
+        if n != "none" and n not in CATALOGUE:
+            raise ParameterError(f"unknown effect {n!r}; use one of {list(CATALOGUE)!r}, 'none' or 'random'.")
+    names = [n for n in names if n != "none"]
+    if len(set(names)) != len(names):
+        raise ParameterError(f"effect names repeat in {names!r}; hide each effect once.")
+    effect = ",".join(names) if names else "none"
+    drawn_ts = float(rng_exc.choice([0.01, 0.02]))   # drawn always, so a given sample_time changes nothing else
     if sample_time is None:
-        sample_time = float(rng_exc.choice([0.01, 0.02]))
+        sample_time = drawn_ts
     if not (isinstance(sample_time, (int, float)) and 0.002 <= sample_time <= 0.1):
         raise ParameterError(f"sample_time must be between 0.002 and 0.1 s, got {sample_time!r}.")
     motor = draw_motor(rng_motor)
-    eff = None
-    if effect != "none":
-        eff, motor = draw_effect(effect, rng_effect, motor)
+    drawn = []
+    for n in names:
+        e, motor = draw_effect(n, rng_effect, motor)
+        drawn.append(e)
+    enc = next((e for e in drawn if e.name == "encoder_quantization"), None)
     cpr = motor.counts_per_rev
-    noise_omega = float(rng_noise.uniform(0.02, 0.08))
+    noise_omega = float(rng_noise.uniform(0.015, 0.05))
     t, u, blocks = excitation(rng_exc, n_samples * sample_time, sample_time, motor.v_supply)
-    plant_effects = () if eff is None or effect == "encoder_quantization" else (eff,)
-    truth = MotorModel(motor, plant_effects)
+    truth = MotorModel(motor, tuple(e for e in drawn if e is not enc))
     out = simulate_arrays(truth, u, t, dt=TRUTH_DT)
-    phase = eff.count_phase if effect == "encoder_quantization" else float(rng_noise.uniform(0, 1))
-    counts = np.floor(out["theta"] * (cpr / (2 * math.pi)) + phase + 1e-9).astype(np.int64)
-    if effect == "encoder_quantization":
+    other_phase = float(rng_noise.uniform(0, 1))
+    if enc is not None:
+        phase = enc.count_phase
+        counts = np.floor(enc.count_position(out["theta"], out["omega"]) + 1e-9).astype(np.int64)
+    else:
+        phase = other_phase
+        counts = np.floor(out["theta"] * (cpr / (2 * math.pi)) + phase + 1e-9).astype(np.int64)
+    if enc is not None:
         omega = np.zeros(n_samples)
         omega[1:] = np.diff(counts) * (2 * math.pi / cpr) / np.diff(t)
         speed_sensor = "counts per sample"
@@ -269,9 +283,11 @@ def make_mystery(effect: str = "random", seed: int = 0, *, n_samples: int = 3000
         "labkit_version": __version__,
         "seed": int(seed),
         "effect": effect,
-        "params": {} if eff is None else dict(eff.values),
+        "effects": names,
+        "params": {k: v for e in drawn for k, v in e.values.items()},
+        "params_by_effect": {e.name: dict(e.values) for e in drawn},
         "motor": {k: float(v) for k, v in motor.as_dict().items()},
-        "noise": {"omega_std": noise_omega if effect != "encoder_quantization" else 0.0,
+        "noise": {"omega_std": noise_omega if enc is None else 0.0,
                   "speed_sensor": speed_sensor, "count_phase": phase,
                   "current_std": 0.015 if with_current else None},
         "sample_time": float(sample_time),

@@ -204,12 +204,17 @@ PATTERN_MEANINGS = {
     "white": "Residuals inside the 99 % band at every lag: the model explains everything but the noise.",
     "autocorrelated": "Residuals correlated over many samples: a slow, systematic error; some physics is missing "
                       "(the lag at which the correlation dies is the time scale of the missing effect).",
+    "quantised": "The measured speed takes only whole multiples of one step: it is computed from encoder counts "
+                 "per sample (encoder_quantization); the model's smooth speed cannot follow the staircase.",
     "negative_lag1": "A strong negative lag-1 autocorrelation (about -0.5): the data jump between neighbouring "
                      "levels, as a speed computed from encoder counts per sample does (encoder_quantization).",
     "input_correlated": "Residuals correlated with past inputs: the dynamics (gain, time constant, delay) are "
                         "wrong; a peak at a small positive lag points to a delay.",
-    "by_sign": "Different mean residual for the two directions: a constant load torque or direction-dependent "
-               "friction (asymmetric_friction).",
+    "by_sign": "The same sign of mean residual whichever way the shaft turns (the model is too slow one way "
+               "and too fast the other): a constant torque pushes one way (load_torque) or the Coulomb friction "
+               "differs between the directions (asymmetric_friction).",
+    "direction_slope": "Residuals that grow with |speed| differently in the two directions: the viscous friction "
+                       "differs with the direction of motion (asymmetric_friction).",
     "near_zero_speed": "Large residuals only near zero speed: stiction (breakaway torque above Coulomb) or a "
                        "driver deadband.",
     "high_voltage": "Residuals that grow at high |u| (the data fall short of the model): the driver saturates "
@@ -223,6 +228,24 @@ PATTERN_MEANINGS = {
 }
 
 
+def lattice_step(y, tol: float = 1e-3) -> float | None:
+    """The step ``q`` if (nearly) every value of ``y`` is a whole multiple of it, else ``None``.
+
+    A speed computed from encoder counts per sample takes only the values
+    ``n q`` with ``q = 2 pi / (cpr T_s)``; a measured speed with noise does not.
+    """
+    y = np.asarray(y, dtype=float)
+    vals = np.unique(np.round(y, 9))
+    if vals.size < 3 or vals.size > y.size / 5:
+        return None
+    d = np.diff(vals)
+    q = float(np.min(d[d > 1e-9])) if np.any(d > 1e-9) else 0.0
+    if q <= 0:
+        return None
+    k = y / q
+    return q if float(np.mean(np.abs(k - np.round(k)) < tol * max(1.0, float(np.max(np.abs(k)))))) > 0.99 else None
+
+
 def read_patterns(c: Comparison) -> list[tuple[str, str]]:
     """Look at the residuals of ``c`` and say which patterns show, most telling first.
 
@@ -233,10 +256,16 @@ def read_patterns(c: Comparison) -> list[tuple[str, str]]:
     n = e.size
     total = float(np.sqrt(np.mean(e ** 2))) or 1e-12
     found: list[tuple[float, str, str]] = []
+    step = lattice_step(c.y)
+    if step is not None:
+        found.append((20.0, "quantised", f"every measured speed is a multiple of {step:.4g} rad/s. "
+                      + PATTERN_MEANINGS["quantised"]))
     lags, r, bound = autocorrelation(e, 25)
     outside = int(np.sum(np.abs(r[1:]) > bound))
     if r[1] < -0.3:
-        found.append((3.0, "negative_lag1", f"lag-1 autocorrelation {r[1]:.2f}. " + PATTERN_MEANINGS["negative_lag1"]))
+        # nothing but a quantised measurement does this: it goes first
+        found.append((10.0, "negative_lag1",
+                      f"lag-1 autocorrelation {r[1]:.2f}. " + PATTERN_MEANINGS["negative_lag1"]))
     elif outside > 2:
         found.append((1.0 + outside / 25, "autocorrelated",
                       f"{outside} of 25 lags outside the 99 % band (lag 1: {r[1]:.2f}). "
@@ -247,17 +276,28 @@ def read_patterns(c: Comparison) -> list[tuple[str, str]]:
     pos = xl > 0
     peak = int(xl[pos][np.argmax(np.abs(xr[pos]))])
     if np.max(np.abs(xr[pos])) > xb:
-        found.append((1.0 + float(np.max(np.abs(xr[pos]))) / xb / 10, "input_correlated",
+        found.append((min(3.0, 1.0 + float(np.max(np.abs(xr[pos]))) / xb / 10), "input_correlated",
                       f"largest input cross-correlation {float(np.max(np.abs(xr[pos]))):.2f} at lag {peak} "
                       f"(band {xb:.2f}). " + PATTERN_MEANINGS["input_correlated"]))
     tab = residual_table(c)
     sg = tab["sign"].set_index("center")
     if {-1.0, 1.0} <= set(sg.index):
-        d = float(sg.loc[1.0, "mean"] - sg.loc[-1.0, "mean"])
-        if abs(d) > 0.3 * total:
-            found.append((abs(d) / total, "by_sign",
-                          f"mean residual {sg.loc[1.0, 'mean']:+.3g} rad/s turning forwards, "
-                          f"{sg.loc[-1.0, 'mean']:+.3g} backwards. " + PATTERN_MEANINGS["by_sign"]))
+        mf, mb = float(sg.loc[1.0, "mean"]), float(sg.loc[-1.0, "mean"])
+        if np.sign(mf) == np.sign(mb) and min(abs(mf), abs(mb)) > 0.3 * total:
+            found.append((min(abs(mf), abs(mb)) / total, "by_sign",
+                          f"mean residual {mf:+.3g} rad/s turning forwards, {mb:+.3g} backwards. "
+                          + PATTERN_MEANINGS["by_sign"]))
+        slopes = []
+        for sgn in (1.0, -1.0):
+            m = np.sign(c.yhat) == sgn
+            if m.sum() > 10 and np.ptp(np.abs(c.y[m])) > 0:
+                slopes.append(np.polyfit(np.abs(c.y[m]), sgn * e[m], 1)[0])
+        if len(slopes) == 2:
+            diff = abs(slopes[0] - slopes[1]) * float(np.max(np.abs(c.y)))
+            if diff > 0.5 * total:
+                found.append((diff / total / 2, "direction_slope",
+                              f"residual per rad/s of |speed|: {slopes[0]:+.3g} forwards, {slopes[1]:+.3g} "
+                              "backwards. " + PATTERN_MEANINGS["direction_slope"]))
     sp = tab["speed"]
     yabs = np.abs(c.y)
     slow = yabs < 0.1 * max(float(yabs.max()), 1e-9)

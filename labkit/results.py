@@ -17,6 +17,13 @@ Schema ``labkit-results/1`` (documented in ``docs/results-schema.md``)::
 
 Paths in ``data_files`` are relative to the folder holding ``results.json``, so
 the folder (results file plus the files it names) is the submission.
+
+An exercise placeholder ``...`` is exported as ``null`` (missing) with a printed
+warning, so a notebook still runs top to bottom. Readers accept version 1 only
+(:func:`parse` names an unknown version as such); adding lessons or values keeps
+the version, renaming, removing or re-defining one changes it. :func:`lesson_entry`
+and :func:`verify_data_files` check one lesson's entry and its files' SHA-256 for
+the grader (:mod:`labkit.grading`).
 """
 
 from __future__ import annotations

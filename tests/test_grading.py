@@ -9,13 +9,17 @@ import pytest
 from labkit import classroom, grading, results
 from labkit.errors import DataFileError
 
+ROOT = Path(__file__).resolve().parents[1]
+
 
 @pytest.fixture(scope="module")
 def good(tmp_path_factory):
     """One made-up student who did every lesson correctly on the simulated kit."""
     root = tmp_path_factory.mktemp("good")
     keys = root / "keys"
-    st = classroom.do_lessons(root / "alice", "alice", seed=1, keys_dir=keys)
+    # lesson 07 answered with the key's truth (a real diagnosis costs seconds; the shipped example
+    # class and the executed notebooks below cover real fits)
+    st = classroom.do_lessons(root / "alice", "alice", seed=1, keys_dir=keys, diagnose=False)
     return st.folder, keys
 
 
@@ -94,13 +98,13 @@ def test_wrong_numbers_fail_with_the_reason(variant, lesson, name, factor, words
 
 def test_percent_gain_instead_of_physical_K_is_named(variant):
     bob = variant()
-    ident = grading.Grader()
+    grader = grading.Grader()
     path = bob / "runs" / "step-03.csv"
     from labkit.identify import step_632
     from labkit.measurement import load_measurement
     df = load_measurement(path)
     classroom.set_value(bob, "03-step-test", "K", step_632(df.t, df.u, df.omega).K_percent)
-    o = ident.grade_folder(bob).outcomes["03-step-test.K"]
+    o = grader.grade_folder(bob).outcomes["03-step-test.K"]
     assert not o.passed and "percent gain" in o.reason
 
 
@@ -185,7 +189,8 @@ def test_grader_bug_is_reported_not_raised(variant, monkeypatch):
 
 
 def test_class_table_summary_and_chart(variant, tmp_path):
-    a, b, c = variant("a"), variant("b"), variant("c")
+    variant("a")
+    b, c = variant("b"), variant("c")
     classroom.wrong_value(b, "03-step-test", "K", 1.5)
     classroom.malform(c)
     (tmp_path / "class" / ".ipynb_checkpoints").mkdir()
@@ -229,7 +234,7 @@ M = "07-model-vs-measurement"
 def test_the_key_is_matched_by_content_and_the_truth_is_not_in_the_submission(good):
     folder, keys = good
     ak = grading.AnswerKeys.load(keys)
-    key = ak.for_file(folder / "runs" / "mystery.csv")
+    key = ak.for_file(folder / "runs" / "mystery-07.csv")
     assert key is not None and key["key_file"] == "alice.key.json"
     assert key["effect"] in results.load(folder / "results.json")["lessons"][M]["values"]["effect"]
     assert not list(folder.rglob("*.key.json"))
@@ -238,7 +243,7 @@ def test_the_key_is_matched_by_content_and_the_truth_is_not_in_the_submission(go
 def test_wrong_effect_fails_both_effect_items(variant, good):
     _, keys = good
     bob = variant()
-    truth = grading.AnswerKeys.load(keys).for_file(bob / "runs" / "mystery.csv")["effect"]
+    truth = grading.AnswerKeys.load(keys).for_file(bob / "runs" / "mystery-07.csv")["effect"]
     wrong = "deadzone" if truth != "deadzone" else "delay"
     classroom.set_value(bob, M, "effect", wrong)
     g = grade_one(bob, keys)
@@ -266,7 +271,7 @@ def test_effect_parameter_far_from_the_key_fails(variant, good):
 def test_mystery_file_not_handed_out_matches_no_key(variant, good):
     _, keys = good
     bob = variant()
-    p = bob / "runs" / "mystery.csv"
+    p = bob / "runs" / "mystery-07.csv"
     p.write_text(p.read_text().replace("\n0.01,", "\n0.0100,", 1))
     doc = json.loads((bob / "results.json").read_text())
     doc["lessons"][M]["data_files"][0]["sha256"] = results.sha256_file(p)  # re-hashed: no mismatch ...
@@ -325,22 +330,23 @@ def test_answer_key_folder_errors(tmp_path):
         grading.AnswerKeys.load(tmp_path / "k")
 
 
-def test_reconstructed_model_reproduces_the_diagnosis_rmse(good):
+def test_reconstructed_model_reproduces_the_fits_rmse():
     """The grader rebuilds the student's fitted models from their flat parameters; that must give
-    exactly the RMSE labkit.diagnose reported (else the rmse items could not be graded)."""
-    folder, _ = good
+    exactly the RMSE labkit.fit reported (else the rmse items could not be graded). The shipped
+    example students did a real fit (labkit.fit.fit_model / fit_with_effect after a diagnosis)."""
+    folder = ROOT / "data" / "submissions" / "class" / "s01-ana"
     v = results.load(folder / "results.json")["lessons"][M]["values"]
+    assert v["effect"] != "none"
     from labkit.fit import evaluate
     from labkit.measurement import load_measurement
-    df = load_measurement(folder / "runs" / "mystery.csv")
-    assert evaluate(df, grading._model_from(v["params_after"], v["effect"]))["rmse"] == pytest.approx(
+    df = load_measurement(folder / "runs" / "mystery-07.csv")
+    assert evaluate(df, grading.model_from_params(v["params_after"], v["effect"]))["rmse"] == pytest.approx(
         v["rmse_after"], rel=1e-9)
-    assert evaluate(df, grading._model_from(v["params_before"], None))["rmse"] == pytest.approx(
+    assert evaluate(df, grading.model_from_params(v["params_before"], None))["rmse"] == pytest.approx(
         v["rmse_before"], rel=1e-9)
 
 
 # --- the shipped example class (data/submissions) ---------------------------------------------
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_shipped_example_class_grades_as_its_manifest_says():
@@ -372,3 +378,146 @@ def test_shipped_example_class_grades_as_its_manifest_says():
             assert {k.split(".")[0] for k in failed} == {"05-windup", M}
         else:  # pragma: no cover
             raise AssertionError(f"manifest entry {did!r} has no expectation")
+
+
+# --- a submission made by executing the lesson notebooks ------------------------------------------
+#: What a student types for each exercise placeholder (``NAME = ...``), per notebook. Every
+#: placeholder of a lesson notebook must be listed here, or the test fails and says which.
+SOLUTIONS = {
+    "02-inertia": {
+        "J_record": "disc(m=0.14, r=0.15)",
+        "J_plate_centre": "plate(m=0.15, a=0.10, b=0.05)",
+        "J_plate_axis": "parallel_axis(J_plate_centre, m=0.15, r_p=0.11)",
+        "J_estimated": "tau * (EMG30.Ks**2 + EMG30.B * EMG30.Ra) / EMG30.Ra",
+        "J_motor": "J_estimated - load.J",
+    },
+    "03-step-test": {
+        "K": "find_step(step.t, step.u, step.omega).dy / find_step(step.t, step.u, step.omega).du",
+        "K_percent": "K * (CO_SPAN[1] - CO_SPAN[0]) / (PV_SPAN[1] - PV_SPAN[0])",
+        "tau": "step_632(step.t, step.u, step.omega).tau",
+        "resolution_50ms": "2 * np.pi / (360 * 0.05)",
+        "u_threshold": "ss_fit.u_threshold",
+    },
+    "04-imc-tuning": {
+        "tau_cl": "model.tau",
+        "Kc": "model.tau / (model.K * (tau_cl + 0.0))",
+        "Ti": "model.tau",
+        "tau_closed": 'metrics["time_constant"]',
+    },
+    "05-windup": {
+        "u_first": 'g.Kc * (sc["points"][-1][1] - sc["points"][0][1])',
+        "reduction_conditional": '100 * (1 - table.loc["conditional", "overshoot"] / table.loc["none", "overshoot"])',
+    },
+    "06-hardware-run": {
+        # the in-process simulated kit instead of the simulated Arduino (real time, ~20 s): the
+        # notebook's one-variable switch; nbval runs the Arduino path in `make test`
+        "PORT": '"sim"',
+        "resolution": "2 * np.pi / (360 * 0.05)",
+        "Kc": "imc_tuning(model.K, model.tau).Kc",
+        "Ti": "model.tau",
+        "U_hold": "float(run.u[run.t >= run.t.iloc[-1] - 1.0].mean())",
+    },
+    "07-model-vs-measurement": {
+        "MY_FIT_PERCENT": "fit_percent(y, y_model)",
+        # the student's conclusion, typed in: the right answer, i.e. the instructor's key for their
+        # file (a student reaches it with the residual plots and the explorer; the notebook's own
+        # `reveal` cell still runs labkit's diagnosis)
+        "MY_HYPOTHESIS": '__import__("labkit.grading").grading.AnswerKeys.load("../data/mystery-keys")'
+                         '.for_file(data_file)["effect"]',
+        "MY_RMSE_AFTER": "fit_with_effect(df, base, MY_HYPOTHESIS).rmse",
+        "MY_ANSWER": "MY_HYPOTHESIS",
+    },
+}
+_PLACEHOLDER = r"^(\s*)({name})\s*=\s*(\.\.\.|None)(?=\s|$)"
+
+
+def solve(nb, solutions: dict) -> list[str]:
+    """Fill a notebook's placeholders in place; returns the placeholders left without a solution."""
+    import re
+
+    for cell in nb.cells:
+        if cell.cell_type != "code":
+            continue
+        for name, expr in solutions.items():
+            cell.source = re.sub(_PLACEHOLDER.format(name=re.escape(name)), rf"\g<1>\g<2> = {expr}",
+                                 cell.source, flags=re.M)
+    left = []
+    for cell in nb.cells:
+        if cell.cell_type == "code":
+            left += re.findall(r"^\s*(\w+)\s*=\s*\.\.\.(?=\s|$)", cell.source, flags=re.M)
+    return left
+
+
+def run_cells(cells: list[tuple[str, str]], cwd, env: dict, timeout: float = 300) -> dict[str, list[str]]:
+    """Execute ``(notebook, source)`` code cells in order in one IPython kernel (jupyter_client's
+    blocking client, as nbval uses); returns each notebook's printed/displayed text. A cell that
+    raises fails the test with the notebook's name and the error."""
+    from jupyter_client.manager import start_new_kernel
+
+    km, kc = start_new_kernel(kernel_name="python3", cwd=str(cwd), env=env)
+    texts: dict[str, list[str]] = {}
+    try:
+        for name, source in cells:
+            out = texts.setdefault(name, [])
+            errors = []
+
+            def hook(msg, out=out, errors=errors):
+                kind, content = msg["msg_type"], msg["content"]
+                if kind == "stream":
+                    out.append(content["text"])
+                elif kind in ("execute_result", "display_data"):
+                    out.append(content["data"].get("text/plain", ""))
+                elif kind == "error":
+                    errors.append(f"{content['ename']}: {content['evalue']}")
+
+            reply = kc.execute_interactive(source, timeout=timeout, output_hook=hook, allow_stdin=False)
+            if reply["content"]["status"] != "ok":
+                pytest.fail(f"notebook {name} raised in cell:\n{source[:400]}\n{errors}")
+    finally:
+        kc.stop_channels()
+        km.shutdown_kernel(now=True)
+    return texts
+
+
+@pytest.fixture(scope="module")
+def executed_notebooks(tmp_path_factory):
+    """The lesson notebooks executed top to bottom in a copy of the course folder, exercises
+    filled in as a student would, with LABKIT_STUDENT_ID set.
+
+    To save kernel start-ups (and numba cache loads) the notebooks run one after the other in
+    one kernel, with ``%reset -f`` between them so none sees another's variables (``make test``
+    runs each in its own kernel under nbval)."""
+    import os
+
+    import nbformat
+
+    root = tmp_path_factory.mktemp("course")
+    nbdir = root / "notebooks"
+    nbdir.mkdir()
+    (root / "data").symlink_to(ROOT / "data")
+    cells = []
+    for name, sol in SOLUTIONS.items():
+        nb = nbformat.read(ROOT / "notebooks" / f"{name}.ipynb", as_version=4)
+        left = solve(nb, sol)
+        assert not left, f"{name}: add solutions for {left!r} to SOLUTIONS"
+        cells.append((name, "%reset -f"))
+        cells += [(name, c.source) for c in nb.cells if c.cell_type == "code"]
+    env = dict(os.environ, MPLBACKEND="Agg", **{results.STUDENT_ENV: "nb-student"})
+    texts = run_cells(cells, nbdir, env)
+    crosses = {name: [t for t in out if "✗" in t] for name, out in texts.items()}
+    return nbdir, crosses
+
+
+def test_submission_from_executed_lesson_notebooks_grades_all_pass(executed_notebooks, tmp_path):
+    nbdir, crosses = executed_notebooks
+    assert {k: v for k, v in crosses.items() if v} == {}, "a notebook check failed with the solutions"
+    sub = tmp_path / "class" / "nb-student"
+    shutil.copytree(nbdir, sub, ignore=shutil.ignore_patterns("*.ipynb", ".ipynb_checkpoints"))
+    doc = results.load(sub / "results.json")
+    assert doc["student_id"] == "nb-student"
+    assert set(SOLUTIONS) <= set(doc["lessons"])
+    g = grading.Grader(grading.AnswerKeys.load(ROOT / "data" / "mystery-keys"), lessons=list(SOLUTIONS)).grade_folder(sub)
+    assert g.problems == []
+    failing = {k: o.reason for k, o in g.outcomes.items() if not o.passed}
+    assert failing == {}
+    assert g.passed == len(g.outcomes) == sum(len(grading.LESSONS[n].items) for n in SOLUTIONS)

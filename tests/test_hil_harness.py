@@ -93,11 +93,15 @@ class Link:
         return self.send_raw((line + "\n").encode("ascii"))
 
     def wait(self, until) -> None:
-        """Read lines until until(self) is true."""
+        """Read lines until until(self) is true.
+
+        The condition is checked before the next line is taken, never after: a line taken
+        from the buffer is always recorded (checking after taking it dropped that line
+        whenever the host had fallen behind, e.g. on a loaded machine)."""
         deadline = time.monotonic() + self.wall_timeout
-        for line in self._lines():
-            if until(self):
-                return
+        lines = self._lines()
+        while not until(self):
+            line = next(lines)
             if line is None:
                 if time.monotonic() > deadline:
                     raise AssertionError(f"timed out; last samples {self.samples[-3:]}, faults {self.faults}")
@@ -320,6 +324,8 @@ def test_malformed_lines_get_err_and_do_not_actuate(tmp_path):
         link.wait_ms(100)
         n_garbage = len(link.samples)
         assert link.cmd("STOP") == "OK STOP"
+        # STOP acts at the next 1 ms tick: see it happen before the harness is stopped
+        link.wait(lambda s: s.samples[-1][3] == 0)
         link.close()
     assert {s[3] for s in link.samples[2:n_garbage]} == {6000}
     truth = read_truth_log(tmp_path / "truth.csv")
@@ -391,6 +397,60 @@ def test_l6207_build(tmp_path):
             t = link.samples[-1][1]
             assert _speed(link.samples, t - 400, t) == pytest.approx(PARAMS.steady_speed(u), rel=0.02)
         link.close()
+
+
+def _truth_end(path) -> float:
+    """Simulated time [s] of the last complete row of a truth log (-1 if none yet)."""
+    with open(path, "rb") as f:
+        f.seek(0, os.SEEK_END)
+        f.seek(max(0, f.tell() - 512))
+        rows = f.read().split(b"\n")[:-1]         # the harness flushes every 50 ms: drop a partial tail
+    for row in reversed(rows):
+        try:
+            return float(row.split(b",")[0])
+        except ValueError:                        # the header
+            continue
+    return -1.0
+
+
+def test_a_host_that_stops_reading_loses_no_line(tmp_path):
+    """The host stops reading while the board streams at Ts = 10 ms (--fast). The lines
+    (~3 kB per second of device time) soon fill the pty's kernel buffer (~20 kB); the harness
+    then stops the simulation until the host reads again, rather than dropping them, so the
+    board's clock stands still. The stall is wall-clock time on purpose: it is what a busy
+    host does, and the truth log shows whether the simulation waited."""
+    truth = tmp_path / "truth.csv"
+    with _board(tmp_path, truth_period=0.01) as board:
+        link = Link(board.port)
+        assert link.cmd("WD 5000") == "OK WD 5000"
+        assert link.cmd("TS 10") == "OK TS 10"
+        assert link.cmd("STREAM 1") == "OK STREAM 1"
+        link.wait(lambda s: len(s.samples) >= 10)
+        # the host stops reading for at least 1.5 s, until the simulation has stood still for 1 s
+        start = time.monotonic()
+        t_dev, still_since = _truth_end(truth), time.monotonic()
+        while time.monotonic() - start < 12.0:
+            time.sleep(0.05)
+            now, t = time.monotonic(), _truth_end(truth)
+            if t != t_dev:
+                t_dev, still_since = t, now
+            elif now - still_since >= 1.0 and now - start >= 1.5:
+                break
+        stood_still = time.monotonic() - still_since
+        link.wait(lambda s: s.samples[-1][1] >= 1000 * t_dev + 2000)   # read everything, and 2 s more
+        assert link.cmd("STREAM 0") == "OK STREAM 0"
+        link.close()
+        os.kill(board.pid, signal.SIGTERM)        # the harness prints its statistics as it stops
+        assert board.wait(10) == 0
+        stats = [ln for ln in board.log_tail(5).split(" | ") if "stopped at" in ln][0]
+    s = np.array(link.samples)
+    # every line arrived: no sequence gap, the device clock contiguous at 10 ms
+    assert np.all(np.diff(s[:, 0]) == 1), f"lost lines after seq {s[np.flatnonzero(np.diff(s[:, 0]) != 1), 0]}"
+    assert np.all(np.diff(s[:, 1]) == 10)
+    # because the board waited for the host (not because the host was fast enough)
+    assert stood_still >= 1.0, f"the simulation never stood still (truth log at t = {t_dev:.3f} s)"
+    waits, backlog = int(stats.split("waited ")[1].split()[0]), int(stats.split("max backlog ")[1].split(",")[0])
+    assert waits >= 1 and backlog > 4096, stats
 
 
 def test_realtime_pacing(tmp_path):

@@ -14,11 +14,14 @@ import os
 import random
 import select
 import signal
+import subprocess
+import sys
 import threading
 import time
 import tty
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 import serial
 
@@ -741,3 +744,64 @@ def test_driver_fault_is_reported(arduino):
         assert s.fault == 2 and s.u == 0.0
         with pytest.raises(DeviceFault, match="motor-driver fault"):
             m.set_voltage(6.0)
+
+
+def test_a_port_held_by_another_program_is_named_as_busy(board):
+    other = serial.Serial(board.port, 115200, exclusive=True)     # e.g. the Arduino IDE's serial monitor
+    try:
+        with pytest.raises(DeviceError, match="another program holds it"):
+            connect(board)
+    finally:
+        other.close()
+
+
+HOST_SCRIPT = """
+import os, signal, sys
+from labkit.serial_motor import SerialMotor
+m = SerialMotor(sys.argv[1], watchdog=float(sys.argv[3]))
+m.set_voltage(float(sys.argv[2]))
+s = m.read()
+while s.u == 0:
+    s = m.read()
+for _ in range(4):
+    s = m.read()           # running at the voltage for 4 more periods
+print("running", m.device_t0 + s.t, flush=True)
+if sys.argv[4] == "kill":
+    os.kill(os.getpid(), signal.SIGKILL)    # the kernel dies: no finally, no atexit
+# else: the script ends without closing the motor; atexit must set 0 V
+"""
+
+
+def test_interpreter_exit_without_close_sets_zero_volts(tmp_path):
+    board = FakeBoard(stream_period=0.02)
+    try:
+        script = tmp_path / "host.py"
+        script.write_text(HOST_SCRIPT)
+        r = subprocess.run([sys.executable, str(script), board.port, "3.0", "0.5", "exit"],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        after = board.received[board.received.index("V 3.000"):]
+        assert "STOP" in after
+    finally:
+        board.close()
+
+
+@pytest.mark.hil
+def test_kernel_death_is_covered_by_the_firmware_watchdog(tmp_path):
+    """A host process killed outright (SIGKILL): the board's watchdog sets 0 V within 0.5 s."""
+    _needs_firmware()
+    script = tmp_path / "host.py"
+    script.write_text(HOST_SCRIPT)
+    with SimulatedArduino(realtime=True, truth_log=tmp_path / "truth.csv", truth_period=0.005) as b:
+        r = subprocess.run([sys.executable, str(script), b.port, "6.0", "0.5", "kill"],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == -signal.SIGKILL
+        t_alive = float(r.stdout.split()[1])          # board time [s] when the host was last alive
+        deadline = time.monotonic() + 10
+        while b.read_truth().t.iloc[-1] < t_alive + 1.0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+    truth = b.read_truth()
+    running = truth[(truth.t > t_alive - 0.15) & (truth.t < t_alive)]
+    assert np.all(np.abs(running.v - 6.0) < 0.1)
+    stopped = truth[truth.t >= t_alive + 0.5 + 0.15]   # watchdog time + the last ping interval and a margin
+    assert len(stopped) and np.all(stopped.v == 0.0)

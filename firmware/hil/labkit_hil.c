@@ -10,9 +10,12 @@
  *   motor    --|i|--> MC33926 current feedback on A0 (525 mV/A)
  *   harness  --nSF (pin 12)--> driver fault injection (--fault-at, SIGUSR1)
  *
- * UART0 is bridged to a pseudo-terminal by simavr's uart_pty part; its path is
- * printed on stdout as "PTY /dev/pts/N" (tests run several harnesses, so do
- * not rely on the part's fixed /tmp/simavr-uart0 link; --link makes your own).
+ * UART0 is bridged to a pseudo-terminal (uart_bridge.c); its path is printed
+ * on stdout as "PTY /dev/pts/N" (--link makes a symlink to it as well). No
+ * byte is lost either way: when the host reads slower than the firmware
+ * writes, the simulation stops and waits for it (back-pressure, see
+ * serve_uart()); the host's input is fed in only while the UART has room.
+ * Output while no program has the port open is discarded, as on a real board.
  *
  * The motor parameters are required options: labkit passes its own values
  * (`labkit hil`, labkit.hil.SimulatedArduino), so labkit.params stays the one
@@ -47,11 +50,19 @@
 #include <sim_core.h>
 #include <sim_cycle_timers.h>
 #include <sim_interrupts.h>
-#include <uart_pty.h>
 
 #include "motor.h"
+#include "uart_bridge.h"
 
 #define F_CPU_HZ 16000000u   /* Arduino Uno crystal */
+
+/* The UART bridge (uart_bridge.h). It passes each line on as soon as the
+ * firmware has written it, and looks for host input every UART_POLL_S of
+ * simulated time (at 115200 baud, PROTOCOL.md, about 6 characters; the UART's
+ * receive FIFO holds 64): at most 0.5 ms of simulated latency for a command. */
+#define UART_POLL_S 0.5e-3        /* [s] sim time between looks at the pty */
+#define UART_BACKLOG_HIGH 4096u   /* [bytes] output the host has not taken: stop the simulation ... */
+#define UART_BACKLOG_LOW 1024u    /* [bytes] ... until it is down to this */
 
 /* ATmega328P data-space addresses (datasheet, "Register Summary") */
 #define R_PINB 0x23
@@ -102,7 +113,7 @@ static struct {
 
 /* ---- simulation state ------------------------------------------------------ */
 static avr_t *avr;
-static uart_pty_t uart;
+static uart_bridge_t uart;
 static hil_motor_t motor;
 static avr_irq_t *irq_enc_a, *irq_enc_b, *irq_enable, *irq_nsf, *irq_adc0;
 static avr_cycle_count_t step_cycles;
@@ -115,11 +126,14 @@ static double fault_until = -1; /* sim time [s] the injected fault ends */
 static FILE *truth;
 static double next_truth;       /* [s] */
 static double v_applied;        /* [V], last step */
-static struct timespec wall0;
+static struct timespec wall0;   /* real-time anchor: wall time of sim t = 0 (moved by re-anchors and waits) */
+static struct timespec wall_start;
 static double next_pace;        /* [s] sim */
 static double max_lag;          /* [s] wall behind sim, realtime mode */
 static unsigned long re_anchors;
 static unsigned long resets;
+static unsigned long host_waits;  /* times the simulation stopped for a slow host */
+static double host_wait_s;        /* [s] wall time spent so */
 static int warned_mode;
 
 static volatile sig_atomic_t sig_stop, sig_fault, sig_reset;
@@ -351,6 +365,62 @@ static avr_cycle_count_t physics_step(struct avr_t *a, avr_cycle_count_t when, v
     return when + step_cycles;
 }
 
+/* Shift the real-time anchor by `seconds` [s]: the wall clock that passed
+ * while the simulation stood still does not count as simulated time. */
+static void pause_clock(double seconds)
+{
+    long ns = (long)(seconds * 1e9);
+    wall0.tv_sec += (time_t)(ns / 1000000000L);
+    wall0.tv_nsec += ns % 1000000000L;
+    if (wall0.tv_nsec >= 1000000000L) {
+        wall0.tv_nsec -= 1000000000L;
+        wall0.tv_sec += 1;
+    }
+}
+
+/*
+ * Serve the pty (when uart.due: a line to pass on, input the UART can take, or
+ * UART_POLL_S): pass the firmware's output on, read the host's input, feed it
+ * to the UART while it has room.
+ *
+ * Back-pressure: when the host has not taken UART_BACKLOG_HIGH bytes, the
+ * simulation stops here until it has read them down to UART_BACKLOG_LOW (or
+ * closed the port, or a signal stops the harness). The simulated board cannot
+ * tell: its clock stands still meanwhile. --fast: the device simply runs at the
+ * speed the host reads. --realtime: the wait is taken out of the pacing
+ * (pause_clock), so the device clock does not jump ahead or race to catch up
+ * afterwards; it is behind the wall clock by the wait, and a wait of more than
+ * 0.5 s is reported on stderr. (A real Uno would instead lose the bytes its
+ * USB-serial chip cannot pass on; here nothing is lost.)
+ */
+static void serve_uart(void)
+{
+    struct timespec t0, t1;
+    double waited;
+
+    uart_bridge_service(&uart);
+    if (uart_bridge_pending(&uart) <= UART_BACKLOG_HIGH)
+        return;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    while (uart_bridge_pending(&uart) > UART_BACKLOG_LOW && !sig_stop) {
+        uart_bridge_wait(&uart, 100);     /* [ms] then look at the signals and the parent again */
+        uart_bridge_service(&uart);       /* discards the backlog if the host closed the port */
+        if (opt.parent && getppid() != (pid_t)opt.parent)
+            sig_stop = 1;
+    }
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    waited = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
+    host_waits++;
+    host_wait_s += waited;
+    if (opt.realtime) {
+        pause_clock(waited);
+        if (waited > 0.5)
+            fprintf(stderr, "labkit-hil: warning: the host did not read the serial port for %.1f s; "
+                            "the simulated board waited for it at t = %.3f s (nothing lost)\n",
+                    waited, sim_time(avr->cycle));
+    }
+}
+
 /*
  * One step of the AVR: run an instruction, fire the due cycle timers (our
  * physics step among them), serve interrupts. The library's own step does the
@@ -388,6 +458,7 @@ static void on_reset(struct avr_t *a)
     if (core_reset)
         core_reset(a);
     resets++;
+    uart_bridge_avr_reset(&uart);
     after_reset();
 }
 
@@ -562,11 +633,9 @@ int main(int argc, char **argv)
         fflush(truth);
     }
 
-    /* UART0 <-> pty (simavr's uart_pty part; it prints its own notes first) */
-    uart_pty_init(avr, &uart);
-    uart_pty_connect(&uart, '0');
-    if (uart.pty.slavename[0] == '\0')
-        die("%s", "could not open a pseudo-terminal for the UART");
+    /* UART0 <-> pty */
+    if (uart_bridge_open(&uart, avr, '0', UART_POLL_S, err, (int)sizeof err) != 0)
+        die("%s", err);
 
     irq_enc_a = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), BIT_ENC_A);
     irq_enc_b = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), BIT_ENC_B);
@@ -595,7 +664,7 @@ int main(int argc, char **argv)
                 die("--link %s exists and is not a symlink; not replacing it", opt.link);
             unlink(opt.link);
         }
-        if (symlink(uart.pty.slavename, opt.link) != 0)
+        if (symlink(uart.slave, opt.link) != 0)
             die("cannot create the symlink '%s'", opt.link);
     }
 
@@ -609,7 +678,7 @@ int main(int argc, char **argv)
     sigaction(SIGUSR2, &sa, NULL);
     signal(SIGPIPE, SIG_IGN);
 
-    printf("PTY %s\n", uart.pty.slavename);
+    printf("PTY %s\n", uart.slave);
     if (opt.link)
         printf("LINK %s\n", opt.link);
     if (opt.truth)
@@ -618,8 +687,11 @@ int main(int argc, char **argv)
     fflush(stdout);
 
     clock_gettime(CLOCK_MONOTONIC, &wall0);
+    wall_start = wall0;
     while (!sig_stop) {
         int state = avr_run(avr);
+        if (avr->cycle >= uart.due)
+            serve_uart();                  /* sets the next uart.due */
         if (state == cpu_Done || state == cpu_Crashed) {
             fprintf(stderr, "labkit-hil: error: the simulated AVR stopped (%s) at t = %.3f s\n",
                     state == cpu_Done ? "done" : "crashed", sim_time(avr->cycle));
@@ -631,24 +703,24 @@ int main(int argc, char **argv)
         }
     }
 
-    wall_end = wall_now();
+    {
+        struct timespec now;
+        clock_gettime(CLOCK_MONOTONIC, &now);
+        wall_end = (double)(now.tv_sec - wall_start.tv_sec) + 1e-9 * (double)(now.tv_nsec - wall_start.tv_nsec);
+    }
+    uart_bridge_service(&uart);           /* what the host can still take */
     if (truth)
         fclose(truth);
     if (opt.link)
         unlink(opt.link);
-    {
-        /* the uart_pty part links /tmp/simavr-uart0 to the newest pty: tidy it if it is ours */
-        char target[128];
-        ssize_t n = readlink("/tmp/simavr-uart0", target, sizeof target - 1);
-        if (n > 0) {
-            target[n] = '\0';
-            if (!strcmp(target, uart.pty.slavename))
-                unlink("/tmp/simavr-uart0");
-        }
-    }
     fprintf(stderr, "labkit-hil: stopped at t = %.3f s simulated, %.3f s wall (%.2fx real time)"
-                    "%s; max lag %.1f ms, %lu re-anchor(s), %lu reset(s), %lu coarse encoder step(s)\n",
+                    "%s; max lag %.1f ms, %lu re-anchor(s), %lu reset(s), %lu coarse encoder step(s); "
+                    "uart %llu bytes out, %llu in, %llu discarded with the port closed, "
+                    "max backlog %zu, waited %lu time(s) %.3f s for the host\n",
             sim_time(avr->cycle), wall_end, wall_end > 0 ? sim_time(avr->cycle) / wall_end : 0.0,
-            opt.realtime ? " realtime" : " fast", max_lag * 1e3, re_anchors, resets, enc_multi);
+            opt.realtime ? " realtime" : " fast", max_lag * 1e3, re_anchors, resets, enc_multi,
+            uart.bytes_out, uart.bytes_in, uart.bytes_discarded, uart.max_pending, host_waits,
+            host_wait_s);
+    uart_bridge_close(&uart);
     return 0;
 }

@@ -27,30 +27,30 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from labkit.diagnose import diagnose
-    from labkit.effects import CATALOGUE, create
+    from labkit.effects import CATALOGUE
     from labkit.errors import ParameterError
-    from labkit.fit import Data
+    from labkit.fit import Data, Simulator, fit_model, fit_with_effect
     from labkit.measurement import load_measurement
-    from labkit.model import MotorModel
 
-    df = load_measurement(args.file)
-    data = Data.from_frame(df)
-    model = None
-    if args.with_effects:
-        for name in args.with_effects:
-            if name not in CATALOGUE:
-                raise ParameterError(f"--with {name!r} is not an effect; use one of {list(CATALOGUE)!r}.")
-        from labkit.fit import fit_inverse_dynamics
-
-        start = MotorModel(fit_inverse_dynamics(data).params_model)
-        model = start.with_effects(*(create(n, **_data_fixed(n, data)) for n in args.with_effects))
+    for name in args.with_effects:
+        if name not in CATALOGUE:
+            raise ParameterError(f"--with {name!r} is not an effect; use one of {list(CATALOGUE)!r}.")
     candidates = None
     if args.candidates:
         candidates = [c.strip() for c in args.candidates.split(",") if c.strip()]
         bad = [c for c in candidates if c not in CATALOGUE]
         if bad:
             raise ParameterError(f"--candidates: unknown effect(s) {bad!r}; use names from {list(CATALOGUE)!r}.")
-    result = diagnose(data, model, candidates=candidates)
+    df = load_measurement(args.file)
+    data = Data.from_frame(df)
+    baseline = None
+    if args.with_effects:
+        # the extended model, built the way diagnose builds it: each effect added and refitted in turn
+        sim = Simulator(data)
+        baseline = fit_model(data, sim=sim)
+        for name in args.with_effects:
+            baseline = fit_with_effect(data, baseline, name, sim=sim)
+    result = diagnose(data, candidates=candidates, baseline=baseline)
     if args.json:
         json.dump(result.to_json(), sys.stdout)
         sys.stdout.write("\n")
@@ -61,9 +61,3 @@ def run(args: argparse.Namespace) -> int:
         print(f"({result.seconds:.1f} s)")
     return 0
 
-
-def _data_fixed(name: str, data) -> dict:
-    from labkit.fit import _fixed_values
-    from labkit.effects import REGISTRY
-
-    return _fixed_values(REGISTRY[name], data)

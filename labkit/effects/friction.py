@@ -78,10 +78,11 @@ class AsymmetricFriction(Effect):
 
     Residual signature
     ------------------
-    Residuals against the sign of speed have different means (Coulomb part) and
-    residuals against speed have different slopes for omega > 0 and omega < 0
-    (viscous part): the base model over-predicts one direction and
-    under-predicts the other, increasingly with speed. A constant
+    The base model, with one friction for both directions, turns too fast in
+    the stiffer direction and too slow in the other: the residuals (measured
+    minus model speed) have the same sign in both directions (Coulomb part),
+    and they grow with |speed| at different rates forwards and backwards
+    (viscous part). A constant
     ``load_torque`` explains a Coulomb-only asymmetry equally well (a constant
     torque shifts the apparent friction of the two directions in opposite
     ways), so the viscous part is what tells the two apart.

@@ -15,12 +15,21 @@ class LoadTorque(Effect):
     Eq. (5) of the paper becomes ``J domega/dt = K_s i - T_c sgn(omega) - B omega + T_load``.
     ``T_load`` [N m] is positive when it pushes the shaft in the positive direction.
 
+    Parameters
+    ----------
+    T_load : float
+        External torque  [N m]. Typical +/-(0.015-0.06) N m on the EMG30 bench (a 50 g
+        mass on a 6 cm pulley gives 0.03 N m; the Coulomb friction is ~0.04 N m).
+
     Residual signature
     ------------------
     The base model's speed error has the same sign in both directions of motion and
     shifts the steady-state speed by ``T_load / (K_s^2/R_a + B)``; the apparent Coulomb
-    friction differs between forward and reverse runs by ``2 |T_load|``. At rest with
-    0 V a large enough load turns the shaft backwards.
+    friction differs between forward and reverse runs by ``2 |T_load|``: the residuals
+    (measured minus model speed) have the same sign whichever way the shaft turns,
+    the model being too slow one way and too fast the other. At rest with 0 V a load larger
+    than the Coulomb friction turns the shaft. An asymmetric Coulomb friction looks
+    the same while the shaft turns; a load torque has no speed-dependent asymmetry.
 
     Confirm on the bench
     --------------------

@@ -19,7 +19,7 @@ class EncoderQuantization(Effect):
     reports speed as the counts gained in each sample period ``T_s`` can only
     report multiples of the resolution ``q``::
 
-        c_k      = floor(theta(t_k) cpr / 2 pi + phase)               (encoder counter)
+        c_k      = floor(theta(t_k + t_latch) cpr / 2 pi + phase)     (encoder counter)
         omega_k  = (c_k - c_(k-1)) 2 pi / (cpr T_s)                     (firmware speed)
         q        = 2 pi / (cpr T_s)    e.g. 1.75 rad/s at 360 counts and 10 ms
 
@@ -34,6 +34,11 @@ class EncoderQuantization(Effect):
     count_phase : float
         Fractional count at the start of the run  [counts], in [0, 1): where the
         shaft sits between two encoder edges. Fitted.
+    latch_offset : float
+        Time from the logged sample instant to the moment the counter is read  [s]
+        (interrupt latency; also absorbs a small lag of the model, e.g. an
+        electrical time constant ``L_a / R_a`` that differs from the datasheet's).
+        Typical +/-0.5 ms. Fitted.
 
     Residual signature
     ------------------
@@ -66,20 +71,23 @@ class EncoderQuantization(Effect):
               "encoder counts per output-shaft turn (from the file's metadata)"),
         Param("count_phase", "counts", 0.5, (0.0, 1.0), (0.0, 1.0),
               "fractional encoder count at the start of the run"),
+        Param("latch_offset", "s", 0.0, (-0.01, 0.01), (-5e-4, 5e-4),
+              "time from the logged sample instant to the counter read"),
     )
     #: parameters set from the data, not fitted (see labkit.fit)
     fixed = ("counts_per_rev",)
     #: fitted on the encoder counts rather than the speed (see labkit.fit)
     fit_output = "counts"
 
-    def counts(self, theta: np.ndarray) -> np.ndarray:
-        """Encoder count for angles ``theta`` [rad]."""
+    def count_position(self, theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
+        """Continuous counter position [counts] at the latch instants, from angle [rad] and speed [rad/s]."""
         cpr = self.values["counts_per_rev"]
-        return np.floor(np.asarray(theta) * (cpr / (2 * math.pi)) + self.values["count_phase"] + 1e-9)
+        latched = np.asarray(theta) + self.values["latch_offset"] * np.asarray(omega)
+        return latched * (cpr / (2 * math.pi)) + self.values["count_phase"]
 
     def sense(self, out: dict, *, counts_per_rev: int, dt: float) -> None:
         cpr = self.values["counts_per_rev"]
-        c = self.counts(out["theta"])
+        c = np.floor(self.count_position(out["theta"], out["omega"]) + 1e-9)
         w = np.zeros_like(out["theta"], dtype=float)
         steps = np.diff(out["t"])
         w[1:] = np.diff(c) * (2 * math.pi / cpr) / steps

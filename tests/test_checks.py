@@ -1,0 +1,29 @@
+"""Check cells: the verdict and its reason."""
+
+from labkit.checks import CheckResult, check_close
+
+
+def test_right_answer(capsys):
+    r = check_close("J", 0.51, 0.5, unit="kg m^2", why="because.")
+    assert r and isinstance(r, CheckResult)
+    assert capsys.readouterr().out.startswith("✓ J = 0.51 kg m^2 is right")
+
+
+def test_wrong_answer_says_direction_and_factor(capsys):
+    r = check_close("J", 2.0, 0.5, hint="Radius, not diameter.")
+    assert not r
+    out = capsys.readouterr().out
+    assert "too high" in out and "factor 4" in out and "Radius, not diameter." in out
+
+
+def test_units_factor_is_spotted(capsys):
+    assert not check_close("J", 0.5e-4, 0.5, unit="kg m^2")
+    assert "10^4" in capsys.readouterr().out
+
+
+def test_placeholder_and_garbage_do_not_raise(capsys):
+    assert not check_close("tau", ..., 0.15, unit="s")
+    assert "no answer yet" in capsys.readouterr().out
+    assert not check_close("tau", "fast", 0.15)
+    assert "'fast' is not a number" in capsys.readouterr().out
+    assert not check_close("tau", float("inf"), 0.15)

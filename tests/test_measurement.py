@@ -1,0 +1,131 @@
+"""Measurement files: the loader returns checked data and rejects each bad file with one clear message."""
+
+import io
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from labkit import lab_motor, simulate
+from labkit.errors import DataFileError
+from labkit.measurement import check_measurement, derive_speed, load_measurement, write_measurement
+
+
+def _text(rows=20, header="t,u,omega", cell=lambda i: f"{i * 0.01:.2f},1.0,{0.5 * i:.3f}", meta=""):
+    return meta + header + "\n" + "\n".join(cell(i) for i in range(rows)) + "\n"
+
+
+def load_text(text):
+    return load_measurement(io.StringIO(text))
+
+
+@pytest.fixture(scope="module")
+def step_run():
+    t = np.round(np.arange(0, 3, 0.01), 6)
+    return simulate(lab_motor(), np.where(t < 1, 2.0, 10.0), t)
+
+
+def test_round_trip_keeps_columns_values_and_metadata(tmp_path, step_run):
+    path = tmp_path / "run.csv"
+    write_measurement(step_run[["t", "u", "omega", "counts"]], path,
+                      {"sample_time": 0.01, "counts_per_rev": 360, "v_supply": 12, "operator": "ana"},
+                      comment="a step test")
+    df = load_measurement(path)
+    assert list(df.columns) == ["t", "u", "omega", "theta", "counts"]
+    np.testing.assert_allclose(df.omega, step_run.omega, rtol=1e-5, atol=1e-6)
+    assert df.attrs["sample_time"] == 0.01
+    assert df.attrs["counts_per_rev"] == 360
+    assert df.attrs["v_supply"] == 12.0
+    assert df.attrs["operator"] == "ana"
+    assert df.attrs["input"] == "u"
+    assert df.attrs["omega_source"] == "measured"
+    # theta comes from the counts when only counts are recorded
+    np.testing.assert_allclose(df.theta, step_run.counts * 2 * math.pi / 360)
+    assert df.counts.dtype == np.int64
+
+
+def test_speed_is_derived_from_angle_with_a_zero_phase_filter(tmp_path, step_run):
+    path = tmp_path / "angle.csv"
+    write_measurement(step_run[["t", "u", "theta"]], path, {"sample_time": 0.01}, float_format="%.9g")
+    df = load_measurement(path)
+    assert "Savitzky-Golay" in df.attrs["omega_source"]
+    steady = df.t > 1.6
+    # zero phase: no lag, so in the smooth parts the derived speed matches the true one closely
+    np.testing.assert_allclose(df.omega[steady], step_run.omega[steady], rtol=2e-3, atol=2e-3)
+    # and a lagging (one-sided) difference would be visibly late during the rise
+    rise = (df.t > 1.02) & (df.t < 1.2)
+    lag_err = np.abs(np.diff(step_run.theta) / 0.01 - step_run.omega[1:])[rise[1:].to_numpy()].max()
+    zero_phase_err = np.abs(df.omega - step_run.omega)[rise].max()
+    assert zero_phase_err < 0.5 * lag_err
+
+
+def test_derived_speed_of_a_known_ramp_is_exact():
+    t = np.arange(200) * 0.01
+    theta = 3.0 * t + 0.5 * 2.0 * t ** 2      # omega = 3 + 2 t (a quadratic: savgol order 2 is exact)
+    np.testing.assert_allclose(derive_speed(t, theta), 3 + 2 * t, atol=1e-9)
+
+
+def test_header_units_in_brackets_are_accepted_when_right():
+    df = load_text(_text(header="t [s],u [V],omega [rad/s]"))
+    assert list(df.columns[:3]) == ["t", "u", "omega"]
+
+
+def test_torque_input_is_accepted():
+    df = load_text(_text(header="t,torque,omega", cell=lambda i: f"{i * 0.01:.2f},0.05,{0.1 * i:.3f}"))
+    assert df.attrs["input"] == "torque"
+
+
+def test_dataframe_in_memory_is_checked_the_same_way():
+    df = pd.DataFrame({"t": np.arange(20) * 0.01, "u": 1.0, "omega": 0.0})
+    out = check_measurement(df)
+    assert out.attrs["sample_time"] == pytest.approx(0.01)
+    bad = df.copy()
+    bad.loc[4, "omega"] = np.nan
+    with pytest.raises(DataFileError, match=r"row 4, column 'omega' is nan"):
+        check_measurement(bad)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("", r"the file is empty"),
+    ("# sample_time: 0.01\n# only comments\n", r"no header row"),
+    ("t,u,omega\n", r"header but no data rows"),
+    (_text(rows=5), r"only 5 samples"),
+    (_text(header="time,u,omega"), r"no time column 't'"),
+    (_text(header="t,volts,omega"), r"no input column .* add 'u' \[V\]"),
+    (_text(header="t,u,torque", cell=lambda i: f"{i * 0.01:.2f},1,0.1"), r"both 'u' and 'torque'"),
+    (_text(header="t,u,speed"), r"no output column .* 'omega' \[rad/s\]"),
+    (_text(cell=lambda i: f"{i * 0.01:.2f},1.0,{'fast' if i == 7 else 1}"), r"line 9, column 'omega': 'fast' is not a number"),
+    (_text(cell=lambda i: f"{i * 0.01:.2f},{'1,5' if i == 3 else 1},1"), r"line 5 has 4 cells but the header names 3"),
+    (_text(cell=lambda i: f"{i * 0.01:.2f},,1" if i == 2 else f"{i * 0.01:.2f},1,1"), r"line 4, column 'u' is empty"),
+    (_text(cell=lambda i: f"{i * 0.01:.2f},1,{'nan' if i == 6 else 1}"), r"line 8, column 'omega' is 'nan'"),
+    (_text(cell=lambda i: f"{min(i, 9) * 0.01:.2f},1,1"), r"time is repeated at lines 11 and 12"),
+    (_text(cell=lambda i: f"{(i if i != 4 else 1) * 0.01:.2f},1,1"), r"time goes backwards at lines 5 and 6"),
+    (_text(cell=lambda i: f"{i * 10},1,1"), r"looks like milliseconds.*divide t by 1000"),
+    (_text(cell=lambda i: f"{i * 0.01:.2f},1,{150 + i}"), r"omega reaches 169.*rpm"),
+    (_text(cell=lambda i: f"{i * 0.01:.2f},1,{1200 + i}"), r"deg/s"),
+    (_text(cell=lambda i: f"{i * 0.01:.2f},200,1"), r"u reaches 200 .*PWM duty"),
+    (_text(header="t,u,omega,i", cell=lambda i: f"{i * 0.01:.2f},1,1,{300 + i}"), r"i reaches 319 .*mA"),
+    (_text(header="t,u,omega [rpm]"), r"column 'omega' is in \[rpm\].*2\*pi/60"),
+    (_text(header="t,u,omega,omega"), r"column 'omega' appears twice"),
+    ("t;u;omega\n" + "\n".join(f"{i * 0.01};1;1" for i in range(20)), r"separated by semicolons"),
+    (_text(meta="# sample_time: 0.05\n"), r"header says sample_time 0.05 s but the time column advances by 0.01"),
+    (_text(meta="# counts_per_rev: lots\n"), r"metadata 'counts_per_rev' must be a positive number"),
+])
+def test_each_bad_file_gets_one_clear_message(text, message):
+    with pytest.raises(DataFileError, match=message):
+        load_text(text)
+
+
+def test_angle_in_degrees_is_caught():
+    t = np.arange(50) * 0.01
+    rows = "\n".join(f"{a:.2f},6,5.0,{math.degrees(5.0 * a):.5f}" for a in t)
+    with pytest.raises(DataFileError, match="theta .* looks like degrees"):
+        load_text("t,u,omega,theta\n" + rows)
+
+
+def test_missing_file_and_folder_say_what_to_check(tmp_path):
+    with pytest.raises(DataFileError, match="does not exist; check the path"):
+        load_measurement(tmp_path / "nope.csv")
+    with pytest.raises(DataFileError, match="is a folder"):
+        load_measurement(tmp_path)
