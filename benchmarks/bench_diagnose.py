@@ -72,7 +72,23 @@ def bench_time(seed: int = 1) -> dict:
     naive = _NaiveSimulator(data)
     diagnose(data, sim=naive)
     slow = time.perf_counter() - t0
-    return {"times": times, "fast": fast, "naive": slow, "evals": sim.evaluations, "verdict": d.verdict}
+    # the whole command, as a user runs it (process start, imports, numba cache, file, diagnosis)
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    from labkit.mystery import write_mystery
+
+    cli = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for ts in (0.01, 0.02):
+            path = Path(tmp) / f"m{ts}.csv"
+            write_mystery(path, "random", seed + 7, n_samples=3000, sample_time=ts)
+            exe = Path(sys.executable).with_name("labkit")
+            t0 = time.perf_counter()
+            subprocess.run([str(exe), "diagnose", str(path), "--json"], check=True, capture_output=True)
+            cli.append((ts, time.perf_counter() - t0))
+    return {"times": times, "fast": fast, "naive": slow, "evals": sim.evaluations, "verdict": d.verdict, "cli": cli}
 
 
 def sweep(effects, seeds) -> dict:
@@ -144,6 +160,8 @@ def main(argv=None) -> int:
           f"(median {statistics.median(tb['times']):.2f} s; limit 10 s); {tb['evals']} simulations")
     print(f"   same diagnosis through simulate_arrays: {tb['naive']:.2f} s vs {tb['fast']:.2f} s "
           f"(ratio {tb['naive'] / tb['fast']:.2f}x)")
+    for ts, sec in tb["cli"]:
+        print(f"   `labkit diagnose FILE --json` end to end, 3000 samples every {ts * 1e3:.0f} ms: {sec:.2f} s")
 
     print(f"\n2. hidden effect found ({len(seeds)} seeds each, seeds {seeds[0]}-{seeds[-1]})")
     rows = sweep(a.effects.split(","), seeds)

@@ -5,7 +5,8 @@ step tests, windup runs and mystery file; lesson 07 answered with the key's trut
 building the class takes seconds, not hours), then times
 
 * ``labkit grade`` end to end in a fresh process (imports, numba cache load, writing the CSV
-  and the summary PNG) -- the number the target is about;
+  and the summary PNG), with one process (the default; the number the target is about) and
+  with ``--jobs 2``;
 * the grading itself in this process, per lesson;
 * the alternative the issue rules out: refitting each student's mystery file from scratch with
   ``labkit.diagnose`` (what grading the effect would cost without the answer keys), timed on a
@@ -40,18 +41,23 @@ def main() -> int:
         t_build = time.perf_counter() - t0
         print(f"built {N} submissions in {t_build:.1f} s (not part of the grading time)")
 
-        # 1. the command, end to end, in a fresh process
-        cmd = [sys.executable, "-m", "labkit.cli", "grade", str(subs), "--key", str(keys),
-               "--out", str(root / "grades.csv")]
-        t0 = time.perf_counter()
-        r = subprocess.run(cmd, capture_output=True, text=True)
-        t_cli = time.perf_counter() - t0
-        if r.returncode != 0:
-            print(r.stdout, r.stderr)
-            return 1
-        head = r.stdout.splitlines()[0]
-        print(f"labkit grade, fresh process, {N} submissions: {t_cli:.1f} s wall ({1e3 * t_cli / N:.0f} ms each)"
-              f"  [{head}]")
+        # 1. the command, end to end, in a fresh process: one process, then two workers
+        t_cmd = {}
+        for jobs in (1, 2):
+            cmd = [sys.executable, "-m", "labkit.cli", "grade", str(subs), "--key", str(keys),
+                   "--out", str(root / f"grades-{jobs}.csv"), "--jobs", str(jobs)]
+            t0 = time.perf_counter()
+            r = subprocess.run(cmd, capture_output=True, text=True)
+            t_cmd[jobs] = time.perf_counter() - t0
+            if r.returncode != 0:
+                print(r.stdout, r.stderr)
+                return 1
+            head = r.stdout.splitlines()[0]
+            print(f"labkit grade --jobs {jobs}, fresh process, {N} submissions: {t_cmd[jobs]:.1f} s wall "
+                  f"({1e3 * t_cmd[jobs] / N:.0f} ms each)  [{head}]")
+        same = (root / "grades-1.csv").read_text() == (root / "grades-2.csv").read_text()
+        print(f"  --jobs 2 vs 1: {t_cmd[1] / t_cmd[2]:.2f}x faster, identical grades.csv: {same}")
+        t_cli = t_cmd[1]
 
         # 2. in process, per lesson (warm)
         g = grading.Grader(grading.AnswerKeys.load(keys))
@@ -91,9 +97,13 @@ def main() -> int:
               f"{t_refit:.1f} s (mean of {N_REFIT}) -> {t_refit / t07:.0f}x slower; "
               f"{N} refits would take ~{N * t_refit / 60:.0f} min")
 
-        ok = t_cli <= TARGET_S and all_pass == N
-        print(f"target: {N} submissions <= {TARGET_S:.0f} s -> {'met' if ok else 'MISSED'} "
-              f"({t_cli:.1f} s, {t_cli / TARGET_S:.2f} of the budget)")
+        ok = t_cli <= TARGET_S and all_pass == N and same
+        import os
+
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+        print(f"target: {N} submissions <= {TARGET_S:.0f} s (one process) -> {'met' if ok else 'MISSED'} "
+              f"({t_cli:.1f} s, {t_cli / TARGET_S:.2f} of the budget; load average now {load:.1f} "
+              f"on {os.cpu_count()} cores)")
         return 0 if ok else 1
 
 

@@ -451,7 +451,14 @@ class _Problem:
         self.ks_index = next((j for j, f in enumerate(free) if f.name == "Ks"), None)
         self.mode = mode
         if mode in ("counts", "interval"):
-            self.target = data.encoder_counts() + 0.5
+            counts = data.encoder_counts()
+            self.target = counts + 0.5
+            # where the shaft rests the count stays put and its centre is a biased target (the
+            # shaft sits wherever friction stopped it): those samples count less
+            moving = np.zeros(counts.size, dtype=bool)
+            moving[1:] |= np.diff(counts) != 0
+            moving[:-1] |= np.diff(counts) != 0
+            self.weight = np.where(moving, 1.0, 0.05)
             enc = next(e for e in model.effects if getattr(e, "fit_output", None) == "counts")
             self.enc_index = model.effects.index(enc)
 
@@ -470,13 +477,13 @@ class _Problem:
             pos = enc.count_position(self._theta, self._omega)
             if self.mode == "counts":
                 # stage 1: the model's count position against the centre of each measured count
-                parts = [(pos - self.target) * math.sqrt(12.0)]
+                parts = [(pos - self.target) * (math.sqrt(12.0) * self.weight)]
             else:
                 # stage 2: distance outside the measured count's interval [c, c + 1) (zero when the
                 # model's counter reads the same), plus a weak pull to the centre
                 c = self.target - 0.5
                 out_of = np.maximum(0.0, c + 0.02 - pos) + np.maximum(0.0, pos - (c + 0.98))
-                parts = [out_of * 10.0, (pos - self.target) * 0.1]
+                parts = [out_of * 10.0, (pos - self.target) * (0.1 * self.weight)]
         else:
             parts = [(out["omega"] - self.data.omega) / self.sigma]
         if self.use_current:
@@ -493,8 +500,10 @@ def _solve(problem: _Problem, x0: np.ndarray, max_nfev: int) -> tuple[np.ndarray
     lo, hi = _x_bounds(problem.free, problem.model)
     x0 = np.clip(x0, lo + 1e-12 * np.maximum(1, np.abs(lo)), hi - 1e-12 * np.maximum(1, np.abs(hi)))
     problem.size = problem(x0).size
+    # ftol 1e-5: the cost is known to 1e-5 relative, far finer than any decision taken on it (a dBIC
+    # of N ln(SSE ratio) moves by N 1e-5 ~ 0.03)
     res = least_squares(problem, x0, bounds=(lo, hi), method="trf", diff_step=1e-3, x_scale=1.0,
-                        ftol=1e-6, xtol=1e-6, gtol=1e-8, max_nfev=max_nfev)
+                        ftol=1e-5, xtol=1e-5, gtol=1e-8, max_nfev=max_nfev)
     nfev = res.nfev
     if problem.mode == "counts":
         # the count-centre fit leaves the model's counter ticking a little early or late; refine so
@@ -502,7 +511,7 @@ def _solve(problem: _Problem, x0: np.ndarray, max_nfev: int) -> tuple[np.ndarray
         problem.mode = "interval"
         problem.size = problem(res.x).size
         res = least_squares(problem, res.x, bounds=(lo, hi), method="trf", diff_step=1e-5, x_scale=1.0,
-                            ftol=1e-8, xtol=1e-8, gtol=1e-10, max_nfev=max_nfev)
+                            ftol=1e-8, xtol=1e-8, gtol=1e-10, max_nfev=min(max_nfev, 12))
         problem.mode = "counts"
         nfev += res.nfev
     res.nfev = nfev
@@ -751,23 +760,32 @@ def _smooth(t, y, window_s):
 
 # ----------------------------------------------------------------------------- adding an effect
 
-def effect_starts(name: str, base: FitResult, data: Data, sim: Simulator, n_grid: int = 4,
-                  budget: int = 16) -> list[MotorModel]:
+def effect_starts(name: str, base: FitResult, data: Data, sim: Simulator, n_grid: int | None = None,
+                  budget: int = 9) -> list[MotorModel]:
     """Starting models for the fit of ``base.model`` + effect ``name``, best first.
 
     A coarse grid over each free effect parameter's realistic range
-    (``Param.typical``), over each ``choices`` value, is evaluated with the base
-    parameters kept at ``base``'s values (one simulation per point); the best
-    points are returned.
+    (``Param.typical``; 4 points for one parameter, 3 x 3 for two), over each
+    ``choices`` value, is evaluated with the base parameters kept at ``base``'s
+    values (one simulation per point); at most ``budget`` points (a random
+    subset beyond that) plus the effect's own starts from the inverse-dynamics
+    residual. The best points come first.
     """
     cls = REGISTRY[name]
     fixed = _fixed_values(cls, data)
+    if n_grid is None:
+        free_cont = [p for p in cls.parameters if p.name not in fixed and p.name not in getattr(cls, "choices", {})
+                     and p.name not in getattr(cls, "start_grid", {})]
+        n_grid = 4 if len(free_cont) <= 1 else 3
     grid_axes = {}
     for p in cls.parameters:
         if p.name in fixed:
             continue
         if p.name in getattr(cls, "choices", {}):
             grid_axes[p.name] = list(cls.choices[p.name])
+            continue
+        if p.name in getattr(cls, "start_grid", {}):
+            grid_axes[p.name] = list(cls.start_grid[p.name])
             continue
         lo, hi = p.typical
         if lo == hi:
@@ -853,7 +871,7 @@ def _fixed_values(cls, data: Data) -> dict:
 
 
 def fit_with_effect(data, base: FitResult, name: str, *, sim: Simulator | None = None, n_starts: int = 1,
-                    max_nfev: int = 25) -> FitResult:
+                    max_nfev: int = 15) -> FitResult:
     """Add effect ``name`` to ``base.model`` and refit everything (base parameters and the effect's).
 
     Starts from the best points of :func:`effect_starts`; for an effect with

@@ -463,18 +463,42 @@ class Grader:
             return all_fail(f"internal grader error ({type(exc).__name__}); see problems")
         return {f"{les.name}.{it}": got.get(it, Outcome(FAIL, "not graded")) for it in les.items}
 
-    def grade_class(self, submissions_dir: str | os.PathLike) -> ClassGrades:
-        """Grade every submission folder in ``submissions_dir`` (sorted by name)."""
+    def grade_class(self, submissions_dir: str | os.PathLike, jobs: int = 1) -> ClassGrades:
+        """Grade every submission folder in ``submissions_dir`` (sorted by name).
+
+        ``jobs`` > 1 grades in that many worker processes (each with its own cache); the
+        result is the same, in the same order.
+        """
         t0 = time.perf_counter()
         root = Path(submissions_dir)
         folders = submission_folders(root)
-        students = [self.grade_folder(f) for f in folders]
+        if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
+            raise ParameterError(f"jobs must be a whole number >= 1 (worker processes), got {jobs!r}.")
+        if jobs > 1 and len(folders) > 1:
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(jobs, initializer=_init_worker, initargs=(self.keys, self.lessons)) as ex:
+                students = list(ex.map(_grade_in_worker, folders, chunksize=max(1, len(folders) // (4 * jobs))))
+        else:
+            students = [self.grade_folder(f) for f in folders]
         ids = Counter(s.student_id for s in students if s.student_id)
         for s in students:
             if s.student_id and ids[s.student_id] > 1:
                 others = [o.folder for o in students if o.student_id == s.student_id and o is not s]
                 s.problems.append(f"student_id {s.student_id!r} also in {others!r}")
         return ClassGrades(students, self.items, time.perf_counter() - t0)
+
+
+_WORKER: Grader | None = None
+
+
+def _init_worker(keys, lessons) -> None:
+    global _WORKER
+    _WORKER = Grader(keys, lessons)
+
+
+def _grade_in_worker(folder: Path) -> StudentGrade:
+    return _WORKER.grade_folder(folder)
 
 
 def submission_folders(root: Path) -> list[Path]:
@@ -496,7 +520,7 @@ def submission_folders(root: Path) -> list[Path]:
 
 
 def grade(submissions_dir: str | os.PathLike, keys_dir: str | os.PathLike | None = None,
-          lessons=None) -> ClassGrades:
+          lessons=None, jobs: int = 1) -> ClassGrades:
     """Grade a class: ``labkit grade`` without the files. See :class:`Grader`.
 
     Parameters
@@ -507,9 +531,11 @@ def grade(submissions_dir: str | os.PathLike, keys_dir: str | os.PathLike | None
         The mystery answer keys (``labkit mystery``); without, the effect items are skipped.
     lessons : list of str, optional
         Grade only these lessons (default: every lesson in :data:`LESSONS`).
+    jobs : int
+        Worker processes (default 1).
     """
     keys = AnswerKeys.load(keys_dir) if keys_dir is not None else None
-    return Grader(keys, lessons).grade_class(submissions_dir)
+    return Grader(keys, lessons).grade_class(submissions_dir, jobs=jobs)
 
 
 # the lessons' checkers register themselves on import (they need the classes above)

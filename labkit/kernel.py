@@ -237,7 +237,7 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
         if gth > 0.0:
             rth += h / tth * (gth * i * i - rth)
             Rnew = Ra0 * (1.0 + rth)
-            if abs(Rnew - Rcur) > 1e-6 * Ra0:
+            if abs(Rnew - Rcur) > 1e-5 * Ra0:  # re-discretise when R moved by 0.001 %
                 Rcur = Rnew
                 discretize(Rcur, La, Ks, Jm, coef[B_POS], h, dpos)
                 discretize(Rcur, La, Ks, Jm, coef[B_NEG], h, dneg)

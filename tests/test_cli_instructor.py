@@ -84,7 +84,9 @@ def test_grade_writes_the_table_and_the_summary_chart(small_class, tmp_path, cap
 
 
 @pytest.mark.parametrize("args, words", [(["/nonexistent/x"], "does not exist"),
-                                         (["{subs}", "--key", "/nonexistent/k"], "answer-key folder")])
+                                         (["{subs}", "--key", "/nonexistent/k"], "answer-key folder"),
+                                         (["{subs}", "--lessons", "03-step_test"], "unknown lesson"),
+                                         (["{subs}", "--jobs", "0"], "jobs must be")])
 def test_grade_bad_folders_exit_2(small_class, tmp_path, capsys, args, words):
     subs, _ = small_class
     argv = ["grade", *[a.format(subs=subs) for a in args], "--out", str(tmp_path / "g.csv")]
@@ -98,3 +100,16 @@ def test_console_script_runs(tmp_path):
     r = subprocess.run([sys.executable, "-m", "labkit.cli", "survey", str(f), "--json", "--out", str(tmp_path)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and json.loads(r.stdout)["questions"][0]["n"] == 4
+
+
+def test_grade_selected_lessons_in_two_processes(small_class, tmp_path, capsys):
+    subs, keys = small_class
+    out = tmp_path / "g.csv"
+    code, text, err = run_cli(capsys, "grade", str(subs), "--out", str(out), "--lessons", "03-step-test,02-inertia",
+                              "--jobs", "2", "--summary", str(tmp_path / "s.png"))
+    assert code == 0, err
+    rows = list(csv.DictReader(out.open(encoding="utf-8")))
+    assert list(rows[0])[4:] == ["02-inertia.J_load", "02-inertia.J_estimated", "02-inertia.J_motor",
+                                 "03-step-test.K", "03-step-test.tau"]
+    assert [r["score"] for r in rows] == ["5/5", "4/5", "0/5"]
+    assert (tmp_path / "s.png").exists()

@@ -184,8 +184,28 @@ def test_recorder_writes_every_sample(rig, tmp_path):
     assert m.lost_samples == 0
 
 
+def _model_step_speeds(n: int, Ts: float, delay: float) -> np.ndarray:
+    """Encoder speed per period (as both devices measure it) of the model, steady at 2 V, stepped
+    to 10 V ``delay`` [s] before the first sample; ``n`` samples from there."""
+    from labkit.sim import simulate_arrays
+
+    w2 = PARAMS.steady_speed(2.0)
+    x0 = {"i": (PARAMS.Tc + PARAMS.B * w2) / PARAMS.Ks, "omega": w2, "theta": 0.0}
+    lead = 2 * Ts
+    out = simulate_arrays(PARAMS, lambda t: 2.0 if t < lead - delay else 10.0, duration=lead + n * Ts, x0=x0)
+    t_samples = lead - Ts + Ts * np.arange(n + 1)                   # window edges
+    theta = np.interp(t_samples, out["t"], out["theta"])
+    counts = np.floor(theta * PARAMS.counts_per_rev / (2 * math.pi))
+    return np.diff(counts) * 2 * math.pi / (PARAMS.counts_per_rev * Ts)
+
+
 def test_sim_and_board_agree(tmp_path):
-    """The in-process motor and the firmware on the simulated Arduino give the same step response."""
+    """The in-process motor and the firmware on the simulated Arduino give the same step response.
+
+    Each is compared with the model's encoder speed for a step whose instant within the period
+    before the first 10 V sample is fitted: the host reacts to a sample a little later on the
+    board (serial round trip, machine load), which is timing, not physics.
+    """
     why = firmware_missing()
     if why:
         pytest.skip(why)
@@ -194,17 +214,18 @@ def test_sim_and_board_agree(tmp_path):
         r = Rig(kind, tmp_path)
         try:
             r.motor.set_voltage(2.0)
-            list(r.motor.samples(0.5))
+            list(r.motor.samples(1.5))                                 # ~10 tau: steady at 2 V
             r.motor.set_voltage(10.0)
             run = since(list(r.motor.samples(1.5)), lambda s: s.u > 9)
             curves[kind] = np.array([s.omega for s in run[:25]])
         finally:
             r.close()
+    Ts = 0.05
+    delays = np.linspace(0.0, Ts, 26)
+    for kind, w in curves.items():
+        rms = min(math.sqrt(np.mean((w - _model_step_speeds(w.size, Ts, d)) ** 2)) for d in delays)
+        assert rms < 1.0, f"{kind}: RMS {rms:.2f} rad/s from the model (1 count per period = 0.35 rad/s)"
     a, b = curves["sim"], curves["hil"]
-    # the voltage changes at a sample instant in the simulator, a little after one on the board,
-    # so compare within about one encoder count per period (0.35 rad/s) on the transient
-    rms = math.sqrt(np.mean((a - b) ** 2))
-    assert rms < 1.0
     assert abs(a[-10:].mean() - b[-10:].mean()) < 0.3
 
 

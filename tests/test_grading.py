@@ -521,3 +521,51 @@ def test_submission_from_executed_lesson_notebooks_grades_all_pass(executed_note
     failing = {k: o.reason for k, o in g.outcomes.items() if not o.passed}
     assert failing == {}
     assert g.passed == len(g.outcomes) == sum(len(grading.LESSONS[n].items) for n in SOLUTIONS)
+
+
+def test_fast_reader_gives_exactly_what_the_lessons_loader_gives(tmp_path):
+    """The grader parses measurement files with pandas (speed); the result must be the lessons'
+    load_measurement result, values and metadata, on every shipped measurement."""
+    import pandas as pd
+
+    from labkit.grading_lessons import _fast_measurement
+    from labkit.measurement import load_measurement
+
+    files = [p for p in (ROOT / "data").rglob("*.csv") if p.parent.name in ("runs", "mystery")
+             and not p.name.startswith("windup")]
+    assert len(files) > 20
+    for p in files:
+        fast = _fast_measurement(p)
+        assert fast is not None, p
+        ref = load_measurement(p)
+        pd.testing.assert_frame_equal(fast, ref, check_exact=True)
+        assert fast.attrs == ref.attrs
+    # not plainly well formed (a unit in the header) -> None, and the loader's own message
+    text = (ROOT / "data" / "mystery" / "mystery-1.csv").read_text().replace("t,u,omega", "t,u [mV],omega", 1)
+    odd = tmp_path / "odd.csv"
+    odd.write_text(text)
+    assert _fast_measurement(odd) is None
+    with pytest.raises(DataFileError, match=r"column 'u' is in \[mV\]"):
+        grading.read_table(odd)
+
+
+def test_parallel_grading_gives_the_same_grades(variant, tmp_path):
+    variant("a")
+    b = variant("b")
+    classroom.wrong_value(b, "03-step-test", "K", 1.5)
+    classroom.malform(variant("c"))
+    one = grading.Grader().grade_class(tmp_path / "class")
+    two = grading.Grader().grade_class(tmp_path / "class", jobs=2)
+    assert [s.row(one.items) for s in one.students] == [s.row(two.items) for s in two.students]
+    with pytest.raises(grading.ParameterError, match="jobs"):
+        grading.Grader().grade_class(tmp_path / "class", jobs=0)
+
+
+def test_grading_only_some_lessons(good):
+    folder, _ = good
+    g = grading.Grader(lessons=["03-step-test", "02-inertia"])
+    assert g.items == ["02-inertia.J_load", "02-inertia.J_estimated", "02-inertia.J_motor",
+                       "03-step-test.K", "03-step-test.tau"]
+    assert set(g.grade_folder(folder).outcomes) == set(g.items)
+    with pytest.raises(grading.ParameterError, match="unknown lesson"):
+        grading.Grader(lessons=["03-step_test"])

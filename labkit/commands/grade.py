@@ -26,6 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lessons", default=None, metavar="L1,L2",
                    help="grade only these lessons, comma separated (e.g. 02-inertia,03-step-test; "
                         "default: all)")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="grade in N worker processes (default 1)")
     p.add_argument("--summary", metavar="PNG", default=None,
                    help="class summary chart (default: next to --out, named <out>-summary.png)")
     p.set_defaults(func=run)
@@ -35,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from labkit.grading import grade
 
     lessons = [x.strip() for x in args.lessons.split(",") if x.strip()] if args.lessons else None
-    grades = grade(args.submissions, args.key, lessons)
+    grades = grade(args.submissions, args.key, lessons, jobs=args.jobs)
     out = grades.to_csv(args.out)
     png = Path(args.summary) if args.summary else out.with_name(out.stem + "-summary.png")
     png.parent.mkdir(parents=True, exist_ok=True)

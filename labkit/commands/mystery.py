@@ -15,7 +15,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "separate JSON file: keep it away from students.",
     )
     p.add_argument("--effect", default="random",
-                   help="effect to hide: a catalogue name, 'none' or 'random' (default: random)")
+                   help="effect to hide: a catalogue name, 'none' or 'random' (default: random); "
+                        "'a,b' hides two effects")
     p.add_argument("--seed", type=int, default=0, help="seed: each student gets a different one (default 0)")
     p.add_argument("--out", required=True, help="measurement CSV to write")
     p.add_argument("--key-out", default=None, help="answer key JSON (default: FILE.key.json next to --out)")
@@ -31,9 +32,10 @@ def run(args: argparse.Namespace) -> int:
     from labkit.errors import ParameterError
     from labkit.mystery import write_mystery
 
-    if args.effect not in (*CATALOGUE, "none", "random"):
-        raise ParameterError(f"--effect {args.effect!r} is not known; use one of {list(CATALOGUE)!r}, "
-                             "'none' or 'random'.")
+    for name in args.effect.split(","):
+        if name.strip() not in (*CATALOGUE, "none", "random"):
+            raise ParameterError(f"--effect {name.strip()!r} is not known; use one of {list(CATALOGUE)!r}, "
+                                 "'none' or 'random' (or several names separated by commas).")
     cmd = ["labkit", "mystery", "--effect", args.effect, "--seed", str(args.seed), "--out", args.out]
     if args.samples != 3000:
         cmd += ["--samples", str(args.samples)]

@@ -78,6 +78,8 @@ class EncoderQuantization(Effect):
     fixed = ("counts_per_rev",)
     #: fitted on the encoder counts rather than the speed (see labkit.fit)
     fit_output = "counts"
+    #: starting values tried by the fit (the count fit finds the phase from any start)
+    start_grid = {"count_phase": (0.25, 0.75), "latch_offset": (0.0,)}
 
     def count_position(self, theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
         """Continuous counter position [counts] at the latch instants, from angle [rad] and speed [rad/s]."""
