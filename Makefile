@@ -32,6 +32,7 @@ firmware: system-deps
 	$(MAKE) -C firmware
 
 test: dev firmware
+	$(BIN)/ruff check labkit tests benchmarks
 	$(BIN)/python -m pytest -q -p no:cacheprovider tests --nbval-lax notebooks
 
 # JupyterLab refuses to run as root unless told; lab PCs and this CI run as root.

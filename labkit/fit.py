@@ -871,7 +871,7 @@ def _fixed_values(cls, data: Data) -> dict:
 
 
 def fit_with_effect(data, base: FitResult, name: str, *, sim: Simulator | None = None, n_starts: int = 1,
-                    max_nfev: int = 15) -> FitResult:
+                    max_nfev: int = 25) -> FitResult:
     """Add effect ``name`` to ``base.model`` and refit everything (base parameters and the effect's).
 
     Starts from the best points of :func:`effect_starts`; for an effect with
