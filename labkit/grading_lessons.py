@@ -29,20 +29,14 @@ def _fast_measurement(path: Path):
 
     import pandas as pd
 
-    from labkit.measurement import _META_RE, _normalise_key, _parse_value, check_measurement
+    from labkit.measurement import check_measurement, read_metadata
 
     try:
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError):
         return None
     lines = text.splitlines()
-    meta: dict = {}
-    k = 0
-    while k < len(lines) and (not lines[k].strip() or lines[k].lstrip().startswith("#")):
-        m = _META_RE.match(lines[k].strip())
-        if m:
-            meta[_normalise_key(m.group(1))] = _parse_value(m.group(2))
-        k += 1
+    meta, k = read_metadata(lines)
     if k >= len(lines):
         return None
     names = [c.strip() for c in lines[k].split(",")]

@@ -183,6 +183,19 @@ def _read_text(path) -> tuple[str, str]:
     return text, source
 
 
+def read_metadata(lines: list[str]) -> tuple[dict, int]:
+    """The leading ``# key: value`` lines of a measurement file (blank and other comment lines
+    skipped): returns the metadata dict and the index of the first line after them (the header)."""
+    meta: dict = {}
+    k = 0
+    while k < len(lines) and (not lines[k].strip() or lines[k].lstrip().startswith("#")):
+        m = _META_RE.match(lines[k].strip())
+        if m:
+            meta[_normalise_key(m.group(1))] = _parse_value(m.group(2))
+        k += 1
+    return meta, k
+
+
 def load_measurement(path) -> pd.DataFrame:
     """Read and check a measurement CSV file (format in the module docstring).
 
@@ -211,13 +224,7 @@ def load_measurement(path) -> pd.DataFrame:
     lines = text.splitlines()
     if not any(line.strip() for line in lines):
         raise DataFileError(f"{source}: the file is empty. Record a run (or export one) and try again.")
-    meta: dict = {}
-    k = 0
-    while k < len(lines) and (not lines[k].strip() or lines[k].lstrip().startswith("#")):
-        m = _META_RE.match(lines[k].strip())
-        if m:
-            meta[_normalise_key(m.group(1))] = _parse_value(m.group(2))
-        k += 1
+    meta, k = read_metadata(lines)
     if k >= len(lines):
         raise _fail(source, "the file has only comment lines and no header row; the first line after the "
                             "'#' lines must name the columns, e.g. 't,u,omega'.")
