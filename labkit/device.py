@@ -213,6 +213,7 @@ class MotorBase:
 
     def __init__(self) -> None:
         self._recorder = None
+        self.last_recorder = None   #: the most recently closed Recorder (its ``rows``, ``path``)
         self._closed = False
         self._owned: list = []     # things to close after the motor (e.g. the simulated Arduino)
 
@@ -242,6 +243,7 @@ class MotorBase:
         rec, self._recorder = self._recorder, None
         if rec is not None:
             rec.close()
+            self.last_recorder = rec
 
     @property
     def recorder(self):
@@ -431,26 +433,17 @@ def run_step(motor, v_from: float = 2.0, v_to: float = 10.0, *, at: float = 1.0,
     for v in (v_from, v_to):
         if abs(v) > motor.v_supply:
             raise ParameterError(f"{v!r} V is beyond the {motor.v_supply:g} V supply; the board would clamp it.")
-    out = []
     try:
         motor.set_voltage(v_from)
         motor.drain()
         if record is not None:
             motor.record_to(record, experiment=f"step {v_from:g} V -> {v_to:g} V at {at:g} s", **metadata)
-        stepped = False
-        t0 = None
-        for s in motor.samples(duration):
-            _check_fault(s)
-            t0 = s.t if t0 is None else t0
-            if not stepped and s.t - t0 >= at - 0.5 * motor.sample_time:
-                motor.set_voltage(v_to)
-                stepped = True
-            out.append(s)
-            if on_sample is not None:
-                on_sample(s)
+        out = _run_schedule(motor, duration, [(at, lambda: motor.set_voltage(v_to))], on_sample)
     except BaseException:
         _stop_quietly(motor)
         raise
+    if record is not None:
+        motor.stop_recording()  # the file holds exactly the run: not the 0 V sample after it
     motor.stop()
     return out
 
@@ -484,28 +477,38 @@ def run_pi_steps(motor, kc: float, ti: float, setpoints, *, duration: float, ant
     if not plan:
         raise ParameterError("setpoints is empty; give at least one (time, speed) pair.")
     duration = check_number("duration", duration, "s", positive=True)
-    out = []
     try:
         motor.drain()
         if record is not None:
             motor.record_to(record, experiment="on-board PI", kc=kc, ti=ti, anti_windup=mode,
                             tt=tt if tt else ti, setpoints=" ".join(f"{t:g}s:{w:g}" for t, w in plan), **metadata)
         motor.run_pi(kc, ti, plan[0][1], anti_windup=mode, tt=tt)
-        nxt = 1
-        t0 = None
-        for s in motor.samples(duration):
-            _check_fault(s)
-            t0 = s.t if t0 is None else t0
-            while nxt < len(plan) and s.t - t0 >= plan[nxt][0] - 0.5 * motor.sample_time:
-                motor.set_setpoint(plan[nxt][1])
-                nxt += 1
-            out.append(s)
-            if on_sample is not None:
-                on_sample(s)
+        events = [(t, lambda w=w: motor.set_setpoint(w)) for t, w in plan[1:]]
+        out = _run_schedule(motor, duration, events, on_sample)
     except BaseException:
         _stop_quietly(motor)
         raise
+    if record is not None:
+        motor.stop_recording()  # the file holds exactly the run: not the 0 V sample after it
     motor.stop()
+    return out
+
+
+def _run_schedule(motor, duration: float, events, on_sample) -> list:
+    """Read ``duration`` [s] of samples; run each ``(time [s], action)`` at the first sample at
+    least ``time`` after the first one (half a period early counts). Returns the samples."""
+    out: list = []
+    nxt = 0
+    t0 = None
+    for s in motor.samples(duration):
+        _check_fault(s)
+        t0 = s.t if t0 is None else t0
+        while nxt < len(events) and s.t - t0 >= events[nxt][0] - 0.5 * motor.sample_time:
+            events[nxt][1]()
+            nxt += 1
+        out.append(s)
+        if on_sample is not None:
+            on_sample(s)
     return out
 
 

@@ -45,6 +45,7 @@ import numpy as np
 import pandas as pd
 
 from labkit.errors import ParameterError, SignalError
+from labkit.sim import finite_array
 
 #: 1 - 1/e: the fraction of a first-order step covered after one time constant.
 F63 = 1.0 - math.exp(-1.0)
@@ -58,20 +59,7 @@ PV_SPAN = (0.0, 216.0 * 2.0 * math.pi / 60.0)
 
 
 # --- input checks -------------------------------------------------------------------
-def _array(name: str, x, unit: str) -> np.ndarray:
-    try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        raise SignalError(f"{name} must be numbers [{unit}], got {x!r:.80}.") from None
-    if a.ndim != 1:
-        raise SignalError(f"{name} must be a 1-D array [{unit}], got shape {a.shape!r}.")
-    bad = np.flatnonzero(~np.isfinite(a))
-    if bad.size:
-        raise SignalError(
-            f"{name}[{bad[0]}] is {float(a[bad[0]])!r}; every sample must be a finite number [{unit}]. "
-            "Drop or fill the missing samples."
-        )
-    return a
+_array = finite_array
 
 
 def _signals(t, u, omega):

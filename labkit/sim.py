@@ -62,19 +62,27 @@ def _as_time(t, name: str = "t") -> np.ndarray:
     return arr
 
 
-def _as_signal(u, n: int, name: str = "u") -> np.ndarray:
+def finite_array(name: str, x, unit: str) -> np.ndarray:
+    """``x`` as a 1-D float array of finite values, or a :class:`SignalError` naming the first bad sample."""
     try:
-        arr = np.asarray(u, dtype=float)
+        arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError):
-        raise SignalError(f"{name} must be numbers (volts), got {u!r:.80}.") from None
-    if arr.ndim != 1 or arr.size != n:
-        raise SignalError(f"{name} must have one value per time sample ({n}), got shape {arr.shape!r}.")
+        raise SignalError(f"{name} must be numbers [{unit}], got {x!r:.80}.") from None
+    if arr.ndim != 1:
+        raise SignalError(f"{name} must be a 1-D array [{unit}], got shape {arr.shape!r}.")
     bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
         raise SignalError(
-            f"{name}[{bad[0]}] is {float(arr[bad[0]])!r}; every voltage must be a finite number. "
-            "Fill or drop the missing samples before simulating."
+            f"{name}[{bad[0]}] is {float(arr[bad[0]])!r}; every sample must be a finite number [{unit}]. "
+            "Fill or drop the missing samples."
         )
+    return arr
+
+
+def _as_signal(u, n: int, name: str = "u") -> np.ndarray:
+    arr = finite_array(name, u, "V")
+    if arr.size != n:
+        raise SignalError(f"{name} must have one value per time sample ({n}), got {arr.size}.")
     return arr
 
 

@@ -270,3 +270,18 @@ def test_open_kit_falls_back_to_the_in_process_simulator(monkeypatch, tmp_path):
     with m:
         assert isinstance(m, SimulatedMotor)
     assert labkit.hil.build_dir() == tmp_path
+
+
+def test_step_recording_holds_exactly_the_run(rig, tmp_path):
+    """The step file ends with the run: the 0 V samples after it (the motor is stopped) are not in it,
+    so identification does not mistake the stop for the step."""
+    from labkit.device import run_step
+    from labkit.measurement import load_measurement
+
+    path = tmp_path / "runs" / "step.csv"
+    got = run_step(rig.motor, 2.0, 10.0, at=0.5, duration=1.0, record=path)
+    after = [rig.motor.read() for _ in range(4)]            # the board keeps streaming after the run
+    assert all(abs(s.u) < 0.05 for s in after[1:])
+    df = load_measurement(path)
+    assert len(df) >= len(got)
+    assert set(np.round(df.u, 1)) <= {2.0, 10.0}

@@ -35,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
     with open_from_args(args) as motor:
         samples = run_pi_steps(motor, kc, ti, sp, duration=duration, anti_windup=mode, tt=tt, record=out,
                                command="labkit run")
-        rows, lost = motor.recorder.rows, motor.lost_samples
+        rows, lost = motor.last_recorder.rows, motor.lost_samples
     omegas = [s.omega for s in samples]
     peak = max(omegas) if sp >= 0 else min(omegas)
     overshoot = 100.0 * (peak - sp) / sp if sp else float("nan")

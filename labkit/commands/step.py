@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
             if abs(v) > motor.v_supply:
                 raise ParameterError(f"{v!r} V is beyond the {motor.v_supply:g} V supply; the board would clamp it.")
         samples = run_step(motor, v_from, v_to, at=at, duration=duration, record=out, command="labkit step")
-        rows, lost = motor.recorder.rows, motor.lost_samples
+        rows, lost = motor.last_recorder.rows, motor.lost_samples
     t0 = samples[0].t
     before = [s.omega for s in samples if s.t - t0 < at - 0.5 * motor.sample_time]
     after = [s.omega for s in samples if s.t - t0 >= at - 0.5 * motor.sample_time]
