@@ -8,7 +8,7 @@ speed from encoder counts per period; setpoint 0 -> 15 -> -8 -> 1 rad/s, so the
 output saturates, the shaft reverses and crawls at low speed.
 
 The alternative is what one writes without labkit: the same controller
-(labkit.controller.PID) and encoder arithmetic, with the plant ODE (Eqs. 1-5 +
+(labkit.control.controller.PID) and encoder arithmetic, with the plant ODE (Eqs. 1-5 +
 the same friction, stick/slip handled by events) integrated by
 scipy.integrate.solve_ivp from sample to sample (LSODA, rtol 1e-8, atol 1e-10).
 
@@ -27,18 +27,18 @@ import time
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from labkit.closedloop import simulate_closed_loop, steps
-from labkit.controller import PID
-from labkit.model import MotorModel
-from labkit.params import lab_motor
-from labkit.tuning import imc_tuning
+from labkit.control.closedloop import simulate_closed_loop, steps
+from labkit.control.controller import PID
+from labkit.motor.model import MotorModel
+from labkit.motor.params import lab_motor
+from labkit.control.tuning import imc_tuning
 
 TS, DURATION, DT = 0.05, 5.0, 1e-3
 SETPOINT = steps((0.0, 0.0), (0.2, 15.0), (2.0, -8.0), (3.5, 1.0))
 
 
 def make_model() -> MotorModel:
-    from labkit.effects import create
+    from labkit.motor.effects import create
 
     return MotorModel(lab_motor()).with_effects(
         create("stiction", dT_break=0.03), create("asymmetric_friction", dTc=0.02, dB=1e-3))

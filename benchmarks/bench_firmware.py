@@ -24,8 +24,8 @@ import time
 import numpy as np
 import serial
 
-from labkit.hil import SimulatedArduino, build_dir, harness_params
-from labkit.params import lab_motor
+from labkit.hardware.hil import SimulatedArduino, build_dir, harness_params
+from labkit.motor.params import lab_motor
 
 PARAMS = lab_motor()
 BUILD = build_dir()

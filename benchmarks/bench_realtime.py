@@ -1,13 +1,13 @@
 """Benchmark: host-side control-loop timing at Ts = 50 ms against the simulated Arduino.
 
 Scenario: a student's speed controller running in Python on the host
-(labkit.controller.PID, IMC gains, conditional anti-windup) talking to the real
-firmware on the simulated Arduino (labkit.hil.SimulatedArduino, real-time mode)
-through the serial driver (labkit.serial_motor.SerialMotor). Each period: read
+(labkit.control.controller.PID, IMC gains, conditional anti-windup) talking to the real
+firmware on the simulated Arduino (labkit.hardware.hil.SimulatedArduino, real-time mode)
+through the serial driver (labkit.hardware.serial_motor.SerialMotor). Each period: read
 the newest sample, compute u, send ``V u`` and wait for its ``OK`` (a round trip
 over the pty). 600 periods (30 s) each:
 
-* labkit.realtime.RealTimeLoop: absolute deadlines t0 + k Ts on the monotonic clock;
+* labkit.control.realtime.RealTimeLoop: absolute deadlines t0 + k Ts on the monotonic clock;
 * the alternative one writes first: the same body followed by ``time.sleep(Ts)``.
 
 The two run in alternating blocks of 100 periods, so both see the same machine
@@ -29,9 +29,9 @@ import time
 
 import numpy as np
 
-from labkit.controller import PID
-from labkit.params import lab_motor
-from labkit.realtime import RealTimeLoop
+from labkit.control.controller import PID
+from labkit.motor.params import lab_motor
+from labkit.control.realtime import RealTimeLoop
 
 TS = 0.05
 TARGET_P99 = 2e-3   # [s], issue 5
@@ -106,13 +106,13 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=600, help="periods per loop (default 600 = 30 s)")
     args = ap.parse_args(argv)
     try:
-        from labkit.hil import SimulatedArduino
+        from labkit.hardware.hil import SimulatedArduino
 
         board = SimulatedArduino(realtime=True).start()
     except Exception as exc:  # noqa: BLE001 - report any reason the harness cannot start, then skip
         print(f"SKIP: the simulated Arduino is not available ({exc}); run `make firmware`.")
         return 0
-    from labkit.serial_motor import SerialMotor
+    from labkit.hardware.serial_motor import SerialMotor
 
     blocks = max(1, round(args.n / 100))
     per = args.n // blocks + 1           # +1: each block of `per` starts gives per - 1 periods

@@ -18,8 +18,8 @@ import numpy as np
 
 import control as ct
 from labkit import lab_motor, simulate
-from labkit import kernel
-from labkit.model import MotorModel
+from labkit.motor import kernel
+from labkit.motor.model import MotorModel
 
 
 def best_of(fn, repeat):

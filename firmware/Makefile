@@ -4,7 +4,7 @@
 #   build/labkit_motor_l6207.hex, .elf    the same for an L6207 bridge (-DLK_DRIVER_L6207=1)
 #   build/test_units                      host-compiled unit tests of src/ (parser, PI, device)
 #   build/fuzz_parser                     the parser/device fuzzer (ASan + UBSan)
-#   build/pi_stdin                        src/lk_pi.c driven from stdin (compared with labkit.controller.PID)
+#   build/pi_stdin                        src/lk_pi.c driven from stdin (compared with labkit.control.controller.PID)
 #   build/labkit-hil                      the simulated Arduino (simavr harness)
 #
 #   make -C firmware check     also runs the unit tests and the fuzzer

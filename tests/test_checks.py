@@ -1,6 +1,6 @@
 """Check cells: the verdict and its reason."""
 
-from labkit.checks import CheckResult, check_close
+from labkit.lessons.checks import CheckResult, check_close
 
 
 def test_right_answer(capsys):

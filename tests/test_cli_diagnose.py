@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from labkit.cli import main
-from labkit.effects import CATALOGUE
+from labkit.motor.effects import CATALOGUE
 
 LABKIT = [sys.executable, "-m", "labkit.cli"]
 

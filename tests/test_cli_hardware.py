@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from labkit import cli
-from labkit.measurement import load_measurement
-from labkit.params import lab_motor
+from labkit.identification.measurement import load_measurement
+from labkit.motor.params import lab_motor
 from test_serial_driver import FakeBoard, _needs_firmware, csv_rows
 
 PARAMS = lab_motor()
@@ -151,7 +151,7 @@ def test_ctrl_c_leaves_zero_volts_and_exits_130(tmp_path):
 @pytest.mark.hil
 def test_step_and_run_on_the_simulated_arduino(tmp_path, capsys):
     _needs_firmware()
-    from labkit.hil import SimulatedArduino
+    from labkit.hardware.hil import SimulatedArduino
 
     # --watchdog 2: robust against a busy CI machine stalling the test process (default 0.5 s)
     with SimulatedArduino(realtime=True) as board:

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from labkit import classroom
+from labkit.instructor import classroom
 from labkit.cli import main
 
 SMALL = "A,B\n5,1\n4,\n4,x\n5,2\n"

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from labkit.cli import main
-from labkit.identify import identify_step, step_test
-from labkit.params import lab_motor
-from labkit.tuning import imc_tuning
+from labkit.identification.identify import identify_step, step_test
+from labkit.motor.params import lab_motor
+from labkit.control.tuning import imc_tuning
 
 
 @pytest.fixture(scope="module")

@@ -5,14 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from labkit.closedloop import (
+from labkit.control.closedloop import (
     ClosedLoopResult, compare_modes, encoder_speed, ramps, simulate_closed_loop, step_metrics, steps,
 )
-from labkit.controller import PID
+from labkit.control.controller import PID
 from labkit.errors import ParameterError
-from labkit.params import lab_motor
-from labkit.sim import Plant
-from labkit.tuning import imc_tuning
+from labkit.motor.params import lab_motor
+from labkit.motor.sim import Plant
+from labkit.control.tuning import imc_tuning
 
 P = lab_motor()
 K, TAU = P.static_gain, P.tau_mechanical

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from labkit.controller import PID
+from labkit.control.controller import PID
 from labkit.errors import ParameterError, SignalError
 
 

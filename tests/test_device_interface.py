@@ -1,6 +1,6 @@
 """One interface, two motors: every test here runs on the in-process simulated motor
-(labkit.simdevice) and on the serial driver talking to the real firmware on the
-simulated Arduino (labkit.hil, ``make firmware``).
+(labkit.hardware.simdevice) and on the serial driver talking to the real firmware on the
+simulated Arduino (labkit.hardware.hil, ``make firmware``).
 
 The simulated Arduino runs in real time, as a board. The driver is opened with the
 firmware's longest watchdog (5 s) so that a busy CI machine stalling this process
@@ -15,12 +15,12 @@ import time
 import numpy as np
 import pytest
 
-from labkit.device import Motor, Sample, open_motor
-from labkit.params import lab_motor
-from labkit.simdevice import SimulatedMotor
+from labkit.hardware.device import Motor, Sample, open_motor
+from labkit.motor.params import lab_motor
+from labkit.hardware.simdevice import SimulatedMotor
 
 try:
-    from labkit.hil import SimulatedArduino, build_dir
+    from labkit.hardware.hil import SimulatedArduino, build_dir
 except ImportError:  # pragma: no cover - the firmware engineer's module
     SimulatedArduino = None
 
@@ -29,7 +29,7 @@ PARAMS = lab_motor()      # what both simulations run (SimulatedArduino's defaul
 
 def firmware_missing() -> str | None:
     if SimulatedArduino is None:
-        return "labkit.hil is not available"
+        return "labkit.hardware.hil is not available"
     for name in ("labkit-hil", "labkit_motor.elf"):
         if not (build_dir() / name).is_file():
             return f"firmware/build/{name} is missing: run `make firmware`"
@@ -166,7 +166,7 @@ def test_leaving_the_with_block_leaves_zero_volts(rig):
 
 
 def test_recorder_writes_every_sample(rig, tmp_path):
-    from labkit.measurement import load_measurement
+    from labkit.identification.measurement import load_measurement
 
     m = rig.motor
     out = tmp_path / "runs" / "rec.csv"
@@ -187,7 +187,7 @@ def test_recorder_writes_every_sample(rig, tmp_path):
 def _model_step_speeds(n: int, Ts: float, delay: float) -> np.ndarray:
     """Encoder speed per period (as both devices measure it) of the model, steady at 2 V, stepped
     to 10 V ``delay`` [s] before the first sample; ``n`` samples from there."""
-    from labkit.sim import simulate_arrays
+    from labkit.motor.sim import simulate_arrays
 
     w2 = PARAMS.steady_speed(2.0)
     x0 = {"i": (PARAMS.Tc + PARAMS.B * w2) / PARAMS.Ks, "omega": w2, "theta": 0.0}
@@ -231,8 +231,8 @@ def test_sim_and_board_agree(tmp_path):
 
 def test_run_plot_follows_the_run():
     """The live plot, driven from Python: every sample lands on its lines, redrawn every `every` samples."""
-    from labkit.device import run_step
-    from labkit.recorder import RunPlot
+    from labkit.hardware.device import run_step
+    from labkit.hardware.recorder import RunPlot
 
     plot = RunPlot("test", every=5)
     with SimulatedMotor(PARAMS) as m:
@@ -250,7 +250,7 @@ def test_open_kit_uses_the_simulated_arduino_and_stops_it():
     why = firmware_missing()
     if why:
         pytest.skip(why)
-    from labkit.device import open_kit
+    from labkit.hardware.device import open_kit
 
     m = open_kit(None)
     board = m._owned[0]
@@ -261,22 +261,22 @@ def test_open_kit_uses_the_simulated_arduino_and_stops_it():
 
 
 def test_open_kit_falls_back_to_the_in_process_simulator(monkeypatch, tmp_path):
-    import labkit.hil
-    from labkit.device import open_kit
+    import labkit.hardware.hil
+    from labkit.hardware.device import open_kit
 
     monkeypatch.setenv("LABKIT_FIRMWARE_BUILD", str(tmp_path))       # no firmware there
     with pytest.warns(RuntimeWarning, match="make firmware"):
         m = open_kit(None, realtime=False)
     with m:
         assert isinstance(m, SimulatedMotor)
-    assert labkit.hil.build_dir() == tmp_path
+    assert labkit.hardware.hil.build_dir() == tmp_path
 
 
 def test_step_recording_holds_exactly_the_run(rig, tmp_path):
     """The step file ends with the run: the 0 V samples after it (the motor is stopped) are not in it,
     so identification does not mistake the stop for the step."""
-    from labkit.device import run_step
-    from labkit.measurement import load_measurement
+    from labkit.hardware.device import run_step
+    from labkit.identification.measurement import load_measurement
 
     path = tmp_path / "runs" / "step.csv"
     got = run_step(rig.motor, 2.0, 10.0, at=0.5, duration=1.0, record=path)

@@ -12,10 +12,10 @@ from contextlib import redirect_stdout
 import numpy as np
 import pytest
 
-from labkit.diagnose import Diagnosis, diagnose, diagnose_all, effect_explorer, reveal
-from labkit.effects import CATALOGUE
-from labkit.fit import Data
-from labkit.mystery import make_mystery
+from labkit.identification.diagnose import Diagnosis, diagnose, diagnose_all, effect_explorer, reveal
+from labkit.motor.effects import CATALOGUE
+from labkit.identification.fit import Data
+from labkit.identification.mystery import make_mystery
 
 SEEDS = (31, 32)
 

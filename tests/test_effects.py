@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from labkit import MotorModel, lab_motor
-from labkit.effects import CATALOGUE, REGISTRY, create
-from labkit.effects.sensor import EncoderQuantization
-from labkit.params import UNITS
-from labkit.sim import simulate_arrays
+from labkit.motor.effects import CATALOGUE, REGISTRY, create
+from labkit.motor.effects.sensor import EncoderQuantization
+from labkit.motor.params import UNITS
+from labkit.motor.sim import simulate_arrays
 
 P = lab_motor()
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from labkit import MotorModel, lab_motor, simulate
-from labkit.effects import REGISTRY, Effect, LoadTorque, Param, create
-from labkit.effects.base import register
+from labkit.motor.effects import REGISTRY, Effect, LoadTorque, Param, create
+from labkit.motor.effects.base import register
 from labkit.errors import ParameterError
 
 

@@ -3,7 +3,7 @@
 Runs ``firmware/build/test_units`` (parser, line assembly, PI, watchdog and
 fault state machine), the parser fuzzer, and compares the firmware's PI
 (``firmware/labkit_motor/src/lk_pi.c``, single precision as on the AVR) with
-:class:`labkit.controller.PID` on the same error sequences.
+:class:`labkit.control.controller.PID` on the same error sequences.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from labkit.controller import PID
-from labkit.hil import build_dir
+from labkit.control.controller import PID
+from labkit.hardware.hil import build_dir
 
 BUILD = build_dir()
 
@@ -68,7 +68,7 @@ def test_sketch_fits_the_uno():
     assert ram <= 2048 - 700, f"{ram} bytes of static RAM leave too little stack"
 
 
-# --- the firmware's PI against labkit.controller.PID -------------------------------------
+# --- the firmware's PI against labkit.control.controller.PID -------------------------------------
 
 class FirmwarePI:
     """firmware/build/pi_stdin: lk_pi.c driven over a pipe."""

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from labkit import MotorModel
-from labkit.effects import create
+from labkit.motor.effects import create
 from labkit.errors import DataFileError
-from labkit.fit import Data, Simulator, evaluate, fit_inverse_dynamics, fit_model, fit_with_effect
-from labkit.mystery import make_mystery
-from labkit.params import EMG30
-from labkit.residuals import (Comparison, autocorrelation, cross_correlation, effective_samples, fit_percent,
+from labkit.identification.fit import Data, Simulator, evaluate, fit_inverse_dynamics, fit_model, fit_with_effect
+from labkit.identification.mystery import make_mystery
+from labkit.motor.params import EMG30
+from labkit.identification.residuals import (Comparison, autocorrelation, cross_correlation, effective_samples, fit_percent,
                               lattice_step, read_patterns, residual_table, rmse)
-from labkit.sim import simulate_arrays
+from labkit.motor.sim import simulate_arrays
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +23,7 @@ def plain():
 
 
 def _identifiable(p, ra):
-    """What speed data determine: static gain, time constant, friction voltage (labkit.fit docstring)."""
+    """What speed data determine: static gain, time constant, friction voltage (labkit.identification.fit docstring)."""
     c = p["Ks"] ** 2 + p["B"] * ra
     return np.array([p["Ks"] / c, p["J"] * ra / c, p["Tc"] * ra / p["Ks"]])
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from labkit import classroom, grading, results
+from labkit.instructor import classroom, grading, results
 from labkit.errors import DataFileError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -100,8 +100,8 @@ def test_percent_gain_instead_of_physical_K_is_named(variant):
     bob = variant()
     grader = grading.Grader()
     path = bob / "runs" / "step-03.csv"
-    from labkit.identify import step_632
-    from labkit.measurement import load_measurement
+    from labkit.identification.identify import step_632
+    from labkit.identification.measurement import load_measurement
     df = load_measurement(path)
     classroom.set_value(bob, "03-step-test", "K", step_632(df.t, df.u, df.omega).K_percent)
     o = grader.grade_folder(bob).outcomes["03-step-test.K"]
@@ -257,7 +257,7 @@ def test_effect_parameter_far_from_the_key_fails(variant, good):
     doc = results.load(bob / "results.json")
     params = doc["lessons"][M]["values"]["effect_params"]
     name = next(k for k in params if k not in ("counts_per_rev", "ripple_n"))
-    from labkit.effects import REGISTRY
+    from labkit.motor.effects import REGISTRY
     spec = {p.name: p for p in REGISTRY[doc["lessons"][M]["values"]["effect"]].parameters}[name]
     if name == "count_phase":  # cyclic: half a count away is the farthest
         far = (params[name] + 0.5) % 1.0
@@ -332,13 +332,13 @@ def test_answer_key_folder_errors(tmp_path):
 
 def test_reconstructed_model_reproduces_the_fits_rmse():
     """The grader rebuilds the student's fitted models from their flat parameters; that must give
-    exactly the RMSE labkit.fit reported (else the rmse items could not be graded). The shipped
-    example students did a real fit (labkit.fit.fit_model / fit_with_effect after a diagnosis)."""
+    exactly the RMSE labkit.identification.fit reported (else the rmse items could not be graded). The shipped
+    example students did a real fit (labkit.identification.fit.fit_model / fit_with_effect after a diagnosis)."""
     folder = ROOT / "data" / "submissions" / "class" / "s01-ana"
     v = results.load(folder / "results.json")["lessons"][M]["values"]
     assert v["effect"] != "none"
-    from labkit.fit import evaluate
-    from labkit.measurement import load_measurement
+    from labkit.identification.fit import evaluate
+    from labkit.identification.measurement import load_measurement
     df = load_measurement(folder / "runs" / "mystery-07.csv")
     assert evaluate(df, grading.model_from_params(v["params_after"], v["effect"]))["rmse"] == pytest.approx(
         v["rmse_after"], rel=1e-9)
@@ -422,7 +422,7 @@ SOLUTIONS = {
         # the student's conclusion, typed in: the right answer, i.e. the instructor's key for their
         # file (a student reaches it with the residual plots and the explorer; the notebook's own
         # `reveal` cell still runs labkit's diagnosis)
-        "MY_HYPOTHESIS": '__import__("labkit.grading").grading.AnswerKeys.load("../data/mystery-keys")'
+        "MY_HYPOTHESIS": '__import__("labkit.instructor.grading").instructor.grading.AnswerKeys.load("../data/mystery-keys")'
                          '.for_file(data_file)["effect"]',
         "MY_RMSE_AFTER": "fit_with_effect(df, base, MY_HYPOTHESIS).rmse",
         "MY_ANSWER": "MY_HYPOTHESIS",
@@ -528,8 +528,8 @@ def test_fast_reader_gives_exactly_what_the_lessons_loader_gives(tmp_path):
     load_measurement result, values and metadata, on every shipped measurement."""
     import pandas as pd
 
-    from labkit.grading_lessons import _fast_measurement
-    from labkit.measurement import load_measurement
+    from labkit.instructor.grading_lessons import _fast_measurement
+    from labkit.identification.measurement import load_measurement
 
     files = [p for p in (ROOT / "data").rglob("*.csv") if p.parent.name in ("runs", "mystery")
              and not p.name.startswith("windup")]

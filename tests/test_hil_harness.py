@@ -22,9 +22,9 @@ import pytest
 import serial
 
 from labkit.errors import SimulatorError
-from labkit.hil import SimulatedArduino, build_dir, read_truth_log
-from labkit.params import EMG30, lab_motor
-from labkit.sim import simulate
+from labkit.hardware.hil import SimulatedArduino, build_dir, read_truth_log
+from labkit.motor.params import EMG30, lab_motor
+from labkit.motor.sim import simulate
 
 pytestmark = pytest.mark.hil
 
@@ -174,7 +174,7 @@ def test_open_loop_step_2_to_10_volts(tmp_path):
 
 
 def test_harness_physics_is_labkits(tmp_path):
-    """The harness's motor, driven by the firmware's real voltage, matches labkit.sim."""
+    """The harness's motor, driven by the firmware's real voltage, matches labkit.motor.sim."""
     step = 50e-6
     with _board(tmp_path, params=EMG30, truth_period=step) as board:   # log every physics step
         link = Link(board.port)
@@ -487,8 +487,8 @@ def test_missing_build_says_make_firmware(tmp_path, monkeypatch):
 
 def test_parameters_the_firmware_cannot_follow_are_refused():
     from labkit.errors import ParameterError
-    from labkit.effects import LoadTorque
-    from labkit.model import MotorModel
+    from labkit.motor.effects import LoadTorque
+    from labkit.motor.model import MotorModel
 
     with pytest.raises(ParameterError, match="v_supply = 24.0"):
         SimulatedArduino(PARAMS.replace(v_supply=24.0))

@@ -7,11 +7,11 @@ import pandas as pd
 import pytest
 
 from labkit.errors import ParameterError, SignalError
-from labkit.identify import (
+from labkit.identification.identify import (
     CO_SPAN, PV_SPAN, fit_fopdt, fit_steady_state, fopdt_step, identify_step, step_632, step_test,
     step_two_point, steady_state_test,
 )
-from labkit.params import lab_motor
+from labkit.motor.params import lab_motor
 
 PLANTS = [  # K [(rad/s)/V], tau [s], td [s]
     (1.91, 0.157, 0.0),     # the lab motor with its load
@@ -190,7 +190,7 @@ def test_u_timing_is_detected(K, tau, td, Ts):
     Only without real dead time: a dead time of a period looks the same as the
     other convention, so then only the fit's K and tau are checked.
     """
-    from labkit.identify import find_step
+    from labkit.identification.identify import find_step
 
     t, u, w = encoder_record(K, tau, td, Ts, noise=0.1, seed=4)
     assert find_step(t, u, w).u_timing == "start"
@@ -209,8 +209,8 @@ def test_u_timing_is_detected(K, tau, td, Ts):
 
 def test_recorded_step_on_the_simulated_board():
     """The kit's workflow: open_motor('sim'), step 2 -> 10 V, recorded CSV, identified."""
-    device = pytest.importorskip("labkit.device")
-    measurement = pytest.importorskip("labkit.measurement")
+    device = pytest.importorskip("labkit.hardware.device")
+    measurement = pytest.importorskip("labkit.identification.measurement")
     import os
     import tempfile
 

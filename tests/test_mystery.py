@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from labkit.effects import CATALOGUE, REGISTRY
+from labkit.motor.effects import CATALOGUE, REGISTRY
 from labkit.errors import ParameterError
-from labkit.measurement import load_measurement
-from labkit.mystery import KEY_SCHEMA, make_mystery, sha256_of, write_mystery
+from labkit.identification.measurement import load_measurement
+from labkit.identification.mystery import KEY_SCHEMA, make_mystery, sha256_of, write_mystery
 
 REPO = Path(__file__).resolve().parents[1]
 

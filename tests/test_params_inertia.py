@@ -6,8 +6,8 @@ import pytest
 
 from labkit import EMG30, MotorParams, lab_motor
 from labkit.errors import ParameterError
-from labkit.inertia import Load, disc, estimate_inertia, motor_inertia, paper_load, parallel_axis, plate
-from labkit.params import SOURCES, UNITS, parameter_table
+from labkit.motor.inertia import Load, disc, estimate_inertia, motor_inertia, paper_load, parallel_axis, plate
+from labkit.motor.params import SOURCES, UNITS, parameter_table
 
 
 def test_every_default_names_a_source_and_unit():

@@ -1,4 +1,4 @@
-"""The host-side fixed-period loop (labkit.realtime), on a fake clock: no test sleeps."""
+"""The host-side fixed-period loop (labkit.control.realtime), on a fake clock: no test sleeps."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from labkit.errors import DeadlineMissed, ParameterError, SignalError
-from labkit.realtime import RealTimeLoop, run_host_loop
-from labkit.simdevice import SimulatedMotor
+from labkit.control.realtime import RealTimeLoop, run_host_loop
+from labkit.hardware.simdevice import SimulatedMotor
 
 
 class FakeClock:

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from labkit import results
+from labkit.instructor import results
 from labkit.errors import DataFileError, ParameterError
 
 

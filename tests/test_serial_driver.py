@@ -1,4 +1,4 @@
-"""The serial driver (labkit.serial_motor) and port discovery (labkit.ports).
+"""The serial driver (labkit.hardware.serial_motor) and port discovery (labkit.hardware.ports).
 
 Deterministic cases run against :class:`FakeBoard`, a scripted peer on a pty
 (``os.openpty()``) that answers protocol v1 like the firmware and sends sample
@@ -25,8 +25,8 @@ import numpy as np
 import pytest
 import serial
 
-from labkit import serial_motor
-from labkit.device import Sample
+from labkit.hardware import serial_motor
+from labkit.hardware.device import Sample
 from labkit.errors import (
     DeviceError,
     DeviceFault,
@@ -36,8 +36,8 @@ from labkit.errors import (
     ParameterError,
     PortLost,
 )
-from labkit.ports import find_board, list_ports
-from labkit.serial_motor import SerialMotor
+from labkit.hardware.ports import find_board, list_ports
+from labkit.hardware.serial_motor import SerialMotor
 
 
 class FakeBoard:
@@ -637,14 +637,14 @@ def test_a_stray_error_reply_before_ours_is_not_taken_as_the_answer(board):
 
 # ---------------------------------------------------------------- against the real firmware (simulated Arduino)
 try:
-    from labkit.hil import SimulatedArduino, build_dir
+    from labkit.hardware.hil import SimulatedArduino, build_dir
 except ImportError:  # pragma: no cover
     SimulatedArduino = None
 
 
 def _needs_firmware():
     if SimulatedArduino is None:
-        pytest.skip("labkit.hil is not available")
+        pytest.skip("labkit.hardware.hil is not available")
     for name in ("labkit-hil", "labkit_motor.elf"):
         if not (build_dir() / name).is_file():
             pytest.skip(f"firmware/build/{name} is missing: run `make firmware`")
@@ -757,7 +757,7 @@ def test_a_port_held_by_another_program_is_named_as_busy(board):
 
 HOST_SCRIPT = """
 import os, signal, sys
-from labkit.serial_motor import SerialMotor
+from labkit.hardware.serial_motor import SerialMotor
 m = SerialMotor(sys.argv[1], watchdog=float(sys.argv[3]))
 m.set_voltage(float(sys.argv[2]))
 s = m.read()

@@ -8,7 +8,7 @@ import pytest
 
 from labkit import EMG30, MotorModel, Plant, lab_motor, simulate
 from labkit.errors import LabkitError, ParameterError, SignalError
-from labkit.sim import COLUMNS, simulate_arrays
+from labkit.motor.sim import COLUMNS, simulate_arrays
 
 from reference import solve_reference
 

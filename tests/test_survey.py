@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from labkit import survey
+from labkit.instructor import survey
 from labkit.errors import DataFileError
 
 ROOT = Path(__file__).resolve().parents[1]

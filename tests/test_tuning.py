@@ -4,10 +4,10 @@ import control
 import numpy as np
 import pytest
 
-from labkit.controller import PID
+from labkit.control.controller import PID
 from labkit.errors import ParameterError
-from labkit.identify import fit_fopdt, fopdt_step
-from labkit.tuning import imc_tuning
+from labkit.identification.identify import fit_fopdt, fopdt_step
+from labkit.control.tuning import imc_tuning
 
 
 @pytest.mark.parametrize("K, tau, td, tau_cl", [(1.91, 0.157, 0.0, None), (0.8, 0.3, 0.02, 0.1), (3.0, 0.08, 0.01, 0.2)])

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from labkit import lab_motor
-from labkit.model_widgets import model_explorer
+from labkit.lessons.model_widgets import model_explorer
 
 
 @pytest.fixture

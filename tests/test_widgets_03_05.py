@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from labkit.closedloop import simulate_closed_loop, steps
-from labkit.closedloop_widgets import imc_widget, sample_time_widget, windup_scenario, windup_widget
-from labkit.params import lab_motor
-from labkit.tuning import imc_tuning
+from labkit.control.closedloop import simulate_closed_loop, steps
+from labkit.lessons.closedloop_widgets import imc_widget, sample_time_widget, windup_scenario, windup_widget
+from labkit.motor.params import lab_motor
+from labkit.control.tuning import imc_tuning
 
 P = lab_motor()
 

@@ -1,0 +1,65 @@
+"""``labkit hil``: run the simulated Arduino (the real firmware on simavr) in the foreground."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "hil",
+        help="run the simulated Arduino (real firmware + simulated EMG30) on a pseudo-terminal",
+        description=(
+            "Runs firmware/build/labkit_motor.elf on a simulated ATmega328P wired to labkit's motor "
+            "model (paper Eqs. 1-5) and prints the serial port it is on. Point `labkit step --port`, "
+            "`labkit run --port` or a notebook at that port. Stops with Ctrl-C. Needs `make firmware`."
+        ),
+    )
+    p.add_argument("--link", metavar="PATH", help="also make PATH a symlink to the port (e.g. /tmp/labkit-uno)")
+    p.add_argument("--truth-log", metavar="FILE", help="write the simulated motor's true t, v, i, omega (CSV)")
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--realtime", dest="realtime", action="store_true", default=True,
+                      help="simulated time follows the wall clock, as a real board (default)")
+    pace.add_argument("--fast", dest="realtime", action="store_false",
+                      help="run as fast as the computer allows (for scripts that use the device clock)")
+    p.add_argument("--motor", choices=("lab", "emg30"), default="lab",
+                   help="lab: EMG30 + the record-and-plates load (default); emg30: small wheel load only")
+    p.add_argument("--driver", choices=("mc33926", "l6207"), default="mc33926",
+                   help="motor-driver build to simulate (default mc33926, the Pololu shield)")
+    p.add_argument("--fault-at", type=float, metavar="S", help="simulate a driver fault (nSF low) at S seconds")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from labkit.errors import SimulatorError
+    from labkit.hardware.hil import SimulatedArduino
+    from labkit.motor.params import EMG30, lab_motor
+
+    params = lab_motor() if args.motor == "lab" else EMG30
+    sim = SimulatedArduino(
+        params, realtime=args.realtime, truth_log=args.truth_log, link=args.link,
+        fault_at=args.fault_at, driver=args.driver,
+    )
+    try:
+        sim.start()
+        print(f"simulated Arduino ({args.driver}, {'real time' if args.realtime else 'fast'}) on {sim.port}", flush=True)
+        if args.link:
+            print(f"  linked at {args.link}", flush=True)
+        if args.truth_log:
+            print(f"  truth log {args.truth_log}", flush=True)
+        print(f"  motor: J = {params.J:.4g} kg m^2, tau_mech = {params.tau_mechanical * 1e3:.0f} ms, "
+              f"{params.steady_speed(10):.2f} rad/s at 10 V", flush=True)
+        print(f"  try: labkit step --port {args.link or sim.port} --from 2 --to 10 --duration 3 --out step.csv", flush=True)
+        print("  Ctrl-C stops it.", flush=True)
+        while True:
+            status = sim.wait(0.5)
+            if status is not None:
+                raise SimulatorError(
+                    f"the simulated Arduino stopped by itself (status {status}): {sim.log_tail() or 'no message'}."
+                )
+    except KeyboardInterrupt:
+        stats = sim.close()
+        print(f"stopped. {stats}".rstrip(), flush=True)
+        return 0
+    finally:
+        sim.close()

@@ -1,0 +1,49 @@
+"""``labkit mystery``: a realistic simulated measurement with a hidden effect, for instructors."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "mystery",
+        help="write a simulated measurement with a hidden physical effect, and its answer key",
+        description="Generate a realistic EMG30 run (motor and load within realistic ranges, sensor noise, "
+                    "360-count encoder, varied excitation) with one hidden effect. The answer key goes to a "
+                    "separate JSON file: keep it away from students.",
+    )
+    p.add_argument("--effect", default="random",
+                   help="effect to hide: a catalogue name, 'none' or 'random' (default: random); "
+                        "'a,b' hides two effects")
+    p.add_argument("--seed", type=int, default=0, help="seed: each student gets a different one (default 0)")
+    p.add_argument("--out", required=True, help="measurement CSV to write")
+    p.add_argument("--key-out", default=None, help="answer key JSON (default: FILE.key.json next to --out)")
+    p.add_argument("--samples", type=int, default=3000, help="number of samples (default 3000)")
+    p.add_argument("--sample-time", type=float, default=None,
+                   help="sample time [s] (default: drawn from 0.01 and 0.02)")
+    p.add_argument("--current", action="store_true", help="also record the armature current i [A]")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from labkit.motor.effects import CATALOGUE
+    from labkit.errors import ParameterError
+    from labkit.identification.mystery import write_mystery
+
+    for name in args.effect.split(","):
+        if name.strip() not in (*CATALOGUE, "none", "random"):
+            raise ParameterError(f"--effect {name.strip()!r} is not known; use one of {list(CATALOGUE)!r}, "
+                                 "'none' or 'random' (or several names separated by commas).")
+    cmd = ["labkit", "mystery", "--effect", args.effect, "--seed", str(args.seed), "--out", args.out]
+    if args.samples != 3000:
+        cmd += ["--samples", str(args.samples)]
+    if args.sample_time is not None:
+        cmd += ["--sample-time", str(args.sample_time)]
+    if args.current:
+        cmd.append("--current")
+    out, key = write_mystery(args.out, args.effect, args.seed, key_out=args.key_out, command=shlex.join(cmd),
+                             n_samples=args.samples, sample_time=args.sample_time, with_current=args.current)
+    print(f"wrote {out} ({args.samples} samples) and its answer key {key} (keep the key from students)")
+    return 0

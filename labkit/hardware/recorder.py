@@ -1,0 +1,200 @@
+"""Where a run's samples go: a CSV file written line by line, and a live plot.
+
+The file is the course's measurement format (read by
+``labkit.identification.measurement.load_measurement``): leading ``# key: value`` metadata
+lines, a header row, then one row per sample::
+
+    # sample_time: 0.05
+    # counts_per_rev: 360
+    # supply: 12
+    # source: serial /dev/ttyACM0
+    # firmware: labkit-motor 1.0.0
+    t,u,omega,counts,i,setpoint
+    0.000,2.000,0,0,0.0000,0.0000
+    ...
+
+Columns: ``t`` [s] from the first recorded sample, ``u`` applied voltage [V],
+``omega`` output-shaft speed [rad/s], ``counts`` encoder count, ``i`` current [A],
+``setpoint`` [rad/s]. Every row is flushed to the operating system as soon as
+the sample arrives, so a crashed kernel or a pulled USB cable loses nothing
+already received.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+from pathlib import Path
+
+from labkit.errors import DataFileError
+
+#: Column order of a recorded run (the measurement format).
+COLUMNS = ("t", "u", "omega", "counts", "i", "setpoint")
+
+
+def _meta_value(v) -> str:
+    text = f"{v:.9g}" if isinstance(v, float) else str(v)
+    return " ".join(text.split())  # one line, no newlines
+
+
+class Recorder:
+    """Append samples to a CSV file as they arrive.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file (parent folders are created; an existing file is replaced).
+    metadata : dict, optional
+        Written first as ``# key: value`` lines (keys and values on one line each).
+    fsync : bool
+        Also ask the OS to write each line to disk (survives a power cut, slower).
+        Default False: each line is flushed to the OS, which survives a crash of Python.
+    """
+
+    def __init__(self, path, metadata: dict | None = None, *, fsync: bool = False) -> None:
+        self.path = Path(path)
+        self.rows = 0
+        self.t0: float | None = None
+        self._fsync = fsync
+        self._lock = threading.Lock()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "w", encoding="utf-8", newline="")
+        except OSError as exc:
+            raise DataFileError(
+                f"cannot write the recording {str(self.path)!r}: {exc.strerror or exc}. "
+                "Choose a folder you can write to, e.g. out='runs/step.csv'."
+            ) from None
+        lines = []
+        for key, value in (metadata or {}).items():
+            key = str(key).strip().replace(":", "_").replace("\n", " ")
+            lines.append(f"# {key}: {_meta_value(value)}\n")
+        lines.append(",".join(COLUMNS) + "\n")
+        self._write("".join(lines))
+
+    def _write(self, text: str) -> None:
+        try:
+            self._file.write(text)
+            self._file.flush()
+            if self._fsync:
+                os.fsync(self._file.fileno())
+        except OSError as exc:
+            raise DataFileError(
+                f"writing the recording {str(self.path)!r} failed: {exc.strerror or exc} (disk full? removed?)."
+            ) from None
+
+    def write(self, sample) -> None:
+        """Append one :class:`~labkit.hardware.device.Sample` as a row and flush it."""
+        with self._lock:
+            if self._file.closed:
+                return
+            if self.t0 is None:
+                self.t0 = sample.t
+            t = sample.t - self.t0
+            omega = sample.omega if math.isfinite(sample.omega) else 0.0
+            self._write(
+                f"{t:.3f},{sample.u:.3f},{omega:.6g},{int(sample.counts)},{sample.i:.4f},{sample.setpoint:.4f}\n"
+            )
+            self.rows += 1
+
+    @property
+    def closed(self) -> bool:
+        return self._file.closed
+
+    def close(self) -> None:
+        """Close the file (safe to call twice)."""
+        with self._lock:
+            if not self._file.closed:
+                self._file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"<Recorder {str(self.path)!r} rows={self.rows}{' closed' if self.closed else ''}>"
+
+
+class RunPlot:
+    """A live plot of a run: speed and setpoint on top, voltage below, redrawn every few samples.
+
+    Feed it samples (``plot.add(sample)``) while the run goes; in Jupyter it
+    redraws its :class:`ipywidgets.Output` every ``every`` samples, so the
+    student watches the motor respond. Display the object (last expression of a
+    cell, or ``display(plot)``) *before* the run starts.
+
+    Parameters
+    ----------
+    title : str
+        Figure title.
+    every : int
+        Redraw after this many new samples (default 5: 4 redraws per second at Ts = 50 ms).
+    reference : DataFrame or dict, optional
+        A curve to draw under the data (``t`` [s], ``omega`` [rad/s]), e.g. the simulation.
+    """
+
+    def __init__(self, title: str = "run", every: int = 5, reference=None) -> None:
+        import ipywidgets as W
+
+        from labkit.live import new_figure
+
+        if not isinstance(every, int) or isinstance(every, bool) or every < 1:
+            from labkit.errors import ParameterError
+
+            raise ParameterError(f"every must be a whole number of samples >= 1, got {every!r}.")
+        self.every = every
+        self.fig, (self.ax_w, self.ax_u) = new_figure(2, 1, figsize=(8, 5), sharex=True)
+        self.fig.suptitle(title)
+        self.t: list[float] = []
+        self.omega: list[float] = []
+        self.u: list[float] = []
+        self.sp: list[float] = []
+        self.t0: float | None = None
+        (self.line_w,) = self.ax_w.plot([], [], label="measured omega")
+        (self.line_sp,) = self.ax_w.plot([], [], "--", label="setpoint")
+        (self.line_u,) = self.ax_u.plot([], [], drawstyle="steps-post", label="u")
+        if reference is not None:
+            self.ax_w.plot(reference["t"], reference["omega"], ":", color="0.4", label="simulation")
+        self.ax_w.set_ylabel("speed [rad/s]")
+        self.ax_u.set_ylabel("voltage [V]")
+        self.ax_u.set_xlabel("t [s]")
+        self.ax_w.legend(loc="lower right")
+        self.redraws = 0
+        self.output = W.Output()
+
+    def add(self, sample) -> None:
+        """Append a sample; redraw when ``every`` new samples have come in."""
+        if self.t0 is None:
+            self.t0 = sample.t
+        self.t.append(sample.t - self.t0)
+        self.omega.append(sample.omega)
+        self.u.append(sample.u)
+        self.sp.append(sample.setpoint)
+        if len(self.t) % self.every == 0:
+            self.redraw()
+
+    def redraw(self) -> None:
+        """Update the lines with all samples so far and show the figure."""
+        from labkit.live import _in_kernel
+
+        self.line_w.set_data(self.t, self.omega)
+        self.line_sp.set_data(self.t, self.sp)
+        self.line_u.set_data(self.t, self.u)
+        for ax in (self.ax_w, self.ax_u):
+            ax.relim()
+            ax.autoscale_view()
+        self.redraws += 1
+        if _in_kernel():
+            from IPython.display import display
+
+            with self.output:
+                self.output.clear_output(wait=True)
+                display(self.fig)
+
+    def _ipython_display_(self) -> None:
+        from IPython.display import display
+
+        display(self.output)

@@ -1,0 +1,896 @@
+"""Fitting the motor model to a measurement: output error (grey box) and inverse dynamics.
+
+Two methods, as used for drives and industrial robots:
+
+* :func:`fit_inverse_dynamics` -- linear least squares on the torque balance of
+  Eqs. (2)-(5), ``T_d = J domega/dt + B omega + T_c sgn(omega)``, with the
+  acceleration from a zero-phase differentiator. Fast, needs no start, but
+  sensitive to noise in the acceleration; used as the starting point.
+* :func:`fit_model` -- output-error (simulation-error) fit: the model is
+  *simulated* from the input alone and its speed compared with the measured
+  speed (as MATLAB ``compare``), minimised with
+  :func:`scipy.optimize.least_squares` from several starts (the inverse-dynamics
+  estimate, the datasheet, and the estimate with its inertia halved and doubled;
+  the best by one simulation each goes first). Standard errors come from the
+  Jacobian at the optimum, ``cov = (J^T J / s^2)^-1``, with the data's
+  information divided by ``N / N_eff`` for correlated residuals.
+* :func:`fit_with_effect` -- the same with one more effect: a coarse grid over
+  the effect's realistic range (``Param.typical``), one simulation per point,
+  picks the start; everything is then refitted.
+
+How the search is set up
+------------------------
+The base parameters are searched in the coordinates the speed data see:
+``ln alpha = ln(Ks / (Ra J))``, ``ln beta = ln((Ks^2/Ra + B) / J)``,
+``ln gamma = ln(Tc / J)`` and ``Ks = (beta/alpha) sigmoid(z)`` (so ``B >= 0``
+always holds without a bound the search could stick on); the weakly determined
+direction is then one coordinate, ``z``. Models run on a fixed internal step
+(:func:`fit_dt`: 1 ms, 2 ms from 20 ms samples; 1 ms whenever encoder counts
+are reproduced). Two effects need more than the speed residual:
+
+* ``encoder_quantization`` is fitted on the counts (the quantity the encoder
+  reports): first the model's counter position against the centre of each
+  measured count, then refined until the model's counter reads what the real
+  one read; the reported RMSE is that of the speed computed from the counts.
+* ``position_ripple`` depends on the shaft angle; its simulated angle is reset
+  to the measured one every 0.5 s (:class:`Simulator`), so that a small speed
+  error does not scramble the ripple's phase over a long run.
+
+What the data can tell (identifiability)
+----------------------------------------
+Without a current measurement, and with ``L_a / R_a`` (0.5 ms) far below the
+sample time, speed data fix only three combinations of the four base
+parameters: the gain ``K_s / (K_s^2 + B R_a)``, the time constant
+``J R_a / (K_s^2 + B R_a)`` and the friction voltage ``T_c R_a / K_s``. Scaling
+``K_s, J, T_c`` together (with a matching ``B``) gives the same speed. So ``R_a``
+and ``L_a`` are fixed from the datasheet and ``K_s`` is held near its datasheet
+value by a weak prior (+/- 10 %, :data:`KS_PRIOR_REL`), which decides only the
+direction the data cannot; ``B`` is poorly determined because the electrical
+damping ``K_s^2 / R_a`` (~0.037 N m s/rad) dwarfs it (~0.001), and its standard
+error says so. With a measured current ``i`` the torque ``K_s i`` is known: ``K_s``
+is identified without the prior and ``R_a`` is fitted too (``L_a`` stays fixed).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from scipy.optimize import least_squares
+
+from labkit.motor import kernel
+from labkit.motor.effects import REGISTRY
+from labkit.errors import DataFileError, ParameterError
+from labkit.motor.model import MotorModel
+from labkit.motor.params import EMG30, UNITS, MotorParams
+from labkit.identification.residuals import effective_samples, fit_percent, rmse, smooth_derivative
+
+#: Bounds of the base parameters during fits (physically possible, wide).
+BASE_BOUNDS = {"Ks": (0.05, 5.0), "J": (1e-6, 1.0), "B": (0.0, 0.1), "Tc": (0.0, 1.0), "Ra": (0.3, 100.0)}
+#: Typical magnitudes, used to scale the search variables.
+BASE_SCALE = {"Ks": 0.5, "J": 5e-3, "B": 1e-3, "Tc": 0.04, "Ra": 7.0}
+#: Relative standard deviation of the datasheet prior on Ks when no current is measured.
+KS_PRIOR_REL = 0.10
+#: Internal integration step of the fits [s] (at most; see :func:`fit_dt`).
+FIT_DT = 1e-3
+
+
+def fit_dt(sample_time: float) -> float:
+    """Internal step for fitting data sampled every ``sample_time`` [s]: 1 ms, or 2 ms from 20 ms samples.
+
+    The kernel is exact for the linear part at any step; the step only limits how
+    finely stick/slip instants and the current limit are resolved, which 10 steps
+    per sample do well enough, at half the cost for slowly sampled runs.
+    """
+    return 2e-3 if sample_time >= 0.02 - 1e-9 else FIT_DT
+
+
+# ----------------------------------------------------------------------------- data
+
+@dataclass
+class Data:
+    """A measurement as arrays (SI units), ready for fitting."""
+
+    t: np.ndarray
+    u: np.ndarray
+    omega: np.ndarray
+    theta: np.ndarray | None = None
+    counts: np.ndarray | None = None
+    i: np.ndarray | None = None
+    sample_time: float = 0.01
+    counts_per_rev: int = 360
+    v_supply: float = 12.0
+    source: str = "data"
+
+    @property
+    def n(self) -> int:
+        return self.t.size
+
+    @classmethod
+    def from_frame(cls, df: pd.DataFrame) -> "Data":
+        from labkit.identification.measurement import check_measurement
+
+        if "omega_source" not in df.attrs or "input" not in df.attrs:
+            df = check_measurement(df)
+        if df.attrs.get("input") != "u":
+            raise DataFileError(
+                f"{df.attrs.get('source', 'data')}: the fit simulates a voltage-driven motor, but this run's input "
+                "is 'torque' (current-controlled drive). Record the run with a voltage command 'u' [V], or use "
+                "fit_inverse_dynamics, which works with a torque input."
+            )
+
+        def col(name):
+            return df[name].to_numpy(dtype=float) if name in df else None
+
+        counts = df["counts"].to_numpy(dtype=np.int64) if "counts" in df else None
+        return cls(t=col("t"), u=col("u"), omega=col("omega"), theta=col("theta"), counts=counts,
+                   i=col("i"), sample_time=float(df.attrs.get("sample_time", np.median(np.diff(col("t"))))),
+                   counts_per_rev=int(df.attrs.get("counts_per_rev", 360)),
+                   v_supply=float(df.attrs.get("v_supply", 12.0)), source=str(df.attrs.get("source", "data")))
+
+    def encoder_counts(self) -> np.ndarray:
+        """Encoder counts: the column, else from theta, else the running sum of omega * T_s."""
+        cpr = self.counts_per_rev
+        if self.counts is not None:
+            return self.counts.astype(float)
+        if self.theta is not None:
+            return np.round(self.theta * cpr / (2 * math.pi))
+        steps = np.diff(self.t, prepend=self.t[0])
+        return np.round(np.cumsum(self.omega * steps) * cpr / (2 * math.pi))
+
+    def noise_std(self) -> float:
+        """Speed noise estimate [rad/s] from the sample-to-sample roughness (robust, MAD)."""
+        return _noise(self.omega)
+
+    def current_noise_std(self) -> float:
+        return _noise(self.i) if self.i is not None else float("nan")
+
+
+def _noise(y: np.ndarray) -> float:
+    d = y[2:] - 2 * y[1:-1] + y[:-2]          # second difference: var = 6 sigma^2 for white noise
+    mad = float(np.median(np.abs(d - np.median(d))))
+    s = 1.4826 * mad / math.sqrt(6.0)
+    if s <= 0:
+        s = float(np.std(d)) / math.sqrt(6.0)
+    return max(s, 1e-3 * float(np.max(np.abs(y))) + 1e-9)
+
+
+def as_data(data) -> Data:
+    """Accept a :class:`Data`, a measurement DataFrame or a path to a measurement file."""
+    if isinstance(data, Data):
+        return data
+    if isinstance(data, pd.DataFrame):
+        return Data.from_frame(data)
+    from labkit.identification.measurement import load_measurement
+
+    return Data.from_frame(load_measurement(data))
+
+
+# ----------------------------------------------------------------------------- simulator
+
+class Simulator:
+    """Repeated simulations of one measurement's input (for fitting loops).
+
+    The same computation as :func:`labkit.motor.sim.simulate_arrays` with ``t`` = the
+    sample times, with the zero-order-hold grid prepared once. Models whose
+    effects depend on the shaft angle (``uses_angle``) are re-anchored to the
+    measured angle every ``anchor_s`` seconds: the angle the encoder reports
+    (to 1/360 turn) feeds the angle-dependent torque, while speed and current
+    are never reset (still a pure simulation of the dynamics).
+    """
+
+    def __init__(self, data: Data, dt: float | None = None, anchor_s: float = 0.5) -> None:
+        self.data = data
+        self.fixed_dt = dt
+        self.anchor_s = anchor_s
+        self.evaluations = 0
+        self.theta0 = float(data.theta[0]) if data.theta is not None else 0.0
+        self._grids: dict[float, tuple] = {}
+        self._use(dt if dt is not None else fit_dt(data.sample_time))
+
+    def dt_for(self, model: MotorModel) -> float:
+        """Internal step for ``model``: :func:`fit_dt`, but 1 ms when the model reproduces encoder
+        counts (the counter must tick within the same sample as the real one)."""
+        if self.fixed_dt is not None:
+            return self.fixed_dt
+        if any(getattr(e, "fit_output", None) == "counts" for e in model.effects):
+            return min(FIT_DT, fit_dt(self.data.sample_time))
+        return fit_dt(self.data.sample_time)
+
+    def _use(self, dt: float) -> None:
+        if dt not in self._grids:
+            t = self.data.t
+            t0 = t[0]
+            n = max(1, math.ceil((t[-1] - t0) / dt - 1e-9))
+            tau = t0 + dt * np.arange(n)
+            idx = np.searchsorted(t, tau + 1e-9 * dt, side="right") - 1
+            v_cmd = np.ascontiguousarray(self.data.u[np.clip(idx, 0, t.size - 1)])
+            pos = (t - t0) / dt
+            k = np.clip(np.floor(pos + 1e-9).astype(np.int64), 0, n)
+            frac = np.clip(pos - k, 0.0, 1.0)
+            grid = tuple(np.empty(m) for m in (n, n + 1, n + 1, n + 1))
+            self._grids[dt] = (v_cmd, k, frac, np.minimum(k + 1, n), n, grid)
+        self.dt = dt
+        self.v_cmd, self.k, self.frac, self.k1, self.n, self.grid = self._grids[dt]
+
+    def _at(self, g: np.ndarray) -> np.ndarray:
+        return g[self.k] + self.frac * (g[self.k1] - g[self.k])
+
+    def run(self, model: MotorModel, before_sense=None) -> dict:
+        """Simulate ``model`` on the measurement's input; outputs at the sample times.
+
+        ``before_sense(out)``, if given, sees the outputs before the effects' sensor stages.
+        """
+        self.evaluations += 1
+        self._use(self.dt_for(model))
+        coef = model.coefficients().to_array(self.dt)
+        state = np.zeros(kernel.N_STATE)
+        state[kernel.S_THETA] = self.theta0
+        state[kernel.S_STUCK] = 1.0
+        buf = kernel.delay_buffer(coef)
+        gv, gi, gw, gth = self.grid
+        gi[0], gw[0], gth[0] = 0.0, 0.0, self.theta0
+        anchored = self.data.theta is not None and any(getattr(e, "uses_angle", False) for e in model.effects)
+        if not anchored:
+            kernel.run(coef, state, buf, self.v_cmd, self.dt, gv, gi[1:], gw[1:], gth[1:])
+        else:
+            step = max(1, int(round(self.anchor_s / self.data.sample_time)))
+            starts = self.k[::step]
+            theta_meas = self.data.theta[::step]
+            for j, a in enumerate(starts):
+                b = starts[j + 1] if j + 1 < starts.size else self.n
+                if b <= a:
+                    continue
+                state[kernel.S_THETA] = theta_meas[j]
+                kernel.run(coef, state, buf, self.v_cmd[a:b], self.dt, gv[a:b], gi[a + 1:b + 1],
+                           gw[a + 1:b + 1], gth[a + 1:b + 1])
+            # the output angle is the simulated one (speed integrated), not the anchored one
+            gth[1:] = self.theta0 + np.cumsum(0.5 * (gw[1:] + gw[:-1]) * self.dt)
+        cpr = model.params.counts_per_rev
+        out = {"t": self.data.t, "u": self.data.u, "omega": self._at(gw), "theta": self._at(gth),
+               "i": self._at(gi), "v": gv[np.minimum(self.k, self.n - 1)]}
+        out["counts"] = np.floor(out["theta"] * (cpr / (2 * math.pi)) + 1e-9).astype(np.int64)
+        if before_sense is not None:
+            before_sense(out)
+        for e in model.effects:
+            e.sense(out, counts_per_rev=cpr, dt=self.data.sample_time)
+        return out
+
+
+# ----------------------------------------------------------------------------- parameter vector
+
+@dataclass
+class FreeParam:
+    name: str                 # flat name: "Ks" or the effect's parameter name
+    owner: int                # -1: base params; else index into model.effects
+    unit: str
+    lo: float
+    hi: float
+    scale: float
+    kind: str = "lin"         # search variable: "lin" v/scale, "log" ln(v/scale), or a base-block kind
+
+
+#: The full base block is searched in coordinates the speed data see directly (see the module
+#: docstring): ``alpha = Ks/(Ra J)`` [rad/s^2 per V], ``beta = (Ks^2/Ra + B)/J`` [1/s] (inverse
+#: mechanical time constant) and ``gamma = Tc/J`` [rad/s^2], all on a log scale, plus
+#: ``Ks = (beta/alpha) sigmoid(z)``, which keeps ``B = (Ks/Ra)(beta/alpha - Ks) >= 0`` and is the one
+#: direction speed data alone do not determine (the Ks prior decides it). ``Ra`` (when the current
+#: is measured) is searched as ln(Ra / 7 ohm).
+_BLOCK = ("Ks", "J", "B", "Tc")
+_BLOCK_KINDS = {"Ks": "z", "J": "alpha", "B": "beta", "Tc": "gamma"}
+_SIGMA_MAX = 1.0 - 1e-4
+
+
+def _free_params(model: MotorModel, base_free: tuple[str, ...], fit_effects: bool | tuple[str, ...]) -> list[FreeParam]:
+    free = []
+    block = all(name in base_free for name in _BLOCK)
+    for name in base_free:
+        lo, hi = BASE_BOUNDS[name]
+        if block and name in _BLOCK:
+            kind = _BLOCK_KINDS[name]
+        elif name == "Ra" or name in ("Ks", "J"):
+            kind = "log"
+        else:
+            kind = "lin"
+        free.append(FreeParam(name, -1, UNITS[name], lo, hi, BASE_SCALE[name], kind))
+    for j, e in enumerate(model.effects):
+        if fit_effects is False or (isinstance(fit_effects, tuple) and e.name not in fit_effects):
+            continue
+        skip = set(getattr(e, "fixed", ())) | set(getattr(e, "choices", {}))
+        for p in e.parameters:
+            if p.name in skip:
+                continue
+            lo, hi = p.bounds
+            scale = max(abs(p.typical[0]), abs(p.typical[1]), abs(p.default), 1e-6)
+            free.append(FreeParam(p.name, j, p.unit, lo, hi, scale))
+    return free
+
+
+#: search-variable bounds of the base block (wide: time constants 1 ms - 100 s, ...)
+_KIND_BOUNDS = {"alpha": (math.log(1e-2), math.log(1e5)), "beta": (math.log(1e-2), math.log(1e3)),
+                "gamma": (math.log(1e-4), math.log(1e4)), "z": (-8.0, 9.2)}
+
+
+def _x_bounds(free: list[FreeParam], model: MotorModel) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = [], []
+    for f in free:
+        if f.kind in _KIND_BOUNDS:
+            a, b = _KIND_BOUNDS[f.kind]
+        elif f.kind == "log":
+            a, b = math.log(f.lo / f.scale), math.log(f.hi / f.scale)
+        else:
+            a, b = f.lo / f.scale, f.hi / f.scale
+        lo.append(a)
+        hi.append(b)
+    return np.array(lo), np.array(hi)
+
+
+def _vector(model: MotorModel, free: list[FreeParam]) -> np.ndarray:
+    p = model.params
+    ks, ra = p.Ks, p.Ra
+    J = max(p.J, 1e-9)
+    c = ks * ks / ra + p.B
+    block = {"alpha": math.log(ks / (ra * J)), "beta": math.log(c / J), "gamma": math.log(max(p.Tc, 1e-7) / J)}
+    sig = min(max(ks * ks / (ra * c), 1e-4), _SIGMA_MAX)
+    block["z"] = math.log(sig / (1.0 - sig))
+    vals = []
+    for f in free:
+        if f.kind in block:
+            vals.append(block[f.kind])
+            continue
+        v = getattr(p, f.name) if f.owner < 0 else model.effects[f.owner].values[f.name]
+        v = min(max(v, f.lo), f.hi)
+        vals.append(math.log(v / f.scale) if f.kind == "log" else v / f.scale)
+    return np.array(vals, dtype=float)
+
+
+def _values(model: MotorModel, free: list[FreeParam], x: np.ndarray) -> tuple[dict, dict]:
+    base: dict = {}
+    eff: dict = {}
+    block: dict = {}
+    for f, xi in zip(free, x):
+        if f.kind in _KIND_BOUNDS:
+            block[f.kind] = float(xi)
+        elif f.kind == "log":
+            base[f.name] = float(min(max(math.exp(xi) * f.scale, f.lo), f.hi))
+        elif f.owner < 0:
+            base[f.name] = float(min(max(xi * f.scale, f.lo), f.hi))
+        else:
+            eff.setdefault(f.owner, {})[f.name] = float(min(max(xi * f.scale, f.lo), f.hi))
+    if block:
+        ra = base.get("Ra", model.params.Ra)
+        alpha, beta, gamma = math.exp(block["alpha"]), math.exp(block["beta"]), math.exp(block["gamma"])
+        sig = 1.0 / (1.0 + math.exp(-block["z"]))
+        ks = (beta / alpha) * sig
+        J = ks / (ra * alpha)
+        base["Ks"] = ks
+        base["J"] = J
+        base["B"] = max(0.0, (ks / ra) * (beta / alpha - ks))
+        base["Tc"] = gamma * J
+    return base, eff
+
+
+def _build(model: MotorModel, free: list[FreeParam], x: np.ndarray) -> MotorModel:
+    base, eff = _values(model, free, x)
+    params = model.params.replace(**base) if base else model.params
+    effects = tuple(e.replace(**eff[j]) if j in eff else e for j, e in enumerate(model.effects))
+    return MotorModel(params, effects)
+
+
+def _flat(model: MotorModel, free: list[FreeParam], x: np.ndarray) -> np.ndarray:
+    base, eff = _values(model, free, x)
+    return np.array([base[f.name] if f.owner < 0 else eff[f.owner][f.name] for f in free])
+
+
+# ----------------------------------------------------------------------------- results
+
+@dataclass
+class FitResult:
+    """A fitted model and how well it explains the measurement.
+
+    ``rmse`` [rad/s] and ``fit_percent`` compare the simulated speed with the
+    measured one, in the quantity the speed sensor reports (see
+    :class:`labkit.motor.effects.EncoderQuantization` for the encoder case).
+    """
+
+    model: MotorModel
+    params: dict[str, float]
+    stderr: dict[str, float]
+    units: dict[str, str]
+    rmse: float
+    fit_percent: float
+    sse: float
+    n: int
+    k: int
+    n_eff: float
+    residuals: np.ndarray
+    prediction: dict
+    method: str = "output error"
+    notes: list[str] = field(default_factory=list)
+    nfev: int = 0
+    seconds: float = 0.0
+
+    @property
+    def effects(self) -> tuple[str, ...]:
+        return tuple(e.name for e in self.model.effects)
+
+    def table(self) -> pd.DataFrame:
+        """Parameters with standard errors and units."""
+        return pd.DataFrame({"value": self.params, "stderr": self.stderr, "unit": self.units})
+
+    def __repr__(self) -> str:
+        ps = ", ".join(f"{k}={v:.4g}" for k, v in self.params.items())
+        return (f"FitResult(effects={list(self.effects)}, rmse={self.rmse:.4g} rad/s, "
+                f"fit={self.fit_percent:.1f} %, {ps})")
+
+
+def evaluate(data, model: MotorModel, *, sim: Simulator | None = None) -> dict:
+    """Simulate ``model`` on the measurement and return ``rmse``, ``fit_percent``, residuals, prediction."""
+    data = as_data(data)
+    sim = sim or Simulator(data)
+    out = sim.run(model)
+    e = data.omega - out["omega"]
+    return {"rmse": rmse(data.omega, out["omega"]), "fit_percent": fit_percent(data.omega, out["omega"]),
+            "residuals": e, "prediction": out, "sse": float(np.dot(e, e))}
+
+
+class _Problem:
+    """Residual function of one output-error fit."""
+
+    def __init__(self, data: Data, sim: Simulator, model: MotorModel, free: list[FreeParam],
+                 ks_prior: float | None, mode: str) -> None:
+        self.data, self.sim, self.model, self.free = data, sim, model, free
+        self.sigma = data.noise_std()
+        self.use_current = data.i is not None
+        if self.use_current:
+            self.sigma_i = data.current_noise_std()
+        self.ks_prior = ks_prior
+        self.ks_index = next((j for j, f in enumerate(free) if f.name == "Ks"), None)
+        self.mode = mode
+        if mode in ("counts", "interval"):
+            counts = data.encoder_counts()
+            self.target = counts + 0.5
+            # where the shaft rests the count stays put and its centre is a biased target (the
+            # shaft sits wherever friction stopped it): those samples count less
+            moving = np.zeros(counts.size, dtype=bool)
+            moving[1:] |= np.diff(counts) != 0
+            moving[:-1] |= np.diff(counts) != 0
+            self.weight = np.where(moving, 1.0, 0.05)
+            enc = next(e for e in model.effects if getattr(e, "fit_output", None) == "counts")
+            self.enc_index = model.effects.index(enc)
+
+    def _keep(self, out: dict) -> None:
+        # the simulated angle and speed before the sensor stage replaces the speed
+        self._theta, self._omega = out["theta"].copy(), out["omega"].copy()
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        try:
+            m = _build(self.model, self.free, x)
+        except ParameterError:
+            return np.full(self.size, 1e6)
+        out = self.sim.run(m, before_sense=self._keep) if self.mode in ("counts", "interval") else self.sim.run(m)
+        if self.mode in ("counts", "interval"):
+            enc = m.effects[self.enc_index]
+            pos = enc.count_position(self._theta, self._omega)
+            if self.mode == "counts":
+                # stage 1: the model's count position against the centre of each measured count
+                parts = [(pos - self.target) * (math.sqrt(12.0) * self.weight)]
+            else:
+                # stage 2: distance outside the measured count's interval [c, c + 1) (zero when the
+                # model's counter reads the same), plus a weak pull to the centre
+                c = self.target - 0.5
+                out_of = np.maximum(0.0, c + 0.02 - pos) + np.maximum(0.0, pos - (c + 0.98))
+                parts = [out_of * 10.0, (pos - self.target) * (0.1 * self.weight)]
+        else:
+            parts = [(out["omega"] - self.data.omega) / self.sigma]
+        if self.use_current:
+            parts.append((out["i"] - self.data.i) / self.sigma_i)
+        if self.ks_prior is not None and self.ks_index is not None:
+            ks = m.params.Ks
+            parts.append(np.array([(ks - self.ks_prior) / (KS_PRIOR_REL * self.ks_prior)]))
+        r = np.concatenate(parts)
+        self.size = r.size
+        return np.where(np.isfinite(r), r, 1e6)
+
+
+def _solve(problem: _Problem, x0: np.ndarray, max_nfev: int) -> tuple[np.ndarray, object]:
+    lo, hi = _x_bounds(problem.free, problem.model)
+    x0 = np.clip(x0, lo + 1e-12 * np.maximum(1, np.abs(lo)), hi - 1e-12 * np.maximum(1, np.abs(hi)))
+    problem.size = problem(x0).size
+    # ftol 1e-5: the cost is known to 1e-5 relative, far finer than any decision taken on it (a dBIC
+    # of N ln(SSE ratio) moves by N 1e-5 ~ 0.03)
+    res = least_squares(problem, x0, bounds=(lo, hi), method="trf", diff_step=1e-3, x_scale=1.0,
+                        ftol=1e-5, xtol=1e-5, gtol=1e-8, max_nfev=max_nfev)
+    nfev = res.nfev
+    if problem.mode == "counts":
+        # the count-centre fit leaves the model's counter ticking a little early or late; refine so
+        # that it reads what the real counter read (a small step: the angle is very sensitive)
+        problem.mode = "interval"
+        problem.size = problem(res.x).size
+        res = least_squares(problem, res.x, bounds=(lo, hi), method="trf", diff_step=1e-5, x_scale=1.0,
+                            ftol=1e-8, xtol=1e-8, gtol=1e-10, max_nfev=min(max_nfev, 12))
+        problem.mode = "counts"
+        nfev += res.nfev
+    res.nfev = nfev
+    return res.x, res
+
+
+def _finish(data: Data, sim: Simulator, problem: _Problem, x: np.ndarray, res, method: str,
+            nfev: int, seconds: float) -> FitResult:
+    model = _build(problem.model, problem.free, x)
+    out = sim.run(model)
+    e = data.omega - out["omega"]
+    n = data.n
+    k = len(problem.free)
+    n_eff = effective_samples(e)
+    # covariance from the Jacobian of the normalised residuals: the data rows carry the information
+    # J_d^T J_d / (s^2 N/N_eff) (s^2 their mean square, N/N_eff for correlated residuals), the Ks
+    # prior row (last, when present) its fixed 1/sigma_prior^2
+    Jm = np.asarray(res.jac)
+    fun = np.asarray(res.fun)
+    n_prior = 1 if (problem.ks_prior is not None and problem.ks_index is not None) else 0
+    Jd, rd = (Jm[:-n_prior], fun[:-n_prior]) if n_prior else (Jm, fun)
+    s2 = float(np.dot(rd, rd)) / max(1, rd.size - k)
+    info = Jd.T @ Jd / (s2 * max(1.0, n / n_eff))
+    if n_prior:
+        info = info + np.outer(Jm[-1], Jm[-1])
+    values = _flat(problem.model, problem.free, x)
+    try:
+        cov_x = np.linalg.pinv(info)
+        # delta method: cov of the physical values = G cov_x G^T, G = d(values)/dx
+        G = np.empty((k, k))
+        for j in range(k):
+            hx = 1e-6 * max(1.0, abs(x[j]))
+            xp = x.copy()
+            xp[j] += hx
+            G[:, j] = (_flat(problem.model, problem.free, xp) - values) / hx
+        cov = G @ cov_x @ G.T
+        se = np.sqrt(np.clip(np.diag(cov), 0, None))
+    except np.linalg.LinAlgError:
+        se = np.full(k, np.nan)
+    params, stderr, units = {}, {}, {}
+    for f, v, si in zip(problem.free, values, se):
+        params[f.name] = float(v)
+        stderr[f.name] = float(si)
+        units[f.name] = f.unit
+    for e_ in model.effects:
+        for p in e_.parameters:
+            if p.name not in params:
+                params[p.name] = float(e_.values[p.name])
+                stderr[p.name] = 0.0
+                units[p.name] = p.unit
+    notes = []
+    if data.i is None:
+        notes.append("Ra, La fixed from the datasheet; Ks held near its datasheet value by a +/-10 % prior "
+                     "(speed data fix only K/(Ks^2+B Ra), J Ra/(Ks^2+B Ra) and Tc Ra/Ks).")
+    else:
+        notes.append("current measured: Ks and Ra identified from the torque and voltage balance; La fixed.")
+    if "B" in stderr and params.get("B", 0) > 0 and stderr["B"] > 0.5 * params["B"]:
+        notes.append(f"B is poorly determined ({params['B']:.3g} +/- {stderr['B']:.2g} N m s/rad): the electrical "
+                     "damping Ks^2/Ra dominates it.")
+    return FitResult(model=model, params=params, stderr=stderr, units=units, rmse=rmse(data.omega, out["omega"]),
+                     fit_percent=fit_percent(data.omega, out["omega"]), sse=float(np.dot(e, e)), n=n, k=k,
+                     n_eff=n_eff, residuals=e, prediction=out, method=method, notes=notes, nfev=nfev,
+                     seconds=seconds)
+
+
+def fit_model(data, model: MotorModel | None = None, *, base_free: tuple[str, ...] | None = None,
+              fit_effects: bool | tuple[str, ...] = True, starts: list[MotorModel] | None = None,
+              max_nfev: int = 30, sim: Simulator | None = None) -> FitResult:
+    """Output-error fit of the model's free parameters to a measurement.
+
+    Parameters
+    ----------
+    data : Data, DataFrame or path
+        The measurement (voltage input).
+    model : MotorModel, optional
+        Structure (effects) and, unless ``starts`` is given, the starting values.
+        Default: the base model of the paper started from the inverse-dynamics fit.
+    base_free : tuple of str
+        Base parameters to fit; default ``Ks, J, B, Tc`` (+ ``Ra`` when the current
+        is measured).
+    fit_effects : bool or tuple of names
+        Fit the effects' parameters (all, none, or those of the named effects).
+        Parameters an effect lists as ``fixed`` or ``choices`` are never fitted.
+    starts : list of MotorModel, optional
+        Starting points (same structure). Default: ``model``, the
+        inverse-dynamics estimate and the datasheet values; the best is kept.
+    max_nfev : int
+        Iteration budget per start (each iteration costs ``1 + k`` simulations).
+
+    Returns
+    -------
+    FitResult
+    """
+    t_start = time.perf_counter()
+    data = as_data(data)
+    sim = sim or Simulator(data)
+    if base_free is None:
+        base_free = ("Ks", "J", "B", "Tc") + (("Ra",) if data.i is not None else ())
+    if model is None:
+        idf = fit_inverse_dynamics(data)
+        model = MotorModel(idf.params_model)
+        if starts is None:
+            # multi-start: the inverse-dynamics estimate, the datasheet, and the estimate with the
+            # inertia (the least certain from noisy accelerations) halved and doubled
+            p = idf.params_model
+            starts = [model, MotorModel(_datasheet_start(data)), MotorModel(p.replace(J=p.J * 2)),
+                      MotorModel(p.replace(J=p.J / 2))]
+    if starts is None:
+        starts = [model]
+    mode = "counts" if any(getattr(e, "fit_output", None) == "counts" for e in model.effects) else "speed"
+    free = _free_params(model, base_free, fit_effects)
+    ks_prior = EMG30.Ks if data.i is None else None
+    problems = [_Problem(data, sim, s, free, ks_prior, mode) for s in starts]
+    if len(starts) > 1:
+        # rank the starts by their cost (one simulation each); search from the best, and from the
+        # next ones only while the result is still poor
+        costs = [float(np.sum(pr(_vector(s, free)) ** 2)) for pr, s in zip(problems, starts)]
+        order = list(np.argsort(costs))
+    else:
+        order = [0]
+    best = None
+    nfev = 0
+    for rank, j in enumerate(order):
+        if best is not None and fit_percent(data.omega, data.omega - best[4]) > 90.0:
+            break
+        problem, s = problems[j], starts[j]
+        x, res = _solve(problem, _vector(s, free), max_nfev)
+        nfev += int(res.nfev)
+        cost = float(res.cost)
+        if best is None or cost < best[0]:
+            out = sim.run(_build(s, free, x))
+            best = (cost, problem, x, res, data.omega - out["omega"])
+        if rank >= 2:
+            break
+    _, problem, x, res, _ = best
+    return _finish(data, sim, problem, x, res, "output error", nfev, time.perf_counter() - t_start)
+
+
+def _datasheet_start(data: Data) -> MotorParams:
+    from labkit.motor.params import lab_motor
+
+    return lab_motor()
+
+
+# ----------------------------------------------------------------------------- inverse dynamics
+
+@dataclass
+class InverseDynamicsResult:
+    """Linear least-squares fit of the torque balance ``T_d = J a + B omega + Tc sgn(omega)``."""
+
+    params: dict[str, float]
+    stderr: dict[str, float]
+    rmse_torque: float          # [N m]
+    n_used: int
+    params_model: MotorParams
+    notes: list[str]
+
+
+def fit_inverse_dynamics(data, *, Ra: float | None = None, Ks: float | None = None,
+                         window_s: float = 0.06, min_speed: float | None = None) -> InverseDynamicsResult:
+    """Inverse-dynamics fit (linear least squares), the second method and the fits' starting point.
+
+    The torque balance of Eqs. (2)-(5) at every sample where the shaft turns::
+
+        T_d(k) = J a(k) + B omega(k) + T_c sgn(omega(k))
+
+    is regressed on ``[a, omega, sgn(omega)]``. Both sides are passed through the
+    same zero-phase Savitzky-Golay filter (``window_s``, default 60 ms), whose
+    derivative gives the acceleration ``a``; filtering both sides alike keeps the
+    balance linear. The driving torque is ``T_d = K_s i`` when the current is
+    measured (then ``K_s`` and ``R_a`` come first from the voltage balance
+    ``u = R_a i + K_s omega``, Eqs. 1 and 4, with ``L_a di/dt`` neglected: ``L_a / R_a``
+    is far below the sample time); otherwise ``T_d = K_s (u - K_s omega) / R_a``
+    with ``K_s`` and ``R_a`` from the datasheet (Eqs. 1, 3, 4 with ``L_a`` neglected).
+    The command is held between samples, so the voltage that produced the current
+    sampled at ``t_k`` is ``u[k-1]``.
+
+    Windows in which ``|omega|`` drops below ``min_speed`` (default 5 % of the
+    largest speed) are left out: where the shaft sticks, the friction is not
+    ``T_c sgn(omega)`` but whatever holds it.
+    """
+    from scipy.ndimage import minimum_filter1d
+
+    d = as_data(data) if not isinstance(data, Data) else data
+    w = d.omega
+    dt = float(np.median(np.diff(d.t)))
+    win = max(5, int(round(window_s / dt)) | 1)
+    a = smooth_derivative(d.t, w, window_s)
+    wf = _smooth(d.t, w, window_s)
+    if min_speed is None:
+        min_speed = 0.05 * float(np.max(np.abs(wf)))
+    moving = minimum_filter1d(np.abs(w), win) > min_speed
+    moving[: win // 2] = moving[-(win // 2):] = False
+    notes = []
+    ks0 = EMG30.Ks if Ks is None else Ks
+    ra0 = EMG30.Ra if Ra is None else Ra
+    u_prev = np.concatenate([[d.u[0]], d.u[:-1]])
+    if d.i is not None:
+        X = np.column_stack([d.i, w])
+        coef, *_ = np.linalg.lstsq(X, u_prev, rcond=None)
+        ra0, ks0 = float(coef[0]), float(coef[1])
+        notes.append(f"voltage balance u = Ra i + Ks omega: Ra = {ra0:.3g} ohm, Ks = {ks0:.3g} V s/rad")
+        torque = _smooth(d.t, ks0 * d.i, window_s)
+    else:
+        # current at t_k from the voltage held before it; at a command step the speed's smoothing
+        # window straddles both voltages, as the smoothed torque does
+        torque = _smooth(d.t, ks0 * (u_prev - ks0 * w) / ra0, window_s)
+        notes.append(f"no current measured: Ks = {ks0:.3g} V s/rad and Ra = {ra0:.3g} ohm from the datasheet")
+    sg = _smooth(d.t, np.sign(w), window_s)
+    m = moving
+    if m.sum() < 10:
+        raise DataFileError(f"{d.source}: the shaft hardly turns (|omega| > {min_speed:.3g} rad/s in only "
+                            f"{int(m.sum())} samples); record a run with larger voltages.")
+    X = np.column_stack([a[m], wf[m], sg[m]])
+    y = torque[m]
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    res = y - X @ coef
+    dof = max(1, m.sum() - 3)
+    s2 = float(res @ res) / dof
+    cov = np.linalg.pinv(X.T @ X) * s2
+    se = np.sqrt(np.diag(cov))
+    names = ("J", "B", "Tc")
+    params = {"Ks": ks0, "Ra": ra0, **{n: float(c) for n, c in zip(names, coef)}}
+    stderr = {"Ks": float("nan"), "Ra": float("nan"), **{n: float(s) for n, s in zip(names, se)}}
+    safe = {
+        "Ks": min(max(ks0, 0.1), 2.0),
+        "Ra": min(max(ra0, 0.5), 50.0),
+        "J": min(max(params["J"], 2e-5), 0.5),
+        "B": min(max(params["B"], 0.0), 0.05),
+        "Tc": min(max(params["Tc"], 0.0), 0.5),
+    }
+    pm = EMG30.replace(**safe)
+    return InverseDynamicsResult(params=params, stderr=stderr, rmse_torque=float(np.sqrt(np.mean(res ** 2))),
+                                 n_used=int(m.sum()), params_model=pm, notes=notes)
+
+
+def _smooth(t, y, window_s):
+    from scipy.signal import savgol_filter
+
+    dt = float(np.median(np.diff(t)))
+    w = max(5, int(round(window_s / dt)) | 1)
+    if w > len(y):
+        return np.asarray(y, dtype=float)
+    return savgol_filter(np.asarray(y, dtype=float), w, 2, mode="interp")
+
+
+# ----------------------------------------------------------------------------- adding an effect
+
+def effect_starts(name: str, base: FitResult, data: Data, sim: Simulator, n_grid: int | None = None,
+                  budget: int = 9) -> list[MotorModel]:
+    """Starting models for the fit of ``base.model`` + effect ``name``, best first.
+
+    A coarse grid over each free effect parameter's realistic range
+    (``Param.typical``; 4 points for one parameter, 3 x 3 for two), over each
+    ``choices`` value, is evaluated with the base parameters kept at ``base``'s
+    values (one simulation per point); at most ``budget`` points (a random
+    subset beyond that) plus the effect's own starts from the inverse-dynamics
+    residual. The best points come first.
+    """
+    cls = REGISTRY[name]
+    fixed = _fixed_values(cls, data)
+    if n_grid is None:
+        free_cont = [p for p in cls.parameters if p.name not in fixed and p.name not in getattr(cls, "choices", {})
+                     and p.name not in getattr(cls, "start_grid", {})]
+        n_grid = 4 if len(free_cont) <= 1 else 3
+    grid_axes = {}
+    for p in cls.parameters:
+        if p.name in fixed:
+            continue
+        if p.name in getattr(cls, "choices", {}):
+            grid_axes[p.name] = list(cls.choices[p.name])
+            continue
+        if p.name in getattr(cls, "start_grid", {}):
+            grid_axes[p.name] = list(cls.start_grid[p.name])
+            continue
+        lo, hi = p.typical
+        if lo == hi:
+            grid_axes[p.name] = [lo]
+        elif lo < 0 < hi:
+            grid_axes[p.name] = list(np.linspace(lo, hi, n_grid if n_grid % 2 else n_grid + 1))
+        else:
+            grid_axes[p.name] = list(np.linspace(lo, hi, n_grid))
+    names = list(grid_axes)
+    mesh = np.array(np.meshgrid(*[grid_axes[k] for k in names], indexing="ij")).reshape(len(names), -1).T \
+        if names else np.zeros((1, 0))
+    if len(mesh) > budget:
+        rng = np.random.default_rng(0)
+        mesh = mesh[rng.choice(len(mesh), budget, replace=False)]
+    trials = [dict(zip(names, map(float, row))) for row in mesh]
+    special = _INITIALISERS.get(name)
+    if special is not None:
+        trials = special(base, data) + trials
+    scored = []
+    for trial in trials:
+        values = dict(fixed)
+        values.update(trial)
+        try:
+            eff = cls(**values)
+        except ParameterError:
+            continue
+        m = base.model.with_effects(eff)
+        if getattr(cls, "fit_output", None) == "counts":
+            keep = {}
+            sim.run(m, before_sense=lambda o, keep=keep: keep.update(theta=o["theta"].copy(), omega=o["omega"].copy()))
+            pos = eff.count_position(keep["theta"], keep["omega"])
+            cost = float(np.mean((pos - data.encoder_counts() - 0.5) ** 2))
+        else:
+            out = sim.run(m)
+            cost = float(np.mean((out["omega"] - data.omega) ** 2))
+        scored.append((cost, m))
+    scored.sort(key=lambda s: s[0])
+    return [m for _, m in scored]
+
+
+def _torque_residual(base: FitResult, data: Data) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse-dynamics torque the base model leaves unexplained [N m], and where the shaft turns.
+
+    ``T_res = J a + B omega + T_c sgn(omega) - K_s (u - K_s omega) / R_a`` (Eqs. 1-5, ``L_a`` neglected)
+    from the measured speed; an extra torque on the shaft shows up here directly.
+    """
+    p = base.model.params
+    a = smooth_derivative(data.t, data.omega, 0.06)
+    w = _smooth(data.t, data.omega, 0.06)
+    i = data.i if data.i is not None else (data.u - p.Ks * w) / p.Ra
+    res = p.J * a + p.B * w + p.Tc * np.sign(w) - p.Ks * i
+    moving = np.abs(w) > 0.05 * float(np.max(np.abs(w)))
+    return res, moving
+
+
+def _ripple_starts(base: FitResult, data: Data) -> list[dict]:
+    """Ripple amplitudes for n = 1..4 per turn, regressed on the unexplained torque (best first)."""
+    if data.theta is None:
+        return []
+    res, m = _torque_residual(base, data)
+    if m.sum() < 20:
+        return []
+    out = []
+    for n in REGISTRY["position_ripple"].choices["ripple_n"]:
+        X = np.column_stack([np.sin(n * data.theta[m]), np.cos(n * data.theta[m]), np.ones(m.sum())])
+        coef, *_ = np.linalg.lstsq(X, res[m], rcond=None)
+        gain = float(np.sum((X[:, :2] @ coef[:2]) ** 2))
+        out.append((gain, {"T_sin": float(coef[0]), "T_cos": float(coef[1]), "ripple_n": float(n)}))
+    out.sort(key=lambda g: -g[0])
+    return [v for _, v in out[:2]]
+
+
+#: Effect-specific starting points (from the inverse-dynamics residual), tried before the grid.
+_INITIALISERS = {"position_ripple": _ripple_starts}
+
+
+def _fixed_values(cls, data: Data) -> dict:
+    fixed = {}
+    for name in getattr(cls, "fixed", ()):
+        if name == "counts_per_rev":
+            fixed[name] = float(data.counts_per_rev)
+    return fixed
+
+
+def fit_with_effect(data, base: FitResult, name: str, *, sim: Simulator | None = None, n_starts: int = 1,
+                    max_nfev: int = 25) -> FitResult:
+    """Add effect ``name`` to ``base.model`` and refit everything (base parameters and the effect's).
+
+    Starts from the best points of :func:`effect_starts`; for an effect with
+    discrete ``choices`` (the ripple's ``n``) the best start of each choice is
+    tried when ``n_starts`` > 1.
+    """
+    t0 = time.perf_counter()
+    data = as_data(data)
+    sim = sim or Simulator(data)
+    starts = effect_starts(name, base, data, sim)
+    if not starts:
+        raise ParameterError(f"no valid starting point for effect {name!r}.")
+    chosen = starts[:n_starts]
+    best = None
+    base_free = tuple(k for k in ("Ks", "J", "B", "Tc", "Ra") if k in base.params and
+                      any(f == k for f in base.params))
+    for s in chosen:
+        r = fit_model(data, s, base_free=base_free, starts=[s], max_nfev=max_nfev, sim=sim)
+        if best is None or r.sse < best.sse:
+            best = r
+    best.seconds = time.perf_counter() - t0
+    return best

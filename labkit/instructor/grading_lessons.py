@@ -1,0 +1,502 @@
+"""How each lesson is graded: what is recomputed from the student's files, and the tolerances.
+
+Each ``@lesson`` function receives a :class:`labkit.instructor.grading.LessonContext` (the exported
+values, the verified data files, the shared cache and the answer keys) and returns one
+:class:`labkit.instructor.grading.Outcome` per item. Importing :mod:`labkit.instructor.grading` registers them.
+The reasoning behind every tolerance is in ``docs/results-schema.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from labkit.errors import DataFileError, LabkitError
+from labkit.instructor.grading import (FAIL, PASS, SKIP, TOLERANCES, ItemError, LessonContext, Outcome, Tolerance, _fmt,
+                            lesson)
+
+
+# --- reading data files -------------------------------------------------------------
+def _fast_measurement(path: Path):
+    """The same DataFrame as :func:`labkit.identification.measurement.load_measurement`, parsed by pandas' C reader
+    (about 5x faster on a 3000-line file), or ``None`` when the file is not plainly well formed
+    (units in the header, a non-numeric or empty cell, ...): then the caller uses
+    ``load_measurement`` itself, for its exact error message. Checks are
+    :func:`labkit.identification.measurement.check_measurement`, the loader's own; the metadata lines are parsed
+    with the loader's own rules. ``tests/test_grading.py`` checks the two agree."""
+    import io
+    import re
+
+    import pandas as pd
+
+    from labkit.identification.measurement import check_measurement, read_metadata
+
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError):
+        return None
+    lines = text.splitlines()
+    meta, k = read_metadata(lines)
+    if k >= len(lines):
+        return None
+    names = [c.strip() for c in lines[k].split(",")]
+    if len(set(names)) != len(names) or not all(re.fullmatch(r"[A-Za-z_]\w*", c) for c in names):
+        return None
+    try:
+        df = pd.read_csv(io.StringIO("\n".join(lines[k:])), comment="#", skip_blank_lines=True)
+    except (ValueError, pd.errors.ParserError):
+        return None
+    if list(df.columns) != names or any(df[c].dtype.kind not in "iuf" for c in names) or df.isna().to_numpy().any():
+        return None
+    return check_measurement(df, meta, str(path))
+
+
+def read_table(path: Path, required=("t", "u", "omega")):
+    """A measurement file as :func:`labkit.identification.measurement.load_measurement` (the loader the lessons use)
+    reads it, with the ``required`` columns checked."""
+    from labkit.identification.measurement import load_measurement
+
+    df = _fast_measurement(path)
+    if df is None:
+        df = load_measurement(path)
+    missing = [c for c in required if c not in df.columns]
+    if missing:
+        raise DataFileError(f"{path.name!r} has no column(s) {missing!r} (it has {list(df.columns)!r}).")
+    return df
+
+
+# --- lesson 02: inertia --------------------------------------------------------------------
+TOLERANCES.update({
+    "02-inertia.J_load": Tolerance(0.01, why="pure arithmetic on the parts in the student's load file "
+                                             "(Sect. 2 formulas); 1 % allows rounding"),
+    "02-inertia.J_estimated": Tolerance(0.02, why="J = tau (Ks^2 + B Ra) / Ra with tau read at 63.2 % of the "
+                                                  "student's step file, as the notebook's check (2 %)"),
+    "02-inertia.J_motor": Tolerance(0.05, why="J_m = J - J_L is a small difference of two larger numbers; "
+                                              "5 % of J_m, as the notebook's check"),
+})
+
+
+@lesson("02-inertia", ("J_load", "J_estimated", "J_motor"))
+def grade_inertia(ctx: LessonContext) -> dict[str, Outcome]:
+    """J_load from the student's load file (parts as measured), J_estimated from the time
+    constant of the student's step file, J_motor = J_estimated - J_load (paper, Sect. 2)."""
+    import json
+
+    from labkit.errors import ParameterError
+    from labkit.identification.experiments import tau_63
+    from labkit.motor.inertia import Load, estimate_inertia
+    from labkit.motor.params import EMG30
+
+    load_path, load_rel = ctx.data_file((".json",))
+    try:
+        load = Load.from_dict(json.loads(load_path.read_text(encoding="utf-8")))
+    except json.JSONDecodeError as exc:
+        raise DataFileError(f"{load_rel!r} is not valid JSON ({exc.msg})") from None
+    except ParameterError as exc:
+        raise DataFileError(f"{load_rel!r}: {exc}") from None
+    out = {"J_load": ctx.compare("J_load", load.J, unit="kg m^2", source=load_rel)}
+    step_path, step_rel = ctx.data_file((".csv",))
+
+    def j_total(p):
+        df = read_table(p, ("t", "omega"))
+        tau = tau_63(df["t"].to_numpy(float), df["omega"].to_numpy(float))
+        return estimate_inertia(tau, EMG30.Ra, EMG30.Ks, EMG30.B)
+
+    J_est = ctx.grader.cached("J_from_tau63", step_path, j_total)
+    out["J_estimated"] = ctx.compare("J_estimated", J_est, unit="kg m^2", source=step_rel)
+    out["J_motor"] = ctx.compare("J_motor", J_est - load.J, unit="kg m^2",
+                                 source=f"{step_rel} and {load_rel}")
+    return out
+
+
+# --- lesson 03: step test ---------------------------------------------------------------
+TOLERANCES.update({
+    "03-step-test.K": Tolerance(0.05, why="the three identification methods agree on K to ~1 %; 5 % "
+                                          "leaves room for reading the settled levels off a noisy plot"),
+    "03-step-test.tau": Tolerance(0.10, why="tau is read off a quantised 50 ms staircase (1/3 of tau per "
+                                            "sample); 10 % of the closest of the lesson's three methods"),
+})
+
+
+def _step_identification(ctx: LessonContext):
+    from labkit.identification.identify import identify_step
+
+    path, rel = ctx.data_file()
+    ident = ctx.grader.cached("identify_step", path, lambda p: identify_step(read_table(p)))
+    return ident, rel
+
+
+def _closest(ctx: LessonContext, item: str, candidates: dict[str, float], unit: str, rel: str,
+             mistakes: dict[str, dict[str, float]] | None = None) -> Outcome:
+    """Grade ``item`` against the closest of several methods' values.
+
+    ``mistakes[method]`` are typical wrong values for that method (see :meth:`LessonContext.compare`).
+    """
+    try:
+        a = ctx.number(item)
+    except ItemError as exc:
+        return Outcome(FAIL, str(exc))
+    method, ref = min(candidates.items(), key=lambda kv: abs(a - kv[1]))
+    return ctx.compare(item, ref, unit=unit, source=f"{rel} ({method})",
+                       mistakes=(mistakes or {}).get(method))
+
+
+@lesson("03-step-test", ("K", "tau"))
+def grade_step_test(ctx: LessonContext) -> dict[str, Outcome]:
+    """K and tau against labkit's identification of the student's step file (closest of the
+    63.2 %, two-point and least-squares methods the lesson teaches)."""
+    ident, rel = _step_identification(ctx)
+    return {
+        "K": _closest(ctx, "K", {m.method: m.K for m in ident.methods}, "(rad/s)/V", rel,
+                      {m.method: {"the percent gain %/% (export K in (rad/s)/V)": m.K_percent}
+                       for m in ident.methods}),
+        "tau": _closest(ctx, "tau", {m.method: m.tau for m in ident.methods}, "s", rel),
+    }
+
+
+# --- lesson 04: IMC tuning ---------------------------------------------------------------
+TOLERANCES.update({
+    "04-imc-tuning.Kc": Tolerance(0.10, why="Eq. (7) with the student's tau_cl and K, tau of the closest "
+                                            "identification method (dead time 0 as the paper, or the "
+                                            "least-squares td): K's 5 % and tau's 10 % combined"),
+    "04-imc-tuning.Ti": Tolerance(0.10, why="Ti = tau, so tau's tolerance"),
+})
+
+
+@lesson("04-imc-tuning", ("Kc", "Ti"))
+def grade_imc_tuning(ctx: LessonContext) -> dict[str, Outcome]:
+    """Kc by Eq. (7) and Ti = tau, recomputed from the student's step file and tau_cl."""
+    from labkit.control.tuning import imc_tuning
+
+    ident, rel = _step_identification(ctx)
+    out: dict[str, Outcome] = {}
+    try:
+        tau_cl = ctx.number("tau_cl", positive=True)
+        note = ""
+    except ItemError as exc:
+        tau_cl, note = None, f" [{exc}; used the paper's tau_cl = tau]"
+    cands, cand_models = {}, []
+    for m in ident.methods:
+        cands[f"{m.method}, td=0"] = imc_tuning(m.K, m.tau, 0.0, tau_cl=tau_cl)
+        cand_models.append(m)
+        if m.td > 0:
+            cands[f"{m.method}, td={m.td:.3g} s"] = imc_tuning(m.K, m.tau, m.td, tau_cl=tau_cl)
+            cand_models.append(m)
+    pct = {k: {"Eq. (7) with the percent gain K%/% instead of K in (rad/s)/V": g.Kc * m.K / m.K_percent}
+           for (k, g), m in zip(cands.items(), cand_models)}
+    kc = _closest(ctx, "Kc", {k: g.Kc for k, g in cands.items()}, "V/(rad/s)", rel, pct)
+    out["Kc"] = Outcome(kc.status, kc.reason + note)
+    out["Ti"] = _closest(ctx, "Ti", {m.method: m.tau for m in ident.methods}, "s", rel)
+    return out
+
+
+# --- lesson 05: windup -----------------------------------------------------------------------
+TOLERANCES.update({
+    "05-windup.overshoot_none": Tolerance(0.05, atol=1.0, why="overshoot [%] of the shaft speed in the "
+                                          "student's scenario file; the file holds controller-rate samples "
+                                          "(50 ms), the lesson the 1 ms plant rate: the peak differs by "
+                                          "well under 1 point"),
+    "05-windup.overshoot_conditional": Tolerance(0.05, atol=1.0, why="as overshoot_none"),
+    "05-windup.settling_none": Tolerance(0.05, why="2 % settling time [s]; plus one sample time of the "
+                                                   "file (the settling instant is only known to a sample)"),
+    "05-windup.settling_conditional": Tolerance(0.05, why="as settling_none"),
+})
+
+
+def read_runs(path: Path):
+    """A scenario file of :func:`labkit.control.closedloop.save_runs`: (DataFrame, metadata dict)."""
+    import io
+
+    import pandas as pd
+
+    text = path.read_text(encoding="utf-8")
+    meta = {}
+    body = []
+    for line in text.splitlines(keepends=True):
+        if line.lstrip().startswith("#"):
+            k, sep, v = line.lstrip()[1:].partition(":")
+            if sep:
+                meta[k.strip()] = v.strip()
+        else:
+            body.append(line)
+    try:
+        df = pd.read_csv(io.StringIO("".join(body)))
+    except (ValueError, pd.errors.ParserError) as exc:
+        raise DataFileError(f"{path.name!r} is not a readable CSV ({exc}).") from None
+    bad = [c for c in df.columns if df[c].dtype.kind not in "iuf"]
+    if bad or df.empty or "t" not in df.columns or "setpoint" not in df.columns:
+        raise DataFileError(f"{path.name!r} is not a scenario file of labkit.control.closedloop.save_runs "
+                            f"(columns t, setpoint, omega_<mode>, ... of numbers; got {list(df.columns)!r}).")
+    if df.isna().any().any():
+        raise DataFileError(f"{path.name!r} has empty cells; save the runs again.")
+    return df, meta
+
+
+def run_metrics(df, mode: str, sample_time: float) -> dict:
+    """Step metrics (:func:`labkit.control.closedloop.step_metrics`) of one run in a scenario file."""
+    import numpy as np
+
+    from labkit.control.closedloop import ClosedLoopResult, step_metrics
+
+    key = mode.replace("-", "_")
+    cols = [f"y_{key}", f"omega_{key}", f"u_{key}"]
+    missing = [c for c in cols if c not in df.columns]
+    if missing:
+        raise DataFileError(f"the scenario file has no run {mode!r} (columns {missing!r} missing).")
+    t = df["t"].to_numpy(float)
+    sp = df["setpoint"].to_numpy(float)
+    y, om, u = (df[c].to_numpy(float) for c in cols)
+    z = np.zeros_like(t)
+    # the file's controller-rate shaft speed stands in for the plant-rate one
+    res = ClosedLoopResult(t=t, setpoint=sp, y=y, omega=om, u=u, u_unsat=u, P=z, I=z, D=z, t_fine=t,
+                           omega_fine=om, v_fine=u, i_fine=z, setpoint_fine=sp, sample_time=sample_time,
+                           output_limits=(float(u.min()), float(u.max())), anti_windup=mode)
+    return step_metrics(res)
+
+
+@lesson("05-windup", ("overshoot_none", "settling_none", "overshoot_conditional", "settling_conditional"))
+def grade_windup(ctx: LessonContext) -> dict[str, Outcome]:
+    """Overshoot [%] and 2 % settling time [s] without and with conditional integration,
+    recomputed from the runs in the student's scenario file."""
+    path, rel = ctx.data_file()
+    df, meta = read_runs(path)
+    try:
+        Ts = float(meta.get("sample_time", "nan"))
+    except ValueError:
+        Ts = math.nan
+    if not (math.isfinite(Ts) and Ts > 0):
+        Ts = float(df["t"].diff().median())
+    out = {}
+    for mode in ("none", "conditional"):
+        m = ctx.grader.cached(f"run_metrics:{mode}", path, lambda p, mode=mode: run_metrics(df, mode, Ts))
+        out[f"overshoot_{mode}"] = ctx.compare(f"overshoot_{mode}", m["overshoot"], unit="%",
+                                               source=f"{rel} ({mode})")
+        base = TOLERANCES[f"05-windup.settling_{mode}"]
+        if math.isfinite(m["settling_time"]):
+            out[f"settling_{mode}"] = ctx.compare(f"settling_{mode}", m["settling_time"], unit="s",
+                                                  source=f"{rel} ({mode})", tol=Tolerance(base.rtol, atol=1.01 * Ts))
+        else:
+            out[f"settling_{mode}"] = Outcome(FAIL, f"the {mode} run in {rel} never settles within 2 %; "
+                                                    "no settling time to compare")
+    return out
+
+
+# --- lesson 06: hardware run ----------------------------------------------------------------------
+TOLERANCES.update({
+    "06-hardware-run.K": Tolerance(0.05, why="as 03-step-test.K, on the kit's step file"),
+    "06-hardware-run.tau": Tolerance(0.10, why="as 03-step-test.tau, on the kit's step file"),
+    "06-hardware-run.Kc": Tolerance(0.10, why="as 04-imc-tuning.Kc, Eq. (7) with tau_cl = tau (as notebook 06)"),
+    "06-hardware-run.Ti": Tolerance(0.10, why="as 04-imc-tuning.Ti"),
+    "06-hardware-run.rmse_vs_simulation": Tolerance(0.05, why="RMSE [rad/s] between the recorded on-board PI "
+                                                              "run and the simulation of the same loop (the "
+                                                              "gains from the run file's header), recomputed"),
+})
+
+
+def _pi_run_rmse(path: Path) -> float:
+    """RMSE [rad/s] of a recorded on-board PI run against its simulation, as notebook 06 computes it."""
+    import numpy as np
+
+    from labkit.control.closedloop import simulate_closed_loop, steps
+    from labkit.control.controller import PID
+    from labkit.motor.params import lab_motor
+
+    run = read_table(path, ("t", "u", "omega", "setpoint"))
+    kc, ti = run.attrs.get("kc"), run.attrs.get("ti")
+    if not all(isinstance(v, (int, float)) and v > 0 for v in (kc, ti)):
+        raise DataFileError(f"{path.name!r} has no '# kc:' and '# ti:' header lines (the gains of the run).")
+    on = run.t[run.setpoint > 0]
+    if on.empty:
+        raise DataFileError(f"{path.name!r}: the setpoint never rises above 0; not a PI step run.")
+    t_sp = float(on.iloc[0])
+    level = float(run.setpoint[run.t >= t_sp].iloc[0])
+    sim = simulate_closed_loop(lab_motor(), PID(float(kc), float(ti), sample_time=0.05, output_limits=(-12, 12)),
+                               steps((0.0, 0.0), (t_sp, level)), float(run.t.iloc[-1]) + 0.05)
+    n = min(len(run), len(sim.t))
+    err = run.omega.to_numpy()[:n] - sim.y[:n]
+    return float(np.sqrt(np.mean(err**2)))
+
+
+@lesson("06-hardware-run", ("K", "tau", "Kc", "Ti", "rmse_vs_simulation"))
+def grade_hardware_run(ctx: LessonContext) -> dict[str, Outcome]:
+    """K, tau from the kit's step file; Kc, Ti by Eq. (7) with tau_cl = tau; the RMSE between the
+    recorded on-board PI run and its simulation (lab kit model, the run's own gains)."""
+    from labkit.identification.identify import identify_step
+    from labkit.control.tuning import imc_tuning
+
+    step_path, step_rel = ctx.data_file(index=0)
+    pi_path, pi_rel = ctx.data_file(index=1)
+    ident = ctx.grader.cached("identify_step", step_path, lambda p: identify_step(read_table(p)))
+    out = {
+        "K": _closest(ctx, "K", {m.method: m.K for m in ident.methods}, "(rad/s)/V", step_rel,
+                      {m.method: {"the percent gain %/% (export K in (rad/s)/V)": m.K_percent}
+                       for m in ident.methods}),
+        "tau": _closest(ctx, "tau", {m.method: m.tau for m in ident.methods}, "s", step_rel),
+        "Kc": _closest(ctx, "Kc", {m.method: imc_tuning(m.K, m.tau).Kc for m in ident.methods},
+                       "V/(rad/s)", step_rel),
+        "Ti": _closest(ctx, "Ti", {m.method: m.tau for m in ident.methods}, "s", step_rel),
+    }
+    rmse = ctx.grader.cached("pi_run_rmse", pi_path, _pi_run_rmse)
+    out["rmse_vs_simulation"] = ctx.compare("rmse_vs_simulation", rmse, unit="rad/s", source=pi_rel)
+    return out
+
+
+# --- lesson 07: model vs measurement -----------------------------------------------------------
+#: Accepted error of each fitted effect parameter against the answer key: ``(rtol, atol)``
+#: (``atol`` in the parameter's unit; ``None``: relative to the effect's magnitude, see below).
+#: Set from labkit's own diagnosis of 5 mystery files per effect (seeds 100-104, 3000 samples,
+#: ``labkit.identification.diagnose``; checked on seeds 200-204: all within), about 1.5x the largest error seen, because a fit from speed alone
+#: cannot separate some parameters (labkit.identification.fit, "identifiability"): voltage- and time-like
+#: parameters come out within 1 %, torque-like ones up to ~25 % low (they trade off with Tc
+#: and B), the current limit ~40 % low, the thermal gain up to 2x high.
+EFFECT_PARAM_TOLERANCES: dict[str, tuple[float, float]] = {
+    "u_dead": (0.05, 0.0), "v_max": (0.05, 0.0), "t_delay": (0.05, 0.002),
+    "dT_break": (0.35, 0.0), "T_load": (0.35, 0.0), "dTc": (0.35, 0.0), "dB": (0.35, 0.0),
+    "T_sin": (0.35, None), "T_cos": (0.35, None), "ripple_n": (0.0, 0.5),
+    "i_max": (0.55, 0.0), "thermal_tau": (0.35, 0.0), "thermal_gain": (1.5, 0.0),
+    "counts_per_rev": (0.0, 0.5), "count_phase": (0.0, 0.1),
+}
+#: Effect parameters not compared with the key: nuisance parameters that by design absorb
+#: small model errors (labkit.motor.effects docstrings), so their true value is not the fitted one.
+NUISANCE_PARAMS = {"latch_offset": "the encoder's latch time also absorbs the model's small lags"}
+#: Parameters whose size is the vector magnitude of a group (ripple: sqrt(T_sin^2 + T_cos^2)):
+#: their ``atol`` is ``rtol`` times that magnitude, so a near-zero component is not judged alone.
+_VECTOR_GROUPS = {"T_sin": ("T_sin", "T_cos"), "T_cos": ("T_sin", "T_cos")}
+#: Parameters that wrap around (period): the encoder's count phase [counts].
+_CYCLIC = {"count_phase": 1.0}
+
+TOLERANCES.update({
+    "07-model-vs-measurement.rmse_before": Tolerance(0.02, why="RMSE [rad/s] of the student's fitted base "
+                                                               "model simulated on their mystery file"),
+    "07-model-vs-measurement.rmse_after": Tolerance(0.02, why="RMSE [rad/s] of the student's fitted model "
+                                                              "with the effect, simulated on their file"),
+})
+
+
+def _key_for(ctx: LessonContext):
+    """(key or None, the mystery file's path, its recorded name); ItemError without keys."""
+    path, rel = ctx.data_file()
+    keys = ctx.grader.keys
+    if keys is None:
+        return None, path, rel
+    return keys.for_file(path), path, rel
+
+
+def model_from_params(params: dict, effect: str | None):
+    """The motor model a fit's flat ``params`` describe (base: Ks, J, B, Tc [, Ra]; plus the effect's).
+
+    Base parameters not in ``params`` keep the EMG30 datasheet values, as in
+    :func:`labkit.identification.fit.fit_inverse_dynamics` (Ra, La fixed from the datasheet).
+    """
+    from labkit.motor.effects import REGISTRY, create
+    from labkit.motor.model import MotorModel
+    from labkit.motor.params import EMG30, UNITS
+
+    if not isinstance(params, dict):
+        raise ItemError(f"the fitted parameters must be a dict of name -> number, got {params!r:.80}")
+    vals = {}
+    for k, v in params.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ItemError(f"fitted parameter {k!r} = {v!r} is not a finite number")
+        vals[k] = float(v)
+    base = {k: v for k, v in vals.items() if k in UNITS and k not in ("gear_ratio", "counts_per_rev", "v_supply")}
+    effects = ()
+    if effect and effect != "none":
+        if effect not in REGISTRY:
+            raise ItemError(f"unknown effect {effect!r}")
+        names = {p.name for p in REGISTRY[effect].parameters}
+        effects = (create(effect, **{k: v for k, v in vals.items() if k in names}),)
+    try:
+        return MotorModel(EMG30.replace(**base), effects)
+    except LabkitError as exc:
+        raise ItemError(f"the fitted parameters do not make a valid model: {exc}") from None
+
+
+def _effect_param_outcome(ctx: LessonContext, key: dict, claimed: str) -> Outcome:
+    truth = key.get("params", {})
+    if claimed != key["effect"]:
+        return Outcome(FAIL, f"parameters of the wrong effect ({claimed!r}; the key says {key['effect']!r})")
+    if not truth:
+        return Outcome(PASS, "no hidden effect, no parameters to check")
+    got = ctx.values.get("effect_params")
+    if not isinstance(got, dict):
+        return Outcome(FAIL, f"missing: effect_params must be a dict of name -> number, got {got!r:.60}")
+    from labkit.motor.effects import REGISTRY
+
+    specs = {p.name: p for p in REGISTRY[claimed].parameters} if claimed in REGISTRY else {}
+    bad, ok = [], []
+    for name, true in truth.items():
+        if name in NUISANCE_PARAMS:
+            continue
+        v = got.get(name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            bad.append(f"{name} missing or not a number ({v!r})")
+            continue
+        spec = specs.get(name)
+        if spec is not None and not spec.bounds[0] <= v <= spec.bounds[1]:
+            bad.append(f"{name} {_fmt(v)} is outside its possible range {spec.bounds!r} {spec.unit}")
+            continue
+        rtol, atol = EFFECT_PARAM_TOLERANCES.get(name, (0.35, 0.0))
+        if atol is None:
+            group = _VECTOR_GROUPS[name]
+            atol = rtol * math.hypot(*(truth.get(g, 0.0) for g in group))
+        lim = max(rtol * abs(true), atol)
+        diff = abs(v - true)
+        if name in _CYCLIC:  # a phase in counts: 0.98 and 0.02 are 0.04 apart
+            diff = min(diff % _CYCLIC[name], -diff % _CYCLIC[name])
+        if diff <= lim:
+            ok.append(f"{name} {_fmt(v)}")
+        else:
+            bad.append(f"{name} {_fmt(v)} vs key {_fmt(true)} (allowed +/-{lim:.3g})")
+    if bad:
+        return Outcome(FAIL, "; ".join(bad))
+    return Outcome(PASS, f"{', '.join(ok)} within tolerance of the key {key.get('key_file', '')}".rstrip())
+
+
+@lesson("07-model-vs-measurement", ("effect", "effect_params", "rmse_before", "rmse_after"))
+def grade_model_vs_measurement(ctx: LessonContext) -> dict[str, Outcome]:
+    """The hidden effect and its parameters against the instructor's answer key (matched to the
+    student's mystery file by SHA-256, not refitted); the RMSE before and after recomputed by
+    simulating the student's fitted models on their file."""
+    from labkit.identification.fit import evaluate
+
+    key, path, rel = _key_for(ctx)
+    out: dict[str, Outcome] = {}
+    claimed = ctx.values.get("effect")
+    if key is None:
+        if ctx.grader.keys is None:
+            why = Outcome(SKIP, "no answer keys given (grade with --key KEYS_DIR)")
+        else:
+            why = Outcome(FAIL, f"{rel} matches none of the {len(ctx.grader.keys)} answer keys: not a mystery "
+                                "file handed out (or it was edited)")
+        out["effect"] = out["effect_params"] = why
+    elif not isinstance(claimed, str) or not claimed:
+        out["effect"] = out["effect_params"] = Outcome(FAIL, f"missing: effect must be a name, got {claimed!r}")
+    elif claimed == key["effect"]:
+        out["effect"] = Outcome(PASS, f"{claimed} is the hidden effect ({key.get('key_file', 'key')})")
+        out["effect_params"] = _effect_param_outcome(ctx, key, claimed)
+    else:
+        out["effect"] = Outcome(FAIL, f"{claimed!r}, but the hidden effect is {key['effect']!r} "
+                                      f"({key.get('key_file', 'key')})")
+        out["effect_params"] = _effect_param_outcome(ctx, key, claimed)
+    # RMSE before / after: the student's own fitted models simulated on their own file
+    data = None
+    for item, pkey, eff in (("rmse_before", "params_before", None), ("rmse_after", "params_after", claimed)):
+        if pkey not in ctx.values:
+            out[item] = Outcome(FAIL, f"missing: {ctx.lesson} exported no {pkey!r} (the fitted parameters "
+                                      f"{item} is recomputed from)")
+            continue
+        try:
+            model = model_from_params(ctx.values[pkey], eff if isinstance(eff, str) else None)
+            if data is None:
+                data = read_table(path, ("t", "u", "omega"))
+            ref = evaluate(data, model)["rmse"]
+        except ItemError as exc:
+            out[item] = Outcome(FAIL, str(exc))
+            continue
+        out[item] = ctx.compare(item, ref, unit="rad/s", source=f"{rel} with the exported {pkey}")
+    if claimed != "none" and out["rmse_after"].passed \
+            and out["rmse_before"].passed and ctx.values["rmse_after"] >= ctx.values["rmse_before"]:
+        out["rmse_after"] = Outcome(FAIL, f"rmse_after {_fmt(ctx.values['rmse_after'])} is not below rmse_before "
+                                          f"{_fmt(ctx.values['rmse_before'])}: the effect did not improve the model")
+    return out

@@ -1,0 +1,61 @@
+"""Catalogue of optional physical effects (see :mod:`labkit.motor.effects.base`).
+
+``labkit.motor.effects.REGISTRY`` maps each CLI name to its class; ``create(name, **values)``
+builds one; :data:`CATALOGUE` lists the ten effects the diagnosis tries, in the
+order of the signal path (driver, mechanics, sensor).
+
+=====================  ======================================================
+name                   what is missing from the paper's Eqs. (1)-(5)
+=====================  ======================================================
+stiction               breakaway torque above the Coulomb friction
+deadzone               driver deadband
+voltage_saturation     driver output below the command at high voltage
+current_limit          driver current limit
+encoder_quantization   speed from few encoder counts per sample
+delay                  transport/computation delay
+position_ripple        torque that varies with shaft angle
+asymmetric_friction    friction that differs with the direction of motion
+load_torque            constant external torque
+thermal_drift          resistance rising as the winding heats
+=====================  ======================================================
+"""
+
+from labkit.motor.effects.base import REGISTRY, Effect, Param, register
+from labkit.motor.effects.driver import CurrentLimit, Deadzone, Delay, VoltageSaturation
+from labkit.motor.effects.friction import AsymmetricFriction, Stiction
+from labkit.motor.effects.load import LoadTorque, PositionRipple
+from labkit.motor.effects.sensor import EncoderQuantization
+from labkit.motor.effects.thermal import ThermalDrift
+from labkit.errors import ParameterError
+
+#: The effects the diagnosis tries, by CLI name.
+CATALOGUE = (
+    "stiction",
+    "deadzone",
+    "voltage_saturation",
+    "current_limit",
+    "encoder_quantization",
+    "delay",
+    "position_ripple",
+    "asymmetric_friction",
+    "load_torque",
+    "thermal_drift",
+)
+
+
+def create(name: str, **values: float) -> Effect:
+    """Make the effect called ``name`` (as the CLI prints it) with the given parameters."""
+    try:
+        cls = REGISTRY[name]
+    except KeyError:
+        raise ParameterError(
+            f"unknown effect {name!r}; known effects: {sorted(REGISTRY)!r}."
+        ) from None
+    return cls(**values)
+
+
+__all__ = [
+    "Effect", "Param", "REGISTRY", "register", "create", "CATALOGUE",
+    "LoadTorque", "PositionRipple", "Stiction", "AsymmetricFriction", "Deadzone",
+    "VoltageSaturation", "CurrentLimit", "Delay", "EncoderQuantization", "ThermalDrift",
+]

@@ -1,0 +1,106 @@
+"""External torques on the output shaft."""
+
+from __future__ import annotations
+
+from labkit.motor.effects.base import Effect, Param, register
+
+
+@register
+class LoadTorque(Effect):
+    """Constant external torque on the output shaft (an offset load, a hanging mass, a
+    belt preload).
+
+    Physics
+    -------
+    Eq. (5) of the paper becomes ``J domega/dt = K_s i - T_c sgn(omega) - B omega + T_load``.
+    ``T_load`` [N m] is positive when it pushes the shaft in the positive direction.
+
+    Parameters
+    ----------
+    T_load : float
+        External torque  [N m]. Typical +/-(0.015-0.06) N m on the EMG30 bench (a 50 g
+        mass on a 6 cm pulley gives 0.03 N m; the Coulomb friction is ~0.04 N m).
+
+    Residual signature
+    ------------------
+    The base model's speed error has the same sign in both directions of motion and
+    shifts the steady-state speed by ``T_load / (K_s^2/R_a + B)``; the apparent Coulomb
+    friction differs between forward and reverse runs by ``2 |T_load|``: the residuals
+    (measured minus model speed) have the same sign whichever way the shaft turns,
+    the model being too slow one way and too fast the other. At rest with 0 V a load larger
+    than the Coulomb friction turns the shaft. An asymmetric Coulomb friction looks
+    the same while the shaft turns; a load torque has no speed-dependent asymmetry.
+
+    Confirm on the bench
+    --------------------
+    Run the same step forwards and backwards: a load torque moves both steady speeds
+    the same way; hang a known mass on a pulley and check the shift scales with it.
+    """
+
+    name = "load_torque"
+    summary = "constant external torque or force offset on the shaft"
+    parameters = (
+        Param("T_load", "N m", -0.02, (-0.5, 0.5), (-0.06, 0.06),
+              "external torque, positive in the positive direction of rotation"),
+    )
+
+    def apply(self, coef) -> None:
+        coef.T_ext += self.values["T_load"]
+
+
+@register
+class PositionRipple(Effect):
+    """Torque that varies with the shaft angle: an unbalanced load, cogging, a bent shaft.
+
+    Physics
+    -------
+    An off-centre mass on the record (``m g r sin(theta)``), the motor's cogging
+    and gear-tooth meshing add a periodic torque to Eq. (5)::
+
+        J domega/dt = K_s i - T_c sgn(omega) - B omega + T_sin sin(n theta) + T_cos cos(n theta)
+
+    with amplitude ``sqrt(T_sin^2 + T_cos^2)`` and ``n`` periods per output turn.
+
+    Parameters
+    ----------
+    T_sin, T_cos : float
+        Sine and cosine amplitudes of the ripple  [N m]. Typical amplitude
+        0.01-0.04 N m (e.g. 10 g at 10 cm: 0.0098 N m).
+    ripple_n : float
+        Periods per output-shaft revolution  [1/rev]: 1 for an unbalanced load,
+        2 for an elliptic or bent part. Chosen among 1-4 by the fit (not a
+        continuous parameter).
+
+    Residual signature
+    ------------------
+    Residuals against shaft angle (mod 2 pi) show a sinusoid with ``n`` periods;
+    against time they oscillate at ``n`` times the rotation frequency, largest
+    at low speed, where the shaft may even stop at the same angles every turn.
+
+    Confirm on the bench
+    --------------------
+    Turn the shaft by hand with the motor unplugged: an unbalanced load has a
+    preferred rest angle (it swings back). Log speed at a low constant voltage
+    and plot it against the angle: the dips repeat at the same angles every turn.
+    """
+
+    name = "position_ripple"
+    summary = "torque that varies with shaft angle (unbalanced load, cogging)"
+    parameters = (
+        Param("T_sin", "N m", 0.0, (-0.5, 0.5), (-0.04, 0.04), "sine amplitude of the ripple torque"),
+        Param("T_cos", "N m", 0.0, (-0.5, 0.5), (-0.04, 0.04), "cosine amplitude of the ripple torque"),
+        Param("ripple_n", "1/rev", 1.0, (1.0, 16.0), (1.0, 2.0), "ripple periods per output-shaft turn"),
+    )
+    #: discrete choices tried by the fit instead of a continuous search (see labkit.identification.fit)
+    choices = {"ripple_n": (1.0, 2.0, 3.0, 4.0)}
+    #: the ripple is evaluated at the shaft angle, which the encoder measures (see labkit.identification.fit)
+    uses_angle = True
+
+    def apply(self, coef) -> None:
+        import math
+
+        a, b = self.values["T_sin"], self.values["T_cos"]
+        # a sin(n th) + b cos(n th) = A sin(n th + phi), A = hypot(a, b), phi = atan2(b, a)
+        coef.ripple_amp = math.hypot(a, b)
+        coef.ripple_phase = math.atan2(b, a)
+        coef.ripple_n = self.values["ripple_n"]

@@ -1,0 +1,329 @@
+"""The per-step integrator of the motor model (compiled with numba when available).
+
+The base physics is the paper's Eqs. (1)-(5)::
+
+    U_a = e + R_a i_a + L_a di_a/dt        (1)
+    T_L = T_d - T_c - B omega              (2)
+    T_d = K_s i_a                          (3)
+    e   = K_s omega                        (4)
+    T_L = J domega/dt                      (5)
+
+With the state x = [i_a, omega] the linear part is ``dx/dt = A x + b_v U + b_t T``
+with ``A = [[-R/L, -Ks/L], [Ks/J, -B/J]]``, ``b_v = [1/L, 0]``, ``b_t = [0, 1/J]``,
+where ``T`` collects the torques that are not linear in the state (Coulomb
+friction, external torques). Over one internal step ``h`` the voltage and ``T``
+are held, so the step is exact: ``x+ = Phi x + g_v U + g_t T`` with
+``Phi = e^(A h)`` and ``[g_v g_t] = A^-1 (Phi - I) [b_v b_t]`` (closed form for
+2x2, no matrix library needed inside the loop).
+
+Coulomb friction (Eq. 2) truly sticks: while the shaft is still and the driving
+torque ``|K_s i + T_ext|`` does not exceed the breakaway torque, omega stays
+exactly 0 and only the current evolves. When a step would carry omega through
+zero, the shaft stops there and the stick test decides the next step. No
+``sign(omega)`` chatter.
+
+The hook points used by :mod:`labkit.motor.effects` are, in order of the signal path:
+drive (delay, deadzone, driver saturation, supply clamp), electrical (current
+limit, thermal resistance rise), mechanical (direction-dependent friction,
+breakaway torque, constant and angle-dependent external torque). With their
+neutral values the kernel is exactly the paper's model.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:  # numba: see pyproject.toml for why it is a dependency
+    from numba import njit
+except ImportError:  # pragma: no cover - exercised only without numba
+    def njit(*args, **kwargs):
+        if args and callable(args[0]):
+            return args[0]
+        return lambda f: f
+
+# Indices into the coefficient vector (see labkit.motor.model.PlantCoefficients).
+R, L, KS, J, B_POS, B_NEG, TC_POS, TC_NEG, TBRK_POS, TBRK_NEG = range(10)
+V_SUPPLY, V_MAX, DEADZONE, DELAY_STEPS, I_MAX = range(10, 15)
+T_EXT, RIPPLE_AMP, RIPPLE_N, RIPPLE_PHASE, THERMAL_GAIN, THERMAL_TAU = range(15, 21)
+# Fraction of one internal step added to DELAY_STEPS (0 <= DELAY_FRAC < 1): the applied
+# command is then interpolated between the two buffered commands around the delay.
+DELAY_FRAC = 21
+N_COEF = 22
+
+# Indices into the state vector.
+S_I, S_OMEGA, S_THETA, S_STUCK, S_RTH, S_BUFIDX = range(6)
+N_STATE = 6
+
+
+def delay_buffer(coef) -> np.ndarray:
+    """A zeroed command buffer long enough for the delay in ``coef`` (whole and fractional steps)."""
+    return np.zeros(int(coef[DELAY_STEPS]) + 1)
+
+
+@njit(cache=True)
+def discretize(Ra, La, Ks, J, B, h, out):
+    """Exact zero-order-hold discretisation of Eqs. (1)-(5) over ``h`` [s].
+
+    Writes ``[phi11, phi12, phi21, phi22, gv1, gv2, gt1, gt2, e_i]`` into ``out``,
+    where ``e_i = exp(-Ra h / La)`` is the current's decay while the shaft sticks.
+    """
+    a = -Ra / La
+    b = -Ks / La
+    c = Ks / J
+    d = -B / J
+    m = 0.5 * (a + d)
+    p = 0.5 * (a - d)
+    disc = p * p + b * c  # eigenvalues are m +/- sqrt(disc)
+    # e^(A h) = e^(m h) [C I + S (A - m I)], with (A - m I)^2 = disc I
+    if disc > 1e-9 * (m * m):
+        s = math.sqrt(disc)
+        e1 = math.exp((m + s) * h)
+        e2 = math.exp((m - s) * h)
+        C = 0.5 * (e1 + e2)
+        S = 0.5 * (e1 - e2) / s
+    elif disc < -1e-9 * (m * m):
+        w = math.sqrt(-disc)
+        em = math.exp(m * h)
+        C = em * math.cos(w * h)
+        S = em * math.sin(w * h) / w
+    else:
+        em = math.exp(m * h)
+        C = em * (1.0 + disc * h * h / 2.0)
+        S = em * h * (1.0 + disc * h * h / 6.0)
+    phi11 = C + S * (a - m)
+    phi12 = S * b
+    phi21 = S * c
+    phi22 = C + S * (d - m)
+    det = a * d - b * c
+    # M = A^-1 (Phi - I);  A^-1 = [[d, -b], [-c, a]] / det
+    q11 = phi11 - 1.0
+    q12 = phi12
+    q21 = phi21
+    q22 = phi22 - 1.0
+    m11 = (d * q11 - b * q21) / det
+    m12 = (d * q12 - b * q22) / det
+    m21 = (-c * q11 + a * q21) / det
+    m22 = (-c * q12 + a * q22) / det
+    out[0] = phi11
+    out[1] = phi12
+    out[2] = phi21
+    out[3] = phi22
+    out[4] = m11 / La
+    out[5] = m21 / La
+    out[6] = m12 / J
+    out[7] = m22 / J
+    out[8] = math.exp(-Ra * h / La)
+
+
+@njit(cache=True)
+def _from_rest(i, v, tx, hs, Rcur, La, Ks, Jm, coef, dtmp):
+    """The shaft is at rest at the start of a sub-step of ``hs`` [s].
+
+    While ``|K_s i + T_ext|`` stays within the breakaway torque the shaft sticks
+    (omega = 0) and only the current moves, exactly:
+    ``i -> i_inf + (i - i_inf) e^(-R hs / L)`` with ``i_inf = U / R`` (Eq. 1 with e = 0).
+    If the drive torque reaches the breakaway torque inside the sub-step, the
+    time it does so is solved for and the shaft moves for the rest of it.
+    Returns ``(i, omega, dtheta, stuck)``.
+    """
+    if hs <= 0.0:
+        return i, 0.0, 0.0, True
+    i_inf = v / Rcur
+    i_end = i_inf + (i - i_inf) * math.exp(-Rcur * hs / La)
+    drive = Ks * i_end + tx
+    if -coef[TBRK_NEG] <= drive <= coef[TBRK_POS]:
+        return i_end, 0.0, 0.0, True
+    sgn = 1.0 if drive > 0.0 else -1.0
+    thr = coef[TBRK_POS] if sgn > 0.0 else coef[TBRK_NEG]
+    tau = 0.0
+    if sgn * (Ks * i + tx) < thr and i != i_inf:
+        ratio = ((sgn * thr - tx) / Ks - i_inf) / (i - i_inf)
+        if 0.0 < ratio < 1.0:
+            tau = min(hs, -La / Rcur * math.log(ratio))
+        i = (sgn * thr - tx) / Ks
+    hm = hs - tau
+    if hm <= 0.0:
+        return i, 0.0, 0.0, True
+    discretize(Rcur, La, Ks, Jm, coef[B_POS] if sgn > 0.0 else coef[B_NEG], hm, dtmp)
+    T = tx - sgn * (coef[TC_POS] if sgn > 0.0 else coef[TC_NEG])
+    i_new = dtmp[0] * i + dtmp[4] * v + dtmp[6] * T
+    w_new = dtmp[2] * i + dtmp[5] * v + dtmp[7] * T
+    if w_new * sgn <= 0.0:
+        return i_end, 0.0, 0.0, True
+    return i_new, w_new, 0.5 * w_new * hm, False
+
+
+@njit(cache=True)
+def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
+    """Advance the plant ``len(v_cmd)`` internal steps of ``h`` [s].
+
+    ``v_cmd[k]`` is the commanded voltage [V] held over step k. ``state`` and the
+    delay buffer ``buf`` are updated in place, so consecutive calls continue one
+    trajectory. ``out_*[k]`` receive the applied voltage [V] during step k and the
+    current [A], speed [rad/s] and angle [rad] at its end.
+    """
+    n = v_cmd.shape[0]
+    Ra0 = coef[R]
+    La = coef[L]
+    Ks = coef[KS]
+    Jm = coef[J]
+    vsup = coef[V_SUPPLY]
+    vmax = coef[V_MAX]
+    dz = coef[DEADZONE]
+    nd = int(coef[DELAY_STEPS])
+    fr = coef[DELAY_FRAC]
+    if fr > 0.0 and buf.shape[0] < nd + 1:
+        fr = 0.0  # buffer too short for the fractional part: whole steps only
+    nb = nd + 1
+    imax = coef[I_MAX]
+    text = coef[T_EXT]
+    ramp = coef[RIPPLE_AMP]
+    rn = coef[RIPPLE_N]
+    rph = coef[RIPPLE_PHASE]
+    gth = coef[THERMAL_GAIN]
+    tth = coef[THERMAL_TAU]
+    dpos = np.empty(9)
+    dneg = np.empty(9)
+    dtmp = np.empty(9)
+    Rcur = Ra0 * (1.0 + state[S_RTH])
+    discretize(Rcur, La, Ks, Jm, coef[B_POS], h, dpos)
+    discretize(Rcur, La, Ks, Jm, coef[B_NEG], h, dneg)
+    i = state[S_I]
+    w = state[S_OMEGA]
+    th = state[S_THETA]
+    stuck = state[S_STUCK] > 0.5
+    rth = state[S_RTH]
+    bi = int(state[S_BUFIDX])
+    for k in range(n):
+        # --- drive stage: delay, deadzone, driver saturation, supply clamp ---
+        v = v_cmd[k]
+        if fr > 0.0:
+            # ring of nd+1 commands; buf[bi] is the oldest, v[k-nd-1]
+            vold = buf[bi]
+            if nd > 0:
+                vnew = buf[bi + 1] if bi + 1 < nb else buf[0]
+            else:
+                vnew = v
+            buf[bi] = v
+            bi += 1
+            if bi >= nb:
+                bi = 0
+            v = (1.0 - fr) * vnew + fr * vold
+        elif nd > 0:
+            vd = buf[bi]
+            buf[bi] = v
+            bi += 1
+            if bi >= nd:
+                bi = 0
+            v = vd
+        if dz > 0.0:
+            if abs(v) <= dz:
+                v = 0.0
+            elif v > 0.0:
+                v = v - dz
+            else:
+                v = v + dz
+        if v > vmax:
+            v = vmax
+        elif v < -vmax:
+            v = -vmax
+        if v > vsup:
+            v = vsup
+        elif v < -vsup:
+            v = -vsup
+        # --- thermal: winding resistance rises with i^2 (first order) ---
+        if gth > 0.0:
+            rth += h / tth * (gth * i * i - rth)
+            Rnew = Ra0 * (1.0 + rth)
+            if abs(Rnew - Rcur) > 1e-5 * Ra0:  # re-discretise when R moved by 0.001 %
+                Rcur = Rnew
+                discretize(Rcur, La, Ks, Jm, coef[B_POS], h, dpos)
+                discretize(Rcur, La, Ks, Jm, coef[B_NEG], h, dneg)
+        # --- external torque on the shaft (constant + angle ripple) [N m] ---
+        tx = text
+        if ramp != 0.0:
+            tx += ramp * math.sin(rn * th + rph)
+        # --- Eq. (2): Coulomb friction holds the shaft or opposes its motion ---
+        if stuck:
+            i, w, dth, stuck = _from_rest(i, v, tx, h, Rcur, La, Ks, Jm, coef, dtmp)
+            if not stuck and (i > imax or i < -imax):
+                # breaking away while the driver limits the current: move under K_s i_lim
+                ilim = imax if i > 0.0 else -imax
+                sgn = 1.0 if w > 0.0 else -1.0
+                bb = coef[B_POS] if sgn > 0.0 else coef[B_NEG]
+                F = Ks * ilim + tx - sgn * (coef[TC_POS] if sgn > 0.0 else coef[TC_NEG])
+                if F * sgn > 0.0:
+                    w = F / bb * (1.0 - math.exp(-bb * h / Jm)) if bb > 0.0 else h * F / Jm
+                    dth = 0.5 * w * h
+                else:
+                    w = 0.0
+                    dth = 0.0
+                    stuck = True
+                i = ilim
+            th += dth
+        else:
+            sgn = 1.0 if w > 0.0 else -1.0
+            d = dpos if sgn > 0.0 else dneg
+            T = tx - sgn * (coef[TC_POS] if sgn > 0.0 else coef[TC_NEG])
+            i_new = d[0] * i + d[1] * w + d[4] * v + d[6] * T
+            w_new = d[2] * i + d[3] * w + d[5] * v + d[7] * T
+            if i_new > imax or i_new < -imax:
+                # the driver regulates the current at its limit: for this step the torque is
+                # K_s i_lim and only Eq. (5) with friction moves omega (exact for held current)
+                ilim = imax if i_new > 0.0 else -imax
+                bb = coef[B_POS] if sgn > 0.0 else coef[B_NEG]
+                hh = h
+                if abs(i) < imax:
+                    # the current reaches the limit part-way (about linearly): move freely until then
+                    f = (imax - abs(i)) / (abs(i_new) - abs(i))
+                    if f > 0.0:
+                        discretize(Rcur, La, Ks, Jm, bb, f * h, dtmp)
+                        w1 = dtmp[2] * i + dtmp[3] * w + dtmp[5] * v + dtmp[7] * T
+                        if w1 * sgn > 0.0:
+                            th += 0.5 * (w + w1) * f * h
+                            w = w1
+                            hh = (1.0 - f) * h
+                F = Ks * ilim + T
+                if bb > 0.0:
+                    winf = F / bb
+                    w_new = winf + (w - winf) * math.exp(-bb * hh / Jm)
+                else:
+                    w_new = w + hh * F / Jm
+                if w_new * sgn <= 0.0:
+                    th += 0.5 * w * hh * (w / (w - w_new) if w != w_new else 1.0)
+                    w_new = 0.0
+                    stuck = True
+                else:
+                    th += 0.5 * (w + w_new) * hh
+                i = ilim
+                w = w_new
+            elif w_new * sgn <= 0.0:
+                # omega reaches zero inside the step, at about tau: stop there, then
+                # stick or break away (possibly the other way) for the rest of the step
+                tau = h * w / (w - w_new)
+                discretize(Rcur, La, Ks, Jm, coef[B_POS] if sgn > 0.0 else coef[B_NEG], tau, dtmp)
+                i_c = dtmp[0] * i + dtmp[1] * w + dtmp[4] * v + dtmp[6] * T
+                th += 0.5 * w * tau
+                i, w, dth, stuck = _from_rest(i_c, v, tx, h - tau, Rcur, La, Ks, Jm, coef, dtmp)
+                th += dth
+            else:
+                th += 0.5 * (w + w_new) * h
+                i = i_new
+                w = w_new
+        # --- driver current limit ---
+        if i > imax:
+            i = imax
+        elif i < -imax:
+            i = -imax
+        out_v[k] = v
+        out_i[k] = i
+        out_w[k] = w
+        out_th[k] = th
+    state[S_I] = i
+    state[S_OMEGA] = w
+    state[S_THETA] = th
+    state[S_STUCK] = 1.0 if stuck else 0.0
+    state[S_RTH] = rth
+    state[S_BUFIDX] = bi
