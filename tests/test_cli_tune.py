@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from labkit.cli import main
-from labkit.identification.identify import identify_step, step_test
+from labkit.identification.experiments import step_test
+from labkit.identification.identify import identify_step
 from labkit.motor.params import lab_motor
 from labkit.control.tuning import imc_tuning
 

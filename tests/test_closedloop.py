@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from labkit.control.closedloop import (
-    ClosedLoopResult, compare_modes, encoder_speed, ramps, simulate_closed_loop, step_metrics, steps,
+    ClosedLoopResult, compare_modes, ramps, simulate_closed_loop, step_metrics, steps,
 )
 from labkit.control.controller import PID
 from labkit.errors import ParameterError
 from labkit.motor.params import lab_motor
-from labkit.motor.sim import Plant
+from labkit.motor.sim import Plant, encoder_speed
 from labkit.control.tuning import imc_tuning
 
 P = lab_motor()

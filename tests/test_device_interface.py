@@ -15,7 +15,8 @@ import time
 import numpy as np
 import pytest
 
-from labkit.hardware.device import Motor, Sample, open_motor
+from labkit.hardware.connect import open_motor
+from labkit.hardware.interface import Motor, Sample
 from labkit.motor.params import lab_motor
 from labkit.hardware.simdevice import SimulatedMotor
 
@@ -231,7 +232,7 @@ def test_sim_and_board_agree(tmp_path):
 
 def test_run_plot_follows_the_run():
     """The live plot, driven from Python: every sample lands on its lines, redrawn every `every` samples."""
-    from labkit.hardware.device import run_step
+    from labkit.hardware.runs import run_step
     from labkit.hardware.recorder import RunPlot
 
     plot = RunPlot("test", every=5)
@@ -250,7 +251,7 @@ def test_open_kit_uses_the_simulated_arduino_and_stops_it():
     why = firmware_missing()
     if why:
         pytest.skip(why)
-    from labkit.hardware.device import open_kit
+    from labkit.hardware.connect import open_kit
 
     m = open_kit(None)
     board = m._owned[0]
@@ -262,7 +263,7 @@ def test_open_kit_uses_the_simulated_arduino_and_stops_it():
 
 def test_open_kit_falls_back_to_the_in_process_simulator(monkeypatch, tmp_path):
     import labkit.hardware.hil
-    from labkit.hardware.device import open_kit
+    from labkit.hardware.connect import open_kit
 
     monkeypatch.setenv("LABKIT_FIRMWARE_BUILD", str(tmp_path))       # no firmware there
     with pytest.warns(RuntimeWarning, match="make firmware"):
@@ -275,7 +276,7 @@ def test_open_kit_falls_back_to_the_in_process_simulator(monkeypatch, tmp_path):
 def test_step_recording_holds_exactly_the_run(rig, tmp_path):
     """The step file ends with the run: the 0 V samples after it (the motor is stopped) are not in it,
     so identification does not mistake the stop for the step."""
-    from labkit.hardware.device import run_step
+    from labkit.hardware.runs import run_step
     from labkit.identification.measurement import load_measurement
 
     path = tmp_path / "runs" / "step.csv"

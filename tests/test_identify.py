@@ -7,10 +7,13 @@ import pandas as pd
 import pytest
 
 from labkit.errors import ParameterError, SignalError
+from labkit.hardware.connect import open_motor
+from labkit.hardware.runs import run_step
+from labkit.identification.experiments import step_test, steady_state_test
 from labkit.identification.identify import (
-    CO_SPAN, PV_SPAN, fit_fopdt, fit_steady_state, fopdt_step, identify_step, step_632, step_test,
-    step_two_point, steady_state_test,
+    CO_SPAN, PV_SPAN, fit_fopdt, fit_steady_state, fopdt_step, identify_step, step_632, step_two_point,
 )
+from labkit.identification.measurement import load_measurement
 from labkit.motor.params import lab_motor
 
 PLANTS = [  # K [(rad/s)/V], tau [s], td [s]
@@ -173,13 +176,54 @@ def test_steady_state_line_and_where_it_fails():
 
 
 def test_step_test_options_are_checked():
-    with pytest.raises(ParameterError, match="t_step"):
-        step_test(t_step=5.0, duration=3.0)
-    with pytest.raises(ParameterError, match="sample_time"):
+    with pytest.raises(ParameterError, match=r"at = 5.0 s must lie inside the record \[0, 3.0\) s"):
+        step_test(at=5.0, duration=3.0)
+    with pytest.raises(ParameterError, match="sample_time must be a positive number of seconds, got 0"):
         step_test(sample_time=0)
+    with pytest.raises(ParameterError, match=r"speed must be one of \('encoder', 'shaft'\)"):
+        step_test(speed="tacho")
     df = step_test(noise=0.5, seed=1, duration=1.5)
-    assert set(df.columns) == {"t", "u", "omega", "omega_true", "counts"}
+    assert list(df.columns) == ["t", "u", "omega", "omega_true", "i", "theta", "counts"]
     assert np.all(np.diff(df["counts"]) >= 0)
+    again = step_test(noise=0.5, seed=1, duration=1.5)
+    np.testing.assert_array_equal(df["omega"], again["omega"])          # seeded
+
+
+def test_step_test_defaults_are_the_papers_2_to_10_volt_step_at_one_second():
+    df = step_test()
+    assert df["t"].iloc[-1] == pytest.approx(3.0) and df["t"].iloc[1] == pytest.approx(0.05)
+    assert set(df.loc[df.t < 1.0 - 1e-9, "u"]) == {2.0}
+    assert set(df.loc[df.t >= 1.0 - 1e-9, "u"]) == {10.0}
+    # encoder speed: counts per 50 ms, so every reading is a whole number of counts
+    q = 2 * np.pi / (360 * 0.05)
+    np.testing.assert_allclose(df["omega"] / q, np.round(df["omega"] / q), atol=1e-9)
+    assert df["omega"].iloc[-1] != df["omega_true"].iloc[-1]
+    shaft = step_test(speed="shaft")
+    np.testing.assert_array_equal(shaft["omega"], shaft["omega_true"])
+    np.testing.assert_array_equal(shaft["omega_true"], df["omega_true"])
+
+
+def test_step_from_rest_at_time_zero_reaches_the_steady_speed():
+    """Fig. 2a: 12 V from rest at t = 0; the shaft settles at the model's steady speed (Eqs. 1-5)."""
+    p = lab_motor()
+    df = step_test(p, 0.0, 12.0, at=0.0, duration=3.0, sample_time=1e-3, speed="shaft")     # 19 tau
+    assert df["u"].iloc[0] == 12.0
+    assert df["omega"].iloc[-1] == pytest.approx(p.steady_speed(12.0), rel=1e-6)
+
+
+def test_steady_state_shaft_and_encoder_agree_within_one_count():
+    p = lab_motor()
+    enc = steady_state_test(p, [0.25, 3.0, 12.0])
+    shaft = steady_state_test(p, [0.25, 3.0, 12.0], speed="shaft")
+    assert list(enc.columns) == ["u", "omega", "omega_model"]
+    np.testing.assert_allclose(enc["omega"], shaft["omega"], atol=2 * np.pi / 360 / 1.0)
+    # settled for 8 tau by default: within exp(-8) of the steady speed; 3 s (19 tau): exact
+    np.testing.assert_allclose(shaft["omega"], shaft["omega_model"], rtol=np.exp(-8.0))
+    late = steady_state_test(p, [3.0, 12.0], settle=3.0, speed="shaft")
+    np.testing.assert_allclose(late["omega"], late["omega_model"], rtol=1e-6)
+    assert enc["omega"].iloc[0] == 0.0                          # below the friction threshold: stuck
+    with pytest.raises(ParameterError, match="average must be a positive number of seconds"):
+        steady_state_test(p, [1.0], average=0)
 
 
 @pytest.mark.parametrize("Ts", [0.01, 0.02, 0.05])
@@ -207,22 +251,13 @@ def test_u_timing_is_detected(K, tau, td, Ts):
         find_step(t, u, w, u_timing="middle")
 
 
-def test_recorded_step_on_the_simulated_board():
-    """The kit's workflow: open_motor('sim'), step 2 -> 10 V, recorded CSV, identified."""
-    device = pytest.importorskip("labkit.hardware.device")
-    measurement = pytest.importorskip("labkit.identification.measurement")
-    import os
-    import tempfile
-
+def test_recorded_step_on_the_simulated_board(tmp_path):
+    """The kit's workflow: open_motor('sim'), run_step 2 -> 10 V, recorded CSV, identified."""
     p = lab_motor()
-    with tempfile.TemporaryDirectory() as d:
-        path = os.path.join(d, "step.csv")
-        with device.open_motor("sim", record=path) as m:
-            m.set_voltage(2.0)
-            for s in m.samples(3.0):
-                if s.t >= 1.0 - 1e-9 and s.u != 10.0:
-                    m.set_voltage(10.0)
-        df = measurement.load_measurement(path)
+    path = tmp_path / "step.csv"
+    with open_motor("sim") as m:
+        run_step(m, 2.0, 10.0, at=1.0, duration=3.0, record=path)
+    df = load_measurement(path)
     ident = identify_step(df)
     assert ident.lsq.window.u_timing == "end"
     assert rel(ident.lsq.K, p.static_gain) < 0.02

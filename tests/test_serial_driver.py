@@ -26,7 +26,7 @@ import pytest
 import serial
 
 from labkit.hardware import serial_motor
-from labkit.hardware.device import Sample
+from labkit.hardware.interface import Sample
 from labkit.errors import (
     DeviceError,
     DeviceFault,

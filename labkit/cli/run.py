@@ -27,7 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from labkit.hardware.device import check_number, check_pi, run_pi_steps
+    from labkit.hardware.runs import run_pi_steps
+    from labkit.hardware.validate import check_number, check_pi
 
     kc, ti, sp, mode, tt = check_pi(args.kc, args.ti, args.setpoint, args.anti_windup, args.tt)
     duration = check_number("--duration", args.duration, "s", positive=True)

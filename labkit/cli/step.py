@@ -24,7 +24,7 @@ def add_device_options(p: argparse.ArgumentParser) -> None:
 
 def open_from_args(args: argparse.Namespace):
     """The motor the options name (the simulator takes ``--realtime``, a board ``--watchdog``)."""
-    from labkit.hardware.device import open_motor
+    from labkit.hardware.connect import open_motor
 
     options = {}
     if str(args.port).strip().lower() == "sim":
@@ -60,7 +60,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from labkit.hardware.device import check_number, run_step
+    from labkit.hardware.runs import run_step
+    from labkit.hardware.validate import check_number
     from labkit.errors import ParameterError
 
     v_from = check_number("--from", args.v_from, "V")

@@ -36,31 +36,6 @@ from labkit.control.controller import PID
 from labkit.errors import ParameterError, SignalError
 
 
-def encoder_speed(counts, sample_time: float, counts_per_rev: int) -> np.ndarray:
-    """Speed from encoder counts read every ``sample_time``, as the firmware computes it.
-
-    ``y[k] = (counts[k] - counts[k-1]) 2 pi / (cpr Ts)``  [rad/s]; ``y[0] = 0``
-    (no earlier reading).
-
-    Parameters
-    ----------
-    counts : array of int
-        Counter values at each sample.
-    sample_time : float
-        Sampling period ``Ts``  [s].
-    counts_per_rev : int
-        Encoder counts per output-shaft revolution  [counts/rev] (EMG30: 360).
-    """
-    c = np.asarray(counts)
-    if not (isinstance(sample_time, (int, float)) and sample_time > 0):
-        raise ParameterError(f"sample_time must be a positive number of seconds, got {sample_time!r}.")
-    if not (isinstance(counts_per_rev, (int, float)) and counts_per_rev > 0):
-        raise ParameterError(f"counts_per_rev must be a positive count, got {counts_per_rev!r}.")
-    y = np.zeros(c.shape, dtype=float)
-    y[1:] = np.diff(c).astype(float) * (2.0 * math.pi / (counts_per_rev * sample_time))
-    return y
-
-
 # --- setpoint profiles ----------------------------------------------------------------
 def steps(*points) -> Callable[[np.ndarray], np.ndarray]:
     """A setpoint made of steps: ``steps((0, 5), (1, 15))`` is 5 rad/s from t = 0, 15 from t = 1 s.

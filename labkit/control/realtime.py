@@ -243,11 +243,11 @@ def run_host_loop(motor, control: Callable, duration: float, *, period: float | 
 
     Parameters
     ----------
-    motor : labkit.hardware.device.Motor
+    motor : labkit.hardware.interface.Motor
         The simulated motor (use ``realtime=True``) or the board.
     control : callable(sample, tick) -> float
         Returns the voltage [V] to apply, from the newest
-        :class:`~labkit.hardware.device.Sample` and the :class:`Tick` (``tick.dt`` [s] is
+        :class:`~labkit.hardware.interface.Sample` and the :class:`Tick` (``tick.dt`` [s] is
         the time since the previous call).
     duration : float
         Length of the run [s].

@@ -27,7 +27,7 @@ import os
 import threading
 from pathlib import Path
 
-from labkit.errors import DataFileError
+from labkit.errors import DataFileError, ParameterError
 
 #: Column order of a recorded run (the measurement format).
 COLUMNS = ("t", "u", "omega", "counts", "i", "setpoint")
@@ -85,7 +85,7 @@ class Recorder:
             ) from None
 
     def write(self, sample) -> None:
-        """Append one :class:`~labkit.hardware.device.Sample` as a row and flush it."""
+        """Append one :class:`~labkit.hardware.interface.Sample` as a row and flush it."""
         with self._lock:
             if self._file.closed:
                 return
@@ -142,8 +142,6 @@ class RunPlot:
         from labkit.live import new_figure
 
         if not isinstance(every, int) or isinstance(every, bool) or every < 1:
-            from labkit.errors import ParameterError
-
             raise ParameterError(f"every must be a whole number of samples >= 1, got {every!r}.")
         self.every = every
         self.fig, (self.ax_w, self.ax_u) = new_figure(2, 1, figsize=(8, 5), sharex=True)

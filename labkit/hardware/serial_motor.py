@@ -39,16 +39,9 @@ import weakref
 
 import serial
 
-from labkit.hardware.device import (
-    DEFAULT_SAMPLE_TIME,
-    FAULTS,
-    MotorBase,
-    Sample,
-    check_number,
-    check_pi,
-    check_sample_time,
-    omega_from_counts,
-)
+from labkit.hardware.base import MotorBase
+from labkit.hardware.interface import DEFAULT_SAMPLE_TIME, FAULTS, Sample, omega_from_counts
+from labkit.hardware.validate import check_number, check_pi, check_sample_time
 from labkit.errors import (
     DeviceError,
     DeviceFault,
@@ -121,7 +114,7 @@ class SerialMotor(MotorBase):
     ----------
     port : str
         Serial device (``"/dev/ttyACM0"``, ``"COM3"``, the simulated Arduino's
-        pty) or a pyserial URL. Use :func:`labkit.hardware.device.open_motor` for
+        pty) or a pyserial URL. Use :func:`labkit.hardware.connect.open_motor` for
         ``"auto"`` discovery.
     sample_time : float
         Sample and on-board controller period Ts [s] (whole ms, 1 ms..1 s);

@@ -1,7 +1,7 @@
 """The motor board simulated in-process: the model behind the same interface as the real board.
 
 :class:`SimulatedMotor` behaves like ``firmware/labkit_motor`` seen through
-:class:`labkit.hardware.serial_motor.SerialMotor`: one :class:`~labkit.hardware.device.Sample`
+:class:`labkit.hardware.serial_motor.SerialMotor`: one :class:`~labkit.hardware.interface.Sample`
 per sample period Ts, speed from encoder counts per period, an "on-board" PI
 (:class:`labkit.control.controller.PID`, the algorithm the firmware runs in C) with a
 bumpless switch from open loop, voltage clamped to the supply.
@@ -21,15 +21,9 @@ import math
 import time
 from typing import Callable
 
-from labkit.hardware.device import (
-    DEFAULT_SAMPLE_TIME,
-    MotorBase,
-    Sample,
-    check_number,
-    check_pi,
-    check_sample_time,
-    omega_from_counts,
-)
+from labkit.hardware.base import MotorBase
+from labkit.hardware.interface import DEFAULT_SAMPLE_TIME, Sample, omega_from_counts
+from labkit.hardware.validate import check_number, check_pi, check_sample_time
 from labkit.errors import ParameterError
 
 _MODE_TO_PID = {"none": "none", "conditional": "conditional", "backcalc": "back-calculation"}

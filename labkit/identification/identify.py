@@ -32,7 +32,7 @@ lines in open loop); :func:`find_step` tells them apart from the data
 (``u_timing="auto"``) or takes ``u_timing="start"``/``"end"``.
 
 The steady-state test (the paper's second identification test, Sect. 2) is
-:func:`steady_state_test` + :func:`fit_steady_state`: speed against voltage is a
+:func:`labkit.identification.experiments.steady_state_test` + :func:`fit_steady_state`: speed against voltage is a
 straight line only above the friction threshold ``Ks |U| / Ra > Tc``.
 """
 
@@ -236,8 +236,7 @@ def _detect_timing(t, y, w: StepWindow) -> str:
 
     def res(p):
         K, tau, td, y0 = p
-        x = np.maximum(ts - w.t_step - td, 0.0)
-        return y0 + K * w.du * (-np.expm1(-x / tau)) - ys
+        return fopdt_step(ts, K, tau, td, t_step=w.t_step, u1=w.du, y0=y0) - ys
 
     lo, hi = [-np.inf, 1e-6, -1.5 * Ts, -np.inf], [np.inf, 10.0 * post, 1.5 * Ts, np.inf]
     p0 = np.clip([Kg[a, b], tau_grid[a], td_grid[b], y0g[a, b]], np.array(lo) + 1e-12, np.array(hi) - 1e-12)
@@ -488,8 +487,7 @@ def fit_fopdt(t, u, omega, *, co_span=CO_SPAN, pv_span=PV_SPAN, fit_dead_time: b
 
     def model(p):
         K, tau, td, y0 = p
-        x = np.maximum(ts - t_step - td, 0.0)
-        return y0 + K * du * (-np.expm1(-x / tau))
+        return fopdt_step(ts, K, tau, td, t_step=t_step, u1=du, y0=y0)
 
     # start: the best point of a (tau, td) grid, with y0 and K solved linearly at each point
     # (the cost is not convex in td on coarse, noisy samples; the grid avoids local minima)
@@ -611,145 +609,7 @@ def identify_step(t, u=None, omega=None, *, co_span=CO_SPAN, pv_span=PV_SPAN,
                               fit_fopdt(t, u, omega, **kw))
 
 
-# --- running a step test on the simulated kit ---------------------------------------
-def step_test(model=None, *, u0: float = 2.0, u1: float = 10.0, t_step: float = 1.0, duration: float = 3.0,
-              sample_time: float = 0.05, dt: float = 1e-3, noise: float = 0.0, seed: int | None = None
-              ) -> pd.DataFrame:
-    """Open-loop CO step on the simulated motor, speed measured as the firmware does.
-
-    The motor starts at rest, is held at ``u0`` until ``t_step`` (long enough to
-    settle), then at ``u1``. Speed is encoder counts per sample period,
-    ``(counts_k - counts_(k-1)) 2 pi / (cpr Ts)`` (:func:`labkit.control.closedloop.encoder_speed`).
-
-    Parameters
-    ----------
-    model : MotorModel or MotorParams, optional
-        The plant (default :func:`labkit.motor.params.lab_motor`, the lab's load).
-    u0, u1 : float
-        CO before and after the step  [V] (default 2 -> 10 V, the paper's).
-    t_step : float
-        Step time  [s].
-    duration : float
-        Record length  [s].
-    sample_time : float
-        Sampling period  [s] (default 0.05, the paper's 50 ms).
-    dt : float
-        Internal integration step  [s].
-    noise : float
-        Standard deviation of extra speed noise  [rad/s] (default 0: only the encoder's quantisation).
-    seed : int, optional
-        Seed of the noise generator.
-
-    Returns
-    -------
-    pandas.DataFrame
-        ``t`` [s], ``u`` [V] (applied from ``t`` on), ``omega`` [rad/s] (measured),
-        ``omega_true`` [rad/s] (the simulated shaft speed at ``t``), ``counts``.
-    """
-    from labkit.control.closedloop import encoder_speed
-    from labkit.motor.model import as_model
-    from labkit.motor.params import lab_motor
-    from labkit.motor.sim import counts_from_angle, simulate_arrays
-
-    model = as_model(lab_motor() if model is None else model)
-    for name, v in (("sample_time", sample_time), ("duration", duration)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-            raise ParameterError(f"{name} must be a positive number of seconds, got {v!r}.")
-    if not 0 < t_step < duration:
-        raise ParameterError(f"t_step must lie inside the record (0, {duration!r}) s, got {t_step!r}.")
-    n = int(round(duration / sample_time)) + 1
-    t = sample_time * np.arange(n)
-    u = np.where(t < t_step - 1e-9, float(u0), float(u1))
-    out = simulate_arrays(model, u, t, dt=dt)
-    cpr = model.params.counts_per_rev
-    counts = counts_from_angle(out["theta"], cpr)
-    omega = encoder_speed(counts, sample_time, cpr)
-    if noise:
-        omega = omega + np.random.default_rng(seed).normal(0.0, float(noise), omega.size)
-    return pd.DataFrame({"t": t, "u": u, "omega": omega, "omega_true": out["omega"], "counts": counts})
-
-
-def record_step(path, port=None, *, u0: float = 2.0, u1: float = 10.0, t_step: float = 1.0,
-                duration: float = 3.0, sample_time: float = 0.05, **options) -> pd.DataFrame:
-    """Run the open-loop step test on the kit (simulated or real) and record it to ``path``.
-
-    Holds ``u0`` [V], steps to ``u1`` [V] at ``t_step`` [s], stops after
-    ``duration`` [s]; every sample is written to the CSV as it arrives and the
-    motor is at 0 V when this returns or raises (:func:`labkit.hardware.device.open_motor`).
-
-    Parameters
-    ----------
-    path : path
-        CSV file to write (the measurement format).
-    port : None, "sim", "auto" or str
-        ``None``: the simulated kit; otherwise the board (see ``open_motor``).
-    **options
-        Passed to :func:`labkit.hardware.device.open_motor` (e.g. ``model=`` for the simulator).
-
-    Returns
-    -------
-    pandas.DataFrame
-        The recording, read back with :func:`labkit.identification.measurement.load_measurement`.
-    """
-    from labkit.hardware.device import open_motor
-    from labkit.identification.measurement import load_measurement
-
-    if not 0 < t_step < duration:
-        raise ParameterError(f"t_step must lie inside the record (0, {duration!r}) s, got {t_step!r}.")
-    with open_motor(port, sample_time=sample_time, record=path, **options) as motor:
-        motor.set_voltage(u0)
-        stepped = False
-        for sample in motor.samples(duration):
-            if not stepped and sample.t >= t_step - 1e-9:
-                motor.set_voltage(u1)
-                stepped = True
-    return load_measurement(path)
-
-
 # --- the steady-state test -------------------------------------------------------------
-def steady_state_test(model=None, voltages=None, *, settle: float = 1.5, average: float = 1.0,
-                      sample_time: float = 0.05, dt: float = 1e-3) -> pd.DataFrame:
-    """Steady-state speed for several constant voltages (the paper's second test, Sect. 2).
-
-    Each voltage is applied from rest for ``settle + average`` seconds; the speed
-    is the encoder's count change over the last ``average`` seconds (the way a
-    bench measures it, no quantisation worse than one count).
-
-    Parameters
-    ----------
-    model : MotorModel or MotorParams, optional
-        Default :func:`labkit.motor.params.lab_motor`.
-    voltages : array, optional
-        Voltages [V]; default 0.25 V to 12 V.
-    settle, average : float
-        Settling and averaging time  [s].
-
-    Returns
-    -------
-    pandas.DataFrame
-        ``u`` [V], ``omega`` [rad/s] measured, ``omega_model`` [rad/s] from
-        :meth:`MotorParams.steady_speed`.
-    """
-    from labkit.motor.model import as_model
-    from labkit.motor.params import lab_motor
-    from labkit.motor.sim import counts_from_angle, simulate_arrays
-
-    model = as_model(lab_motor() if model is None else model)
-    if voltages is None:
-        voltages = [0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 10.0, 12.0]
-    volts = _array("voltages", voltages, "V")
-    cpr = model.params.counts_per_rev
-    t_end = settle + average
-    t = np.array([0.0, settle, t_end])
-    rows = []
-    for v in volts:
-        out = simulate_arrays(model, np.full(3, v), t, dt=dt)
-        c = counts_from_angle(out["theta"], cpr)
-        w = (c[2] - c[1]) * 2.0 * math.pi / cpr / average
-        rows.append((float(v), float(w), model.params.steady_speed(float(v))))
-    return pd.DataFrame(rows, columns=["u", "omega", "omega_model"])
-
-
 @dataclass(frozen=True)
 class SteadyStateFit:
     """Straight-line fits of steady-state speed against voltage.

@@ -66,7 +66,7 @@ def lesson_02(st: Student, rng: np.random.Generator) -> None:
     (runs / "load.json").write_text(json.dumps(load.to_dict(), indent=2))
     st.kit = lab_motor(J_load=load.J)
     kit = MotorModel(st.kit)
-    step = step_test(kit, 0.0, 12.0, duration=1.5, sample_time=0.005)
+    step = step_test(kit, 0.0, 12.0, at=0.0, duration=1.5, sample_time=0.005, speed="shaft")
     step[["t", "u", "omega"]].to_csv(runs / "step-02.csv", index=False)
     tau = tau_63(step.t, step.omega)
     J_est = estimate_inertia(tau, EMG30.Ra, EMG30.Ks, EMG30.B)
@@ -78,7 +78,7 @@ def lesson_02(st: Student, rng: np.random.Generator) -> None:
 def lesson_03_04(st: Student, rng: np.random.Generator) -> None:
     """03-step-test and 04-imc-tuning: the paper's 2 -> 10 V step recorded from the simulated kit at
     50 ms (as notebook 03 does), K and tau by the 63.2 % method, IMC gains by Eq. (7) with tau_cl = tau."""
-    from labkit.hardware.device import open_motor
+    from labkit.hardware.connect import open_motor
     from labkit.identification.identify import step_632
     from labkit.identification.measurement import load_measurement
     from labkit.control.tuning import imc_tuning
@@ -123,7 +123,8 @@ def lesson_06(st: Student, rng: np.random.Generator) -> None:
     ``open_kit("sim")``, instead of the simulated Arduino, for speed), compared with the simulation."""
     from labkit.control.closedloop import simulate_closed_loop, steps
     from labkit.control.controller import PID
-    from labkit.hardware.device import open_kit, run_pi_steps, run_step
+    from labkit.hardware.connect import open_kit
+    from labkit.hardware.runs import run_pi_steps, run_step
     from labkit.identification.identify import identify_step
     from labkit.identification.measurement import load_measurement
     from labkit.motor.params import lab_motor

@@ -20,7 +20,8 @@ import numpy as np
 
 from labkit.control.closedloop import simulate_closed_loop, steps
 from labkit.control.controller import ANTI_WINDUP_MODES
-from labkit.identification.identify import fit_fopdt, step_632, step_test
+from labkit.identification.experiments import step_test
+from labkit.identification.identify import fit_fopdt, step_632
 from labkit.live import LiveFigure, new_figure
 from labkit.motor.model import as_model
 from labkit.motor.params import lab_motor
@@ -84,7 +85,7 @@ def sample_time_widget(model=None, *, u0: float = 2.0, u1: float = 10.0) -> Live
     def update(v):
         Ts, cpr = float(v["Ts"]), int(v["cpr"])
         m = base.with_params(counts_per_rev=cpr)
-        df = step_test(m, u0=u0, u1=u1, t_step=1.0, duration=3.0, sample_time=Ts)
+        df = step_test(m, u0, u1, at=1.0, duration=3.0, sample_time=Ts)
         fit = fit_fopdt(df["t"], df["u"], df["omega"])
         p632 = step_632(df["t"], df["u"], df["omega"])
         tt = np.linspace(0, 3.0, 601)

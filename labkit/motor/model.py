@@ -167,12 +167,6 @@ class MotorModel:
             e.apply(coef)
         return coef
 
-    def simulate(self, u, t=None, **kwargs):
-        """Shortcut for :func:`labkit.motor.sim.simulate` with this model."""
-        from labkit.motor.sim import simulate
-
-        return simulate(self, u, t, **kwargs)
-
     def __repr__(self) -> str:
         eff = ", ".join(repr(e) for e in self.effects) or "none"
         return f"MotorModel(params={self.params!r}, effects=[{eff}])"
