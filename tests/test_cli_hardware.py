@@ -61,8 +61,9 @@ def test_step_on_the_simulator_writes_a_measurement(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "60 samples, 0 lost" in text and str(out) in text
     df = load_measurement(out)
-    assert list(df.columns[:6]) == ["t", "u", "omega", "i", "counts", "setpoint"] or \
-        {"t", "u", "omega", "counts", "i", "setpoint"} <= set(df.columns)
+    header_row = [x for x in open(out).read().splitlines() if not x.startswith("#")][0]
+    assert header_row == "t,u,omega,counts,i,setpoint"                       # the recorder's order
+    assert list(df.columns) == ["t", "u", "omega", "theta", "i", "counts", "setpoint"]   # load_measurement's
     assert len(df) == 60 and df.attrs["sample_time"] == pytest.approx(0.05)
     assert df.u.iloc[0] == 2.0 and df.u.iloc[-1] == 10.0
     t_step = df.t[df.u == 10.0].iloc[0]

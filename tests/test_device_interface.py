@@ -20,21 +20,16 @@ from labkit.hardware.interface import Motor, Sample
 from labkit.motor.params import lab_motor
 from labkit.hardware.simdevice import SimulatedMotor
 
-try:
-    from labkit.hardware.hil import SimulatedArduino, build_dir
-except ImportError:  # pragma: no cover - the firmware engineer's module
-    SimulatedArduino = None
+from labkit.hardware.hil import SimulatedArduino, build_dir
 
 PARAMS = lab_motor()      # what both simulations run (SimulatedArduino's default too)
 
 
-def firmware_missing() -> str | None:
-    if SimulatedArduino is None:
-        return "labkit.hardware.hil is not available"
+def need_firmware() -> None:
+    """Fail (never skip): the firmware build is labkit's own, and ``make test`` builds it first."""
     for name in ("labkit-hil", "labkit_motor.elf"):
         if not (build_dir() / name).is_file():
-            return f"firmware/build/{name} is missing: run `make firmware`"
-    return None
+            pytest.fail(f"{build_dir() / name} is missing: run `make firmware` (make test does it first).")
 
 
 class Rig:
@@ -59,9 +54,7 @@ class Rig:
 @pytest.fixture(params=["sim", "hil"])
 def rig(request, tmp_path):
     if request.param == "hil":
-        why = firmware_missing()
-        if why:
-            pytest.skip(why)
+        need_firmware()
     r = Rig(request.param, tmp_path)
     yield r
     r.close()
@@ -207,9 +200,7 @@ def test_sim_and_board_agree(tmp_path):
     before the first 10 V sample is fitted: the host reacts to a sample a little later on the
     board (serial round trip, machine load), which is timing, not physics.
     """
-    why = firmware_missing()
-    if why:
-        pytest.skip(why)
+    need_firmware()
     curves = {}
     for kind in ("sim", "hil"):
         r = Rig(kind, tmp_path)
@@ -248,9 +239,7 @@ def test_run_plot_follows_the_run():
 
 
 def test_open_kit_uses_the_simulated_arduino_and_stops_it():
-    why = firmware_missing()
-    if why:
-        pytest.skip(why)
+    need_firmware()
     from labkit.hardware.connect import open_kit
 
     m = open_kit(None)
@@ -284,5 +273,6 @@ def test_step_recording_holds_exactly_the_run(rig, tmp_path):
     after = [rig.motor.read() for _ in range(4)]            # the board keeps streaming after the run
     assert all(abs(s.u) < 0.05 for s in after[1:])
     df = load_measurement(path)
-    assert len(df) >= len(got)
+    assert len(df) == len(got)
+    np.testing.assert_array_equal(df["counts"], [s.counts for s in got])
     assert set(np.round(df.u, 1)) <= {2.0, 10.0}

@@ -57,8 +57,8 @@ def test_sketch_fits_the_uno():
     _need("labkit_motor.hex")
     _need("labkit_motor_l6207.hex")
     size = shutil.which("avr-size")
-    if size is None:
-        pytest.skip("avr-size not installed")
+    if size is None:   # part of binutils-avr, which `make firmware` needs to build the sketch
+        pytest.fail("avr-size is not on PATH: install binutils-avr (scripts/system-deps.sh, make system-deps).")
     r = _run([size, "-A", elf])
     sections = {m.group(1): int(m.group(2)) for m in re.finditer(r"^\.(\w+)\s+(\d+)", r.stdout, re.M)}
     flash = sections.get("text", 0) + sections.get("data", 0)

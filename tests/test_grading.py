@@ -381,44 +381,109 @@ def test_shipped_example_class_grades_as_its_manifest_says():
 
 
 # --- a submission made by executing the lesson notebooks ------------------------------------------
+#: A student's own working, by hand from the data with plain Python and numpy: defined in the
+#: kernel before each notebook runs, so that the answers below do not call the labkit function
+#: (or repeat the expression) that the notebook's check and the grader compute the reference with.
+STUDENT_WORK = """
+import numpy as np
+
+
+def hand_csv(path):
+    \"""The columns of a CSV file by name ('#' lines are metadata), read without labkit.\"""
+    lines = [x for x in open(path, encoding="utf-8") if x.strip() and not x.startswith("#")]
+    names = lines[0].strip().split(",")
+    data = np.array([[float(v) for v in x.split(",")] for x in lines[1:]])
+    return {n: data[:, k] for k, n in enumerate(names)}
+
+
+def hand_crossing(t, y, level):
+    \"""The first time y reaches level (rising), linearly interpolated between the two samples.\"""
+    k = int(np.argmax(y >= level))
+    return t[k - 1] + (level - y[k - 1]) * (t[k] - t[k - 1]) / (y[k] - y[k - 1])
+
+
+def hand_tau_from_rest(path):
+    \"""Time to 63.2 % of the final speed of a step from rest at t = 0.\"""
+    d = hand_csv(path)
+    return hand_crossing(d["t"], d["omega"], 0.632 * d["omega"][-1])
+
+
+def hand_step(path):
+    \"""K [(rad/s)/V] and tau [s] of a recorded CO step: settled levels, then the 63.2 % time.\"""
+    d = hand_csv(path)
+    t, u, w = d["t"], d["u"], d["omega"]
+    i = int(np.argmax(u != u[0]))            # first row with the new voltage
+    t_step = t[i - 1]                        # a row reports the voltage of the period ending there
+    y0 = w[(t > t_step - 0.5) & (t <= t_step)].mean()
+    y1 = w[t > t[-1] - 0.5].mean()
+    tau = hand_crossing(t[i:], w[i:], y0 + 0.632 * (y1 - y0)) - t_step
+    return (y1 - y0) / (u[i] - u[0]), tau
+
+
+def hand_line_zero(u, w):
+    \"""Where the straight line through the moving points reaches zero speed [V].\"""
+    moving = np.asarray(w) > 0
+    slope, intercept = np.polyfit(np.asarray(u)[moving], np.asarray(w)[moving], 1)
+    return -intercept / slope
+
+
+def hand_closed_loop_tau(t, y, t_step, target):
+    \"""63.2 % time of a closed-loop step from y(t_step) to target [s].\"""
+    after = t >= t_step
+    y_start = np.interp(t_step, t, y)
+    return hand_crossing(t[after], y[after], y_start + 0.632 * (target - y_start)) - t_step
+
+
+def hand_overshoot(run):
+    \"""Peak above the final setpoint, in % of the setpoint step.\"""
+    r0, r1 = run.setpoint[0], run.setpoint[-1]
+    return 100.0 * (run.omega_fine.max() - r1) / (r1 - r0)
+
+
+def hand_mean_last(path, column, seconds):
+    \"""Mean of a column over the last seconds of a recording.\"""
+    d = hand_csv(path)
+    return d[column][d["t"] >= d["t"][-1] - seconds].mean()
+"""
+
 #: What a student types for each exercise placeholder (``NAME = ...``), per notebook. Every
 #: placeholder of a lesson notebook must be listed here, or the test fails and says which.
 SOLUTIONS = {
     "02-inertia": {
-        "J_record": "disc(m=0.14, r=0.15)",
-        "J_plate_centre": "plate(m=0.15, a=0.10, b=0.05)",
-        "J_plate_axis": "parallel_axis(J_plate_centre, m=0.15, r_p=0.11)",
-        "J_estimated": "tau * (EMG30.Ks**2 + EMG30.B * EMG30.Ra) / EMG30.Ra",
-        "J_motor": "J_estimated - load.J",
+        "J_record": "0.5 * 0.14 * 0.15**2",                       # m r^2 / 2
+        "J_plate_centre": "0.15 * (0.10**2 + 0.05**2) / 12",        # m (a^2 + b^2) / 12
+        "J_plate_axis": "J_plate_centre + 0.15 * 0.11**2",          # + m r_p^2
+        "J_estimated": 'hand_tau_from_rest("runs/step-02.csv") * (EMG30.Ks**2 + EMG30.B * EMG30.Ra) / EMG30.Ra',
+        "J_motor": "J_estimated - (J_record + 2 * J_plate_axis)",   # the record and two plates
     },
     "03-step-test": {
-        "K": "find_step(step.t, step.u, step.omega).dy / find_step(step.t, step.u, step.omega).du",
-        "K_percent": "K * (CO_SPAN[1] - CO_SPAN[0]) / (PV_SPAN[1] - PV_SPAN[0])",
-        "tau": "step_632(step.t, step.u, step.omega).tau",
+        "K": 'hand_step("runs/step-03.csv")[0]',
+        "K_percent": "K * 12.0 / (216 * 2 * np.pi / 60)",           # 12 V supply, 216 rpm no-load (datasheet)
+        "tau": 'hand_step("runs/step-03.csv")[1]',
         "resolution_50ms": "2 * np.pi / (360 * 0.05)",
-        "u_threshold": "ss_fit.u_threshold",
+        "u_threshold": "hand_line_zero(ss.u, ss.omega)",
     },
     "04-imc-tuning": {
-        "tau_cl": "model.tau",
-        "Kc": "model.tau / (model.K * (tau_cl + 0.0))",
-        "Ti": "model.tau",
-        "tau_closed": 'metrics["time_constant"]',
+        "tau_cl": 'hand_step("runs/step-03.csv")[1]',             # the paper: tau_cl = tau
+        "Kc": 'hand_step("runs/step-03.csv")[1] / (hand_step("runs/step-03.csv")[0] * (tau_cl + 0.0))',
+        "Ti": 'hand_step("runs/step-03.csv")[1]',
+        "tau_closed": "hand_closed_loop_tau(res.t_fine, res.omega_fine, 1.0, 15.0)",
     },
     "05-windup": {
         "u_first": 'g.Kc * (sc["points"][-1][1] - sc["points"][0][1])',
-        "reduction_conditional": '100 * (1 - table.loc["conditional", "overshoot"] / table.loc["none", "overshoot"])',
+        "reduction_conditional": '100 * (1 - hand_overshoot(runs["conditional"]) / hand_overshoot(runs["none"]))',
     },
     "06-hardware-run": {
         # the in-process simulated kit instead of the simulated Arduino (real time, ~20 s): the
         # notebook's one-variable switch; nbval runs the Arduino path in `make test`
         "PORT": '"sim"',
         "resolution": "2 * np.pi / (360 * 0.05)",
-        "Kc": "imc_tuning(model.K, model.tau).Kc",
-        "Ti": "model.tau",
-        "U_hold": "float(run.u[run.t >= run.t.iloc[-1] - 1.0].mean())",
+        "Kc": "1.0 / hand_step(step_file)[0]",                      # tau_cl = tau, t_d = 0: Kc = 1/K
+        "Ti": "hand_step(step_file)[1]",
+        "U_hold": 'hand_mean_last(pi_file, "u", 1.0)',
     },
     "07-model-vs-measurement": {
-        "MY_FIT_PERCENT": "fit_percent(y, y_model)",
+        "MY_FIT_PERCENT": "100 * (1 - np.linalg.norm(y - y_model) / np.linalg.norm(y - np.mean(y)))",
         # the student's conclusion, typed in: the right answer, i.e. the instructor's key for their
         # file (a student reaches it with the residual plots and the explorer; the notebook's own
         # `reveal` cell still runs labkit's diagnosis)
@@ -501,6 +566,7 @@ def executed_notebooks(tmp_path_factory):
         left = solve(nb, sol)
         assert not left, f"{name}: add solutions for {left!r} to SOLUTIONS"
         cells.append((name, "%reset -f"))
+        cells.append((name, STUDENT_WORK))
         cells += [(name, c.source) for c in nb.cells if c.cell_type == "code"]
     env = dict(os.environ, MPLBACKEND="Agg", **{results.STUDENT_ENV: "nb-student"})
     texts = run_cells(cells, nbdir, env)

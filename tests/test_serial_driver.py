@@ -26,6 +26,7 @@ import pytest
 import serial
 
 from labkit.hardware import serial_motor
+from labkit.hardware.hil import SimulatedArduino, build_dir
 from labkit.hardware.interface import Sample
 from labkit.errors import (
     DeviceError,
@@ -237,7 +238,8 @@ def test_connect_checks_id_and_configures_the_board():
         assert words[0] == "ID"
         assert b.received[1:8] == ["STREAM 0", "CLR", "STOP", "WD 500", "TS 50", "ZERO", "STREAM 1"]
         assert "V" not in words
-        assert b.received[-2:] == ["STOP", "STREAM 0"] or "STOP" in b.received[8:]
+        # closing: STOP at once (not waiting for a reply), STOP confirmed, stream off (PINGs are keep-alives)
+        assert [x for x in b.received[8:] if x != "PING"] == ["STOP", "STOP", "STREAM 0"]
     finally:
         b.close()
 
@@ -505,7 +507,9 @@ def test_missing_reply_times_out_with_a_clear_message():
         with connect(b, reply_timeout=0.2) as m:
             with pytest.raises(DeviceTimeout, match=r"did not answer 'V 1.000' within 0.2 s"):
                 m.set_voltage(1.0)
-            assert m.set_voltage is not None and m.error is None   # the link itself is fine
+            assert m.error is None                                  # the link itself is fine:
+            b.ignore.discard("V")
+            assert m.set_voltage(2.0) == 2.0                        # the next command is answered
             m.stop()
     finally:
         b.close()
@@ -607,7 +611,9 @@ def test_find_board_by_usb_id_only():
     assert find_board("/dev/ttyUSB9", comports=lambda: ports) == "/dev/ttyUSB9"
     marked = list_ports(lambda: ports)
     assert marked[0].device == "/dev/ttyACM0" and "Uno" in marked[0].board
-    assert marked[1].board is None and "10c4:ea60" in marked[1].line() or "10c4:ea60" in marked[2].line()
+    assert [p.device for p in marked] == ["/dev/ttyACM0", "/dev/ttyS0", "/dev/ttyUSB0"]   # the board first
+    assert marked[1].board is None and marked[2].board is None
+    assert "10c4:ea60" in marked[2].line() and "----:----" in marked[1].line()
 
 
 def test_find_board_none_found_lists_what_is_there():
@@ -636,18 +642,11 @@ def test_a_stray_error_reply_before_ours_is_not_taken_as_the_answer(board):
 
 
 # ---------------------------------------------------------------- against the real firmware (simulated Arduino)
-try:
-    from labkit.hardware.hil import SimulatedArduino, build_dir
-except ImportError:  # pragma: no cover
-    SimulatedArduino = None
-
-
 def _needs_firmware():
-    if SimulatedArduino is None:
-        pytest.skip("labkit.hardware.hil is not available")
+    """Fail (never skip): the firmware build is labkit's own, and ``make test`` builds it first."""
     for name in ("labkit-hil", "labkit_motor.elf"):
         if not (build_dir() / name).is_file():
-            pytest.skip(f"firmware/build/{name} is missing: run `make firmware`")
+            pytest.fail(f"{build_dir() / name} is missing: run `make firmware` (make test does it first).")
 
 
 @pytest.fixture

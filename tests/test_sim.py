@@ -17,16 +17,40 @@ def step_2_to_10(t):
     return 2.0 if t < 1.0 else 10.0
 
 
-@pytest.mark.parametrize("params", [lab_motor(), EMG30], ids=["lab-load", "small-wheel"])
-def test_step_matches_solve_ivp_within_half_percent(params):
-    """2 V -> 10 V step with Coulomb + viscous friction, started from rest (stick phase included)."""
+#: Largest speed error against solve_ivp, as a fraction of the peak speed: about 10x (or more)
+#: what the kernel achieves (step: 6e-11, the reference solver's own accuracy is ~1e-9;
+#: reversal: 6e-4 for the small wheel, where the stop instant is found within one internal step).
+STEP_TOL = 1e-6
+REVERSAL_TOL = 1e-3
+
+
+def _reversal(t):
+    return 10.0 if t < 0.5 else (-6.0 if t < 1.0 else 0.3)
+
+
+def _step_error(sim_params, ref_params) -> float:
     t = np.round(np.arange(0.0, 2.0 + 1e-12, 1e-3), 9)
     u = np.array([step_2_to_10(x) for x in t])
-    df = simulate(params, u, t)
-    ref, _ = solve_reference(params, step_2_to_10, 2.0, t, breaks=(1.0,))
+    df = simulate(sim_params, u, t)
+    ref, _ = solve_reference(ref_params, step_2_to_10, 2.0, t, breaks=(1.0,))
     assert np.isfinite(ref).all()
-    err = np.max(np.abs(df.omega.to_numpy() - ref)) / np.max(np.abs(ref))
-    assert err < 0.005, f"max speed error {err:.3%} of peak"
+    return float(np.max(np.abs(df.omega.to_numpy() - ref)) / np.max(np.abs(ref)))
+
+
+@pytest.mark.parametrize("params", [lab_motor(), EMG30], ids=["lab-load", "small-wheel"])
+def test_step_matches_solve_ivp(params):
+    """2 V -> 10 V step with Coulomb + viscous friction, started from rest (stick phase included)."""
+    err = _step_error(params, params)
+    assert err < STEP_TOL, f"max speed error {err:.2e} of peak"
+
+
+@pytest.mark.parametrize("name", ["J", "B", "Ks", "Ra", "Tc"])
+def test_a_one_percent_parameter_error_fails_the_step_comparison(name):
+    """The tolerance is tight enough to see a 1 % error in inertia, viscous friction or torque constant
+    (the smallest, viscous friction, moves the speed by 2.5e-4 of the peak: 250x the tolerance)."""
+    p = lab_motor()
+    wrong = p.replace(**{name: getattr(p, name) * 1.01})
+    assert _step_error(wrong, p) > 100 * STEP_TOL
 
 
 def test_output_columns_and_units_of_counts():
@@ -122,7 +146,16 @@ def test_torque_disturbance_slows_the_motor():
     b.hold(10.0, 0.5)
     b.set_torque_disturbance(-0.05)
     b.hold(10.0, 0.5)
-    assert b.omega < a.omega - 0.05 * lab_motor().static_gain / lab_motor().Ks * 0.5
+    # While both turn forwards the model is linear (Coulomb friction has a fixed sign), so the
+    # difference is the response of dx/dt = A x + b_t T to T = -0.05 N m for 0.5 s from x = 0:
+    # dx = A^-1 (e^(A h) - I) b_t T  (Eqs. 1-5; scipy's expm, independent of the kernel)
+    from scipy.linalg import expm
+
+    p = lab_motor()
+    A = np.array([[-p.Ra / p.La, -p.Ks / p.La], [p.Ks / p.J, -p.B / p.J]])
+    dx = np.linalg.solve(A, (expm(A * 0.5) - np.eye(2)) @ np.array([0.0, -0.05 / p.J]))
+    assert b.omega - a.omega == pytest.approx(dx[1], rel=1e-6)
+    assert dx[1] < -0.5 * 0.05 * p.Ra / (p.Ks**2 + p.B * p.Ra)     # most of the steady drop T Ra/(Ks^2+B Ra)
 
 
 # --- errors a student can cause ------------------------------------------------
@@ -181,12 +214,9 @@ def test_dataframe_is_pandas():
 @pytest.mark.parametrize("params", [lab_motor(), EMG30], ids=["lab-load", "small-wheel"])
 def test_reversal_through_zero_matches_solve_ivp(params):
     """10 V, then -6 V (the shaft stops and reverses), then 0.3 V (below breakaway: it stops and sticks)."""
-    def f(t):
-        return 10.0 if t < 0.5 else (-6.0 if t < 1.0 else 0.3)
-
     t = np.round(np.arange(0.0, 1.5 + 1e-12, 1e-3), 9)
-    df = simulate(params, np.array([f(x) for x in t]), t)
-    ref, _ = solve_reference(params, f, 1.5, t, breaks=(0.5, 1.0))
+    df = simulate(params, np.array([_reversal(x) for x in t]), t)
+    ref, _ = solve_reference(params, _reversal, 1.5, t, breaks=(0.5, 1.0))
     err = np.max(np.abs(df.omega.to_numpy() - ref)) / np.max(np.abs(ref))
-    assert err < 0.005, f"max speed error {err:.3%} of peak"
+    assert err < REVERSAL_TOL, f"max speed error {err:.2e} of peak"
     assert df.omega.iloc[-1] == 0.0 and ref[-1] == 0.0
