@@ -6,7 +6,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 export MPLBACKEND := Agg
 
-.PHONY: lab test firmware system-deps venv dev lab-deps bench clean
+.PHONY: lab test firmware system-deps venv dev lab-deps bench clean mutate
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -43,6 +43,16 @@ lab: lab-deps firmware
 
 bench: dev
 	$(BIN)/python benchmarks/run_all.py
+
+# Mutation testing of the kernel, the PI, the verdict rule and the grader's checks (slow: see
+# scripts/mutate.py for the times); prints the survivors and the kill rate per area.
+# `make mutate AREAS="controller rule"` runs some; MUTATE_ARGS=--full every kernel/grader mutant.
+$(VENV)/.mutate-installed: pyproject.toml | $(VENV)/.dev-installed
+	$(BIN)/pip install -q -e '.[dev,mutate]'
+	touch $@
+
+mutate: dev $(VENV)/.mutate-installed
+	nice -n 10 $(BIN)/python scripts/mutate.py $(MUTATE_ARGS) $(AREAS)
 
 clean:
 	rm -rf $(VENV) firmware/build

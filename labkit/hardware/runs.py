@@ -33,19 +33,13 @@ def run_step(motor, v_from: float = 2.0, v_to: float = 10.0, *, at: float = 1.0,
     for v in (v_from, v_to):
         if abs(v) > motor.v_supply:
             raise ParameterError(f"{v!r} V is beyond the {motor.v_supply:g} V supply; the board would clamp it.")
-    try:
+    def start():
         motor.set_voltage(v_from)
         motor.drain()
         if record is not None:
             motor.record_to(record, experiment=f"step {v_from:g} V -> {v_to:g} V at {at:g} s", **metadata)
-        out = _run_schedule(motor, duration, [(at, lambda: motor.set_voltage(v_to))], on_sample)
-    except BaseException:
-        _stop_quietly(motor)
-        raise
-    if record is not None:
-        motor.stop_recording()  # the file holds exactly the run: not the 0 V sample after it
-    motor.stop()
-    return out
+
+    return _run(motor, start, duration, [(at, lambda: motor.set_voltage(v_to))], on_sample, record)
 
 
 def run_pi_steps(motor, kc: float, ti: float, setpoints, *, duration: float, anti_windup: str = "conditional",
@@ -77,13 +71,21 @@ def run_pi_steps(motor, kc: float, ti: float, setpoints, *, duration: float, ant
     if not plan:
         raise ParameterError("setpoints is empty; give at least one (time, speed) pair.")
     duration = check_number("duration", duration, "s", positive=True)
-    try:
+    def start():
         motor.drain()
         if record is not None:
             motor.record_to(record, experiment="on-board PI", kc=kc, ti=ti, anti_windup=mode,
                             tt=tt if tt else ti, setpoints=" ".join(f"{t:g}s:{w:g}" for t, w in plan), **metadata)
         motor.run_pi(kc, ti, plan[0][1], anti_windup=mode, tt=tt)
-        events = [(t, lambda w=w: motor.set_setpoint(w)) for t, w in plan[1:]]
+
+    events = [(t, lambda w=w: motor.set_setpoint(w)) for t, w in plan[1:]]
+    return _run(motor, start, duration, events, on_sample, record)
+
+
+def _run(motor, start, duration: float, events, on_sample, record) -> list:
+    """``start()``, then the schedule; 0 V at the end and on any error (the error goes on)."""
+    try:
+        start()
         out = _run_schedule(motor, duration, events, on_sample)
     except BaseException:
         _stop_quietly(motor)

@@ -1,0 +1,200 @@
+"""``make mutate``: mutation testing (cosmic-ray) of four areas, survivors printed, kill rate per area.
+
+Each area is one module (optionally only some of its functions) and a small, fast test
+selection. The module is mutated in a copy of the tree under ``build/mutate/<area>/`` (the
+working tree is never touched); each mutant runs the selection with ``pytest -x`` and the
+copy first on ``PYTHONPATH``. Mutation operators that only make noise are left out:
+replacements *into* bitwise, shift, modulo, floor-division and power operators (a physics
+formula mutated into ``a ^ b`` dies at once or is plainly equivalent, and ``X | None`` in
+annotations, never evaluated here, gives hundreds of equivalent mutants) and decorator
+removal (``@dataclass``/``@property``/``@njit``: crashes, not behaviour).
+
+Usage::
+
+    python scripts/mutate.py                    # all areas
+    python scripts/mutate.py controller kernel  # some
+    python scripts/mutate.py --list             # the areas, their modules and tests
+
+Time (2 shared cores): controller ~N min, rule ~N min, grader ~N min, kernel ~N min (see
+the README's "Mutation testing" section for the last measured numbers).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import re
+import shutil
+import sqlite3
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BUILD = ROOT / "build" / "mutate"
+
+#: Operators left out (regular expressions on cosmic-ray's operator names), see the docstring.
+EXCLUDED_OPERATORS = [
+    r"core/ReplaceBinaryOperator_\w+_(BitOr|BitAnd|BitXor|LShift|RShift|Mod|FloorDiv|Pow)$",
+    r"core/ReplaceBinaryOperator_(BitOr|BitAnd|BitXor|LShift|RShift)_\w+$",
+    r"core/RemoveDecorator$",
+]
+
+
+def _rule_area() -> dict:
+    rule = ROOT / "labkit" / "identification" / "rule.py"
+    if rule.is_file():      # the diagnosis verdict rule as pure functions (issue 12)
+        tests = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "tests").glob("test_rule*.py"))
+        return {"module": "labkit/identification/rule.py", "functions": None,
+                "tests": tests or ["tests/test_diagnose.py"]}
+    return {"module": "labkit/identification/diagnose.py", "functions": ["_verdict", "_delta_bic", "_rank"],
+            "tests": ["tests/test_verdict_rule.py"]}
+
+
+AREAS = {
+    "controller": {"module": "labkit/control/controller.py", "functions": None,
+                   "tests": ["tests/test_controller.py"]},
+    "rule": _rule_area(),
+    "grader": {"module": "labkit/instructor/grading_lessons.py",
+               "functions": r"^(grade_\w+|_closest|_effect_param_outcome|_step_identification)$",
+               "tests": ["tests/test_grading.py", "-k", "not executed_lesson and not parallel"],
+               "sample": 60},     # ~15 s per mutant (the graded class is simulated first)
+    "kernel": {"module": "labkit/motor/kernel.py", "functions": ["discretize", "_from_rest", "run", "delay_buffer"],
+               "tests": ["tests/test_sim.py", "tests/test_effects.py", "tests/test_effects_mechanism.py"],
+               "env": {"NUMBA_DISABLE_JIT": "1"},   # the same function, uncompiled: no compile per mutant
+               "sample": 250},    # of ~1440; ~5 s per mutant
+}
+
+
+def _copy_tree(dest: Path) -> None:
+    if dest.exists():
+        shutil.rmtree(dest)
+    dest.mkdir(parents=True)
+    for name in ("labkit", "tests", "data", "firmware", "notebooks"):
+        src = ROOT / name
+        if src.exists():
+            if name in ("data", "firmware", "notebooks"):
+                (dest / name).symlink_to(src)        # read-only inputs some tests open
+            else:
+                shutil.copytree(src, dest / name, ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy2(ROOT / "pyproject.toml", dest / "pyproject.toml")
+
+
+def _config(area: dict, dest: Path) -> Path:
+    tests = " ".join(f"'{t}'" if " " in t else t for t in area["tests"])
+    cfg = dest / "cosmic-ray.toml"
+    cfg.write_text(
+        "[cosmic-ray]\n"
+        f'module-path = "{area["module"]}"\n'
+        "timeout = 120.0\n"
+        "excluded-modules = []\n"
+        f'test-command = "{sys.executable} -m pytest -x -q -p no:cacheprovider {tests}"\n'
+        "[cosmic-ray.distributor]\n"
+        'name = "local"\n'
+    )
+    return cfg
+
+
+def _select(db: Path, functions, sample: int | None = None) -> tuple[int, int]:
+    """Keep the mutants of the chosen functions and operators (a seeded random ``sample`` of them
+    if given); returns (kept, dropped)."""
+    con = sqlite3.connect(db)
+    rows = con.execute("SELECT job_id, operator_name, definition_name FROM mutation_specs").fetchall()
+    drop = []
+    for job, op, name in rows:
+        if any(re.search(p, op) for p in EXCLUDED_OPERATORS):
+            drop.append(job)
+        elif functions is not None:
+            keep = (re.search(functions, name or "") is not None) if isinstance(functions, str) else name in functions
+            if not keep:
+                drop.append(job)
+    if sample is not None:
+        left = sorted(set(j for j, _, _ in rows) - set(drop))
+        if len(left) > sample:
+            drop += sorted(set(left) - set(random.Random(12).sample(left, sample)))
+    con.executemany("DELETE FROM mutation_specs WHERE job_id = ?", [(j,) for j in drop])
+    con.executemany("DELETE FROM work_items WHERE job_id = ?", [(j,) for j in drop])
+    con.commit()
+    con.close()
+    return len(rows) - len(drop), len(drop)
+
+
+def _report(db: Path) -> dict:
+    con = sqlite3.connect(db)
+    res = con.execute(
+        "SELECT r.worker_outcome, r.test_outcome, r.diff, s.definition_name, s.operator_name, s.start_pos_row "
+        "FROM work_results r JOIN mutation_specs s ON r.job_id = s.job_id ORDER BY s.start_pos_row").fetchall()
+    con.close()
+    out = {"killed": 0, "survived": 0, "timeout": 0, "incompetent": 0, "survivors": []}
+    for worker, test, diff, name, op, row in res:
+        worker, test = str(worker).lower(), str(test).lower()
+        if worker == "timeout":
+            out["timeout"] += 1
+        elif test == "killed":
+            out["killed"] += 1
+        elif test == "survived":
+            out["survived"] += 1
+            out["survivors"].append((row, name, op, diff))
+        else:
+            out["incompetent"] += 1
+    return out
+
+
+def run_area(name: str, area: dict, full: bool = False) -> dict:
+    dest = BUILD / name
+    _copy_tree(dest)
+    cfg = _config(area, dest)
+    db = dest / "session.sqlite"
+    env = dict(os.environ, PYTHONPATH=str(dest), **area.get("env", {}))
+    env.pop("PYTEST_ADDOPTS", None)
+    cr = Path(sys.executable).with_name("cosmic-ray")
+    subprocess.run([str(cr), "init", str(cfg), str(db)], cwd=dest, env=env, check=True)
+    kept, dropped = _select(db, area["functions"], None if full else area.get("sample"))
+    print(f"[{name}] {area['module']}: {kept} mutants ({dropped} left out), tests: {' '.join(area['tests'])}",
+          flush=True)
+    t0 = time.monotonic()
+    subprocess.run([str(cr), "exec", str(cfg), str(db)], cwd=dest, env=env, check=True)
+    rep = _report(db)
+    rep["minutes"] = (time.monotonic() - t0) / 60.0
+    rep["total"] = kept
+    return rep
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("areas", nargs="*", help=f"areas to run, of {list(AREAS)} (default: all)")
+    ap.add_argument("--list", action="store_true", help="list the areas and exit")
+    ap.add_argument("--report", action="store_true", help="only report the sessions of the last run")
+    ap.add_argument("--full", action="store_true", help="every mutant, not the seeded sample of the large areas")
+    args = ap.parse_args(argv)
+    if args.list:
+        for n, a in AREAS.items():
+            print(f"{n:10s} {a['module']}  functions={a['functions']}  tests={' '.join(a['tests'])}  "
+                  f"sample={a.get('sample')}")
+        return 0
+    unknown = [a for a in args.areas if a not in AREAS]
+    if unknown:
+        ap.error(f"unknown area(s) {unknown!r}; the areas are {list(AREAS)!r}.")
+    results = {}
+    for name in args.areas or list(AREAS):
+        if args.report:
+            rep = _report(BUILD / name / "session.sqlite")
+            rep["total"], rep["minutes"] = rep["killed"] + rep["timeout"] + rep["survived"] + rep["incompetent"], 0.0
+        else:
+            rep = run_area(name, AREAS[name], full=args.full)
+        results[name] = rep
+        for row, fn, op, diff in rep["survivors"]:
+            print(f"\n--- [{name}] survivor: line {row} in {fn} ({op})\n{diff.strip()}")
+    print("\narea        mutants  killed  timeout  survived  incompetent  kill rate  minutes")
+    for name, r in results.items():
+        done = r["killed"] + r["timeout"] + r["survived"]
+        rate = 100.0 * (r["killed"] + r["timeout"]) / done if done else float("nan")
+        print(f"{name:10s} {r['total']:8d} {r['killed']:7d} {r['timeout']:8d} {r['survived']:9d} "
+              f"{r['incompetent']:12d} {rate:9.1f} % {r['minutes']:7.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
