@@ -55,16 +55,16 @@ def _rule_area() -> dict:
 
 AREAS = {
     "controller": {"module": "labkit/control/controller.py", "functions": None,
-                   "tests": ["tests/test_controller.py"]},
+                   "tests": ["tests/test_controller.py"], "sample": 100},
     "rule": _rule_area(),
     "grader": {"module": "labkit/instructor/grading_lessons.py",
                "functions": r"^(grade_\w+|_closest|_effect_param_outcome|_step_identification)$",
                "tests": ["tests/test_grading.py", "-k", "not executed_lesson and not parallel"],
-               "sample": 60},     # ~15 s per mutant (the graded class is simulated first)
+               "sample": 40},     # ~15 s per mutant (the graded class is simulated first)
     "kernel": {"module": "labkit/motor/kernel.py", "functions": ["discretize", "_from_rest", "run", "delay_buffer"],
                "tests": ["tests/test_sim.py", "tests/test_effects.py", "tests/test_effects_mechanism.py"],
                "env": {"NUMBA_DISABLE_JIT": "1"},   # the same function, uncompiled: no compile per mutant
-               "sample": 250},    # of ~1440; ~5 s per mutant
+               "sample": 100},    # of ~1440; ~5-20 s per mutant
 }
 
 

@@ -186,3 +186,80 @@ def test_bad_calls_raise_clear_errors():
 def test_mode_aliases():
     assert PID(1.0, 0.1, anti_windup="back_calculation").anti_windup == "back-calculation"
     assert PID(1.0, 0.1, anti_windup="Conditional").anti_windup == "conditional"
+
+
+# --- edges found by mutation testing (make mutate) ------------------------------------------
+def test_zero_and_negative_gain_are_rejected():
+    for kc in (0, -0.5):
+        with pytest.raises(ParameterError, match="Kc must be > 0"):
+            PID(kc, 0.15)
+
+
+@pytest.mark.parametrize("limits, words", [
+    ((math.nan, 12.0), "output_limits umin must be a number"),
+    ((-12.0, True), "output_limits umax must be a number"),
+    ((5.0, 5.0), "umin < umax"),
+    ((6.0, 5.0), "umin < umax"),
+])
+def test_bad_output_limits(limits, words):
+    with pytest.raises(ParameterError, match=words):
+        PID(0.5, 0.15, output_limits=limits)
+
+
+def test_saturated_says_whether_the_last_output_was_clamped_either_way():
+    pid = PID(0.5, 0.15, setpoint=10.0, output_limits=(-2.0, 4.0))
+    assert pid.saturated is False                      # no output yet
+    assert pid(9.0, dt=0.05) == 0.5 and pid.saturated is False
+    assert pid(0.0, dt=0.05) == 4.0 and pid.saturated is True        # above umax
+    pid.reset()
+    pid.setpoint = -20.0
+    assert pid(0.0, dt=0.05) == -2.0 and pid.saturated is True       # below umin
+
+
+def test_reset_clears_every_term():
+    pid = PID(0.5, 0.15, Td=0.01, setpoint=10.0)
+    pid(0.0, dt=0.05)
+    pid(3.0, dt=0.05)
+    assert all(c != 0.0 for c in pid.components)
+    pid.reset()
+    assert pid.components == (0.0, 0.0, 0.0)
+    assert (pid.integral, pid.last_output, pid.u_unsat, pid.saturated) == (0.0, None, None, False)
+
+
+def test_switch_to_auto_without_a_manual_measurement_puts_the_whole_output_in_the_integral():
+    pid = PID(0.9, 0.15, setpoint=20.0, auto_mode=False)
+    pid.set_auto_mode(True, last_output=7.3)           # no pid(y) in manual: P is taken as 0
+    assert pid.integral == 7.3 and pid.last_output == 7.3
+    p_only = PID(0.9, None, setpoint=20.0, auto_mode=False)
+    p_only(14.0)
+    p_only.set_auto_mode(True, last_output=7.3)        # no integral action: nothing to preload
+    assert p_only.integral == 0.0
+    assert p_only(14.0, dt=0.05) == pytest.approx(0.9 * 6.0, abs=1e-12)
+
+
+def test_conditional_integration_stops_below_the_lower_limit_for_a_small_negative_error():
+    pid = PID(2.0, 0.1, setpoint=5.0, output_limits=(0.0, 12.0), anti_windup="conditional")
+    assert pid(5.5, dt=0.05) == 0.0                    # P = -1 V: clamped at 0 V, e = -0.5 rad/s
+    assert pid.integral == 0.0                         # pushing further into the limit: frozen
+    free = PID(2.0, 0.1, setpoint=5.0, output_limits=(0.0, 12.0), anti_windup="none")
+    free(5.5, dt=0.05)
+    assert free.integral == pytest.approx(2.0 * 0.05 / 0.1 * -0.5, abs=1e-15)
+
+
+def test_clock_updates_at_exactly_one_sample_time_and_not_before():
+    clock = FakeClock(0.0)
+    pid = PID(0.5, 0.25, setpoint=10.0, sample_time=0.0625, time_fn=clock)   # binary-exact times
+    clock.t = 0.0625
+    u1 = pid(0.0)
+    clock.t = 0.0625 + 0.03125                          # half a period: the last output again
+    assert pid(8.0) == u1
+    clock.t = 0.125                                     # exactly one period after the update
+    u2 = pid(8.0)
+    assert u2 == pytest.approx(0.5 * 2.0 + 0.5 * 0.0625 / 0.25 * 10.0, abs=1e-12) and u2 != u1
+
+
+def test_no_time_passed_and_no_sample_time_integrates_nothing():
+    clock = FakeClock(1.0)
+    pid = PID(0.5, 0.25, setpoint=10.0, sample_time=None, time_fn=clock)
+    assert pid(0.0) == pytest.approx(5.0, abs=1e-12)   # dt = 0 is taken as 1e-16 s
+    assert abs(pid.integral) < 1e-12
