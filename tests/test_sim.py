@@ -28,11 +28,16 @@ def _reversal(t):
     return 10.0 if t < 0.5 else (-6.0 if t < 1.0 else 0.3)
 
 
+_STEP_T = np.round(np.arange(0.0, 2.0 + 1e-12, 1e-3), 9)
+_REFERENCES: dict = {}
+
+
 def _step_error(sim_params, ref_params) -> float:
-    t = np.round(np.arange(0.0, 2.0 + 1e-12, 1e-3), 9)
-    u = np.array([step_2_to_10(x) for x in t])
-    df = simulate(sim_params, u, t)
-    ref, _ = solve_reference(ref_params, step_2_to_10, 2.0, t, breaks=(1.0,))
+    u = np.array([step_2_to_10(x) for x in _STEP_T])
+    df = simulate(sim_params, u, _STEP_T)
+    if ref_params not in _REFERENCES:      # solve_ivp once per motor (the slow part)
+        _REFERENCES[ref_params] = solve_reference(ref_params, step_2_to_10, 2.0, _STEP_T, breaks=(1.0,))[0]
+    ref = _REFERENCES[ref_params]
     assert np.isfinite(ref).all()
     return float(np.max(np.abs(df.omega.to_numpy() - ref)) / np.max(np.abs(ref)))
 
