@@ -263,3 +263,43 @@ def test_no_time_passed_and_no_sample_time_integrates_nothing():
     pid = PID(0.5, 0.25, setpoint=10.0, sample_time=None, time_fn=clock)
     assert pid(0.0) == pytest.approx(5.0, abs=1e-12)   # dt = 0 is taken as 1e-16 s
     assert abs(pid.integral) < 1e-12
+
+
+def test_defaults_are_setpoint_zero_and_the_12_volt_supply():
+    pid = PID(0.5, 0.15)
+    assert pid.setpoint == 0.0
+    assert pid(-100.0, dt=0.05) == 12.0
+    pid.reset()
+    assert pid(100.0, dt=0.05) == -12.0
+
+
+def test_tunings_of_the_wrong_length_or_type_are_one_clear_error():
+    pid = PID(0.5, 0.15)
+    for bad in ((0.5, 0.15), (0.5, 0.15, 0.0, 1.0), 0.5):
+        with pytest.raises(ParameterError, match=r"tunings must be \(Kc, Ti, Td\)"):
+            pid.tunings = bad
+    pid.tunings = (0.7, 0.2, 0.0)
+    assert pid.tunings == (0.7, 0.2, 0.0)
+
+
+@pytest.mark.parametrize("dt", [float("nan"), float("inf"), 0.0, -0.05, True, "0.05"])
+def test_a_given_dt_must_be_a_positive_finite_number(dt):
+    with pytest.raises(ParameterError, match="dt must be a positive number of seconds"):
+        PID(0.5, 0.15)(1.0, dt=dt)
+
+
+def test_two_calls_at_the_same_clock_time_use_a_tiny_period_not_zero():
+    clock = FakeClock(2.0)
+    pid = PID(0.5, 0.25, Td=0.01, setpoint=10.0, sample_time=None, time_fn=clock)
+    pid(0.0)
+    assert pid(1.0) == -12.0          # D = -Kc Td dy / 1e-16 s: hugely negative, clamped (no ZeroDivisionError)
+
+
+def test_conditional_integration_keeps_integrating_out_of_the_upper_limit():
+    """Above umax with a negative error the integral must run (it brings the output back)."""
+    pid = PID(1.0, 0.1, setpoint=5.0, output_limits=(0.0, 12.0), anti_windup="conditional", auto_mode=False)
+    pid(20.0)                                            # manual, speed far above the setpoint
+    pid.set_auto_mode(True, last_output=12.0)            # I = 12 - Kc (5 - 20) = 27 V
+    assert pid.integral == 27.0
+    assert pid(6.0, dt=0.05) == 12.0                     # P + I = -1 + 27 = 26 V: clamped
+    assert pid.integral == pytest.approx(27.0 - 0.5, abs=1e-12)   # Ki e = 1 * 0.05 / 0.1 * -1
