@@ -38,19 +38,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _load(path: str):
-    try:
-        from labkit.identification.measurement import load_measurement
-    except ImportError:  # pragma: no cover - measurement.py ships with labkit
-        load_measurement = None
-    if load_measurement is not None:
-        df = load_measurement(path)
-    else:  # pragma: no cover
-        import pandas as pd
+    from labkit.identification.measurement import load_measurement
 
-        try:
-            df = pd.read_csv(path, comment="#")
-        except (OSError, ValueError) as exc:
-            raise DataFileError(f"{path!r} is not a readable CSV file ({exc}).") from None
+    df = load_measurement(path)
     if "u" not in df.columns:
         raise DataFileError(
             f"{path!r} has no voltage column 'u' [V] (columns: {list(df.columns)!r}); a step test for IMC "
