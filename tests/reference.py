@@ -11,19 +11,21 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 
-def solve_reference(p, u_of_t, t_end: float, t_eval: np.ndarray, rtol: float = 1e-9, breaks=()):
-    """Return omega(t_eval) [rad/s] and i(t_eval) [A] for voltage u_of_t(t) [V]."""
+def solve_reference(p, u_of_t, t_end: float, t_eval: np.ndarray, rtol: float = 1e-9, breaks=(), with_angle=False):
+    """Return omega(t_eval) [rad/s] and i(t_eval) [A] for voltage u_of_t(t) [V] (and theta [rad],
+    integrated as a third state, when ``with_angle``)."""
     R, L, K, J, B, Tc = p.Ra, p.La, p.Ks, p.J, p.B, p.Tc
-    t0, x = 0.0, np.array([0.0, 0.0])
+    t0, x = 0.0, np.array([0.0, 0.0, 0.0])
     stuck = True
     omega = np.full(t_eval.shape, np.nan)
     cur = np.full(t_eval.shape, np.nan)
+    theta = np.full(t_eval.shape, np.nan)
     edges = sorted(set([b for b in breaks if 0 < b < t_end]) | {t_end})
     while t0 < t_end - 1e-12:
         t1 = min(e for e in edges if e > t0 + 1e-12)
         if stuck:
             def f(t, x):
-                return [(u_of_t(t) - R * x[0]) / L, 0.0]
+                return [(u_of_t(t) - R * x[0]) / L, 0.0, 0.0]
 
             def ev(t, x):
                 return abs(K * x[0]) - Tc
@@ -31,7 +33,7 @@ def solve_reference(p, u_of_t, t_end: float, t_eval: np.ndarray, rtol: float = 1
             sgn = np.sign(x[1])
 
             def f(t, x, sgn=sgn):
-                return [(u_of_t(t) - K * x[1] - R * x[0]) / L, (K * x[0] - sgn * Tc - B * x[1]) / J]
+                return [(u_of_t(t) - K * x[1] - R * x[0]) / L, (K * x[0] - sgn * Tc - B * x[1]) / J, x[1]]
 
             def ev(t, x):
                 return x[1]
@@ -43,7 +45,7 @@ def solve_reference(p, u_of_t, t_end: float, t_eval: np.ndarray, rtol: float = 1
         m = mask & (t_eval <= t_stop)
         if m.any():
             y = sol.sol(t_eval[m])
-            cur[m], omega[m] = y[0], y[1]
+            cur[m], omega[m], theta[m] = y[0], y[1], y[2]
         x = sol.y[:, -1].copy()
         if sol.status == 1:  # event
             if stuck:
@@ -56,4 +58,4 @@ def solve_reference(p, u_of_t, t_end: float, t_eval: np.ndarray, rtol: float = 1
                 else:
                     stuck = True
         t0 = t_stop
-    return omega, cur
+    return (omega, cur, theta) if with_angle else (omega, cur)

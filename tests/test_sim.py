@@ -221,7 +221,11 @@ def test_reversal_through_zero_matches_solve_ivp(params):
     """10 V, then -6 V (the shaft stops and reverses), then 0.3 V (below breakaway: it stops and sticks)."""
     t = np.round(np.arange(0.0, 1.5 + 1e-12, 1e-3), 9)
     df = simulate(params, np.array([_reversal(x) for x in t]), t)
-    ref, _ = solve_reference(params, _reversal, 1.5, t, breaks=(0.5, 1.0))
+    ref, _, ref_theta = solve_reference(params, _reversal, 1.5, t, breaks=(0.5, 1.0), with_angle=True)
     err = np.max(np.abs(df.omega.to_numpy() - ref)) / np.max(np.abs(ref))
     assert err < REVERSAL_TOL, f"max speed error {err:.2e} of peak"
+    # the angle too, through both stops: within 5e-4 rad (the kernel: 2e-5 lab load, 2.3e-4 small
+    # wheel; one encoder count is 2 pi / 360 = 0.017 rad)
+    theta_err = np.max(np.abs(df.theta.to_numpy() - ref_theta))
+    assert theta_err < 5e-4, f"max angle error {theta_err:.2e} rad"
     assert df.omega.iloc[-1] == 0.0 and ref[-1] == 0.0
