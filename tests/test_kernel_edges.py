@@ -1,0 +1,51 @@
+"""Edges of the kernel (labkit.motor.kernel) that whole-run comparisons barely see, pinned exactly.
+
+Found by mutation testing (`make mutate`): the current limit in reverse, the first step of a
+breakaway while the driver limits the current (with direction-dependent friction), and a
+stick test with no time left in the step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from labkit import MotorModel, lab_motor
+from labkit.motor import kernel
+from labkit.motor.effects import create
+from labkit.motor.sim import simulate_arrays
+
+P = lab_motor()
+
+
+def test_current_limit_below_one_amp_is_symmetric_in_reverse():
+    m = MotorModel(P, (create("current_limit", i_max=0.5),))
+    t = np.arange(0, 0.5, 0.001)
+    fwd = simulate_arrays(m, 12.0, t)
+    rev = simulate_arrays(m, -12.0, t)
+    assert np.min(rev["i"]) == -0.5 and np.max(fwd["i"]) == 0.5
+    np.testing.assert_allclose(rev["omega"], -fwd["omega"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rev["i"], -fwd["i"], rtol=0, atol=1e-12)
+
+
+def test_breakaway_under_the_current_limit_moves_by_eq_5_with_the_reverse_friction():
+    """First internal step from rest at -12 V: the current hits -i_max at once, so the shaft breaks
+    away under the held torque -Ks i_max against Coulomb friction Tc_neg and viscous B_neg:
+    omega_1 = F / B_neg (1 - exp(-B_neg h / J)), F = -Ks i_max + Tc_neg  (Eqs. 2, 5)."""
+    m = MotorModel(P, (create("asymmetric_friction", dTc=0.01, dB=4e-3), create("current_limit", i_max=0.5)))
+    c = m.coefficients()
+    assert c.B_neg > 2 * c.B_pos                     # the two directions differ clearly
+    h = 1e-3
+    out = simulate_arrays(m, -12.0, np.array([0.0, h]), dt=h)
+    F = -c.Ks * c.i_max + c.Tc_neg
+    assert out["i"][1] == -0.5
+    assert out["omega"][1] == pytest.approx(F / c.B_neg * (1.0 - math.exp(-c.B_neg * h / c.J)), rel=1e-12)
+
+
+def test_from_rest_with_no_time_left_stays_at_rest():
+    c = P.replace()
+    coef = MotorModel(c).coefficients().to_array(1e-3)
+    got = kernel._from_rest(0.3, 5.0, 0.0, 0.0, c.Ra, c.La, c.Ks, c.J, coef, np.empty(9))
+    assert tuple(got) == (0.3, 0.0, 0.0, True)
