@@ -62,7 +62,8 @@ AREAS = {
                "tests": ["tests/test_grading.py", "-k", "not executed_lesson and not parallel"],
                "sample": 40},     # ~15 s per mutant (the graded class is simulated first)
     "kernel": {"module": "labkit/motor/kernel.py", "functions": ["discretize", "_from_rest", "run", "delay_buffer"],
-               "tests": ["tests/test_effects_mechanism.py", "tests/test_effects.py", "tests/test_sim.py"],
+               "tests": ["tests/test_kernel_edges.py", "tests/test_effects_mechanism.py", "tests/test_effects.py",
+                         "tests/test_sim.py"],
                "env": {"NUMBA_DISABLE_JIT": "1"},   # the same function, uncompiled: no compile per mutant
                "sample": 100},    # of ~1440; ~5-20 s per mutant
 }

@@ -49,3 +49,23 @@ def test_from_rest_with_no_time_left_stays_at_rest():
     coef = MotorModel(c).coefficients().to_array(1e-3)
     got = kernel._from_rest(0.3, 5.0, 0.0, 0.0, c.Ra, c.La, c.Ks, c.J, coef, np.empty(9))
     assert tuple(got) == (0.3, 0.0, 0.0, True)
+
+
+def test_deadzone_is_symmetric_in_reverse():
+    m = MotorModel(P, (create("deadzone", u_dead=1.5),))
+    for v in (1.0, 4.0, 12.0):
+        fwd = simulate_arrays(m, v, duration=0.3)
+        rev = simulate_arrays(m, -v, duration=0.3)
+        np.testing.assert_array_equal(rev["u"], -fwd["u"])
+        np.testing.assert_allclose(rev["omega"], -fwd["omega"], rtol=0, atol=1e-12)
+    assert simulate_arrays(m, -4.0, duration=0.1)["v"][-1] == -2.5      # -4 V loses 1.5 V
+
+
+def test_a_current_limit_too_low_to_break_away_holds_the_current_at_the_limit_both_ways():
+    i_max = 0.5 * P.Tc / P.Ks                        # Ks i_max = Tc / 2: the shaft cannot move
+    m = MotorModel(P, (create("current_limit", i_max=i_max),))
+    for v in (12.0, -12.0):
+        out = simulate_arrays(m, v, duration=0.2)
+        assert np.all(out["omega"] == 0.0)
+        assert out["i"][-1] == math.copysign(i_max, v)
+        assert np.max(np.abs(out["i"])) <= i_max
