@@ -102,7 +102,9 @@ def _select(db: Path, functions, sample: int | None = None) -> tuple[int, int]:
     """Keep the mutants of the chosen functions and operators (a seeded random ``sample`` of them
     if given); returns (kept, dropped)."""
     con = sqlite3.connect(db)
-    rows = con.execute("SELECT job_id, operator_name, definition_name FROM mutation_specs").fetchall()
+    # ordered by place and operator (job ids are random), so the seeded sample is the same every run
+    rows = con.execute("SELECT job_id, operator_name, definition_name FROM mutation_specs ORDER BY "
+                       "start_pos_row, start_pos_col, operator_name, occurrence").fetchall()
     drop = []
     for job, op, name in rows:
         if any(re.search(p, op) for p in EXCLUDED_OPERATORS):
@@ -112,9 +114,11 @@ def _select(db: Path, functions, sample: int | None = None) -> tuple[int, int]:
             if not keep:
                 drop.append(job)
     if sample is not None:
-        left = sorted(set(j for j, _, _ in rows) - set(drop))
+        gone = set(drop)
+        left = [j for j, _, _ in rows if j not in gone]
         if len(left) > sample:
-            drop += sorted(set(left) - set(random.Random(12).sample(left, sample)))
+            keep = set(random.Random(12).sample(left, sample))
+            drop += [j for j in left if j not in keep]
     con.executemany("DELETE FROM mutation_specs WHERE job_id = ?", [(j,) for j in drop])
     con.executemany("DELETE FROM work_items WHERE job_id = ?", [(j,) for j in drop])
     con.commit()
