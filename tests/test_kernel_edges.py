@@ -69,3 +69,21 @@ def test_a_current_limit_too_low_to_break_away_holds_the_current_at_the_limit_bo
         assert np.all(out["omega"] == 0.0)
         assert out["i"][-1] == math.copysign(i_max, v)
         assert np.max(np.abs(out["i"])) <= i_max
+
+
+def test_the_angle_is_the_integral_of_the_speed_through_a_current_limited_reversal():
+    """theta advances by the trapezoid of omega each internal step; in a step where the shaft stops
+    only the part before the stop counts (at most 0.5 |omega| h = 6e-5 rad here, 1/300 of a count)."""
+    m = MotorModel(P, (create("current_limit", i_max=1.0),))
+    t = np.arange(0, 0.6, 0.001)
+    out = simulate_arrays(m, np.where(t < 0.3, 12.0, -12.0), t, dt=1e-3)
+    assert np.any(np.diff(np.sign(out["omega"][t > 0.3])) != 0)            # it does reverse
+    trapezoid = np.concatenate([[0.0], np.cumsum(0.5 * (out["omega"][1:] + out["omega"][:-1]) * 1e-3)])
+    assert np.max(np.abs(out["theta"] - trapezoid)) < 1e-4
+
+
+def test_breakaway_step_under_the_limit_advances_the_angle_by_half_its_speed_times_h():
+    m = MotorModel(P, (create("current_limit", i_max=0.5),))
+    out = simulate_arrays(m, 12.0, np.array([0.0, 1e-3]), dt=1e-3)
+    assert out["omega"][1] > 0
+    assert out["theta"][1] == pytest.approx(0.5 * out["omega"][1] * 1e-3, rel=1e-12)
