@@ -113,3 +113,14 @@ def test_no_verdict_says_why_with_the_numbers():
     assert verdict == "none"
     assert why == ("No candidate pays for its extra parameters: the best, delay, changes the RMSE by -2.0 % "
                    "(dBIC -4.0, needs < -10 and >= 5 %), so the residuals (0.25 rad/s) are best read as noise.")
+
+
+def test_a_candidate_with_more_parameters_is_never_moved_ahead():
+    lead = cand("lead", -50.0, k=6)
+    bigger = cand("bigger", -45.0, k=8)            # within the margin, but not simpler
+    assert [x.effect for x in _rank([bigger, lead])] == ["lead", "bigger"]
+
+
+def test_no_verdict_when_a_large_rmse_gain_does_not_pay_for_its_parameters():
+    verdict, why = _verdict(fit(rmse=0.25), [cand("delay", -4.0, improvement=0.3)])
+    assert verdict == "none" and "changes the RMSE by -30.0 % (dBIC -4.0," in why
