@@ -470,7 +470,7 @@ SOLUTIONS = {
         "tau_closed": "hand_closed_loop_tau(res.t_fine, res.omega_fine, 1.0, 15.0)",
     },
     "05-windup": {
-        "u_first": 'g.Kc * (sc["points"][-1][1] - sc["points"][0][1])',
+        "u_first": "g.Kc * (15.0 - 0.0)",                           # the printed Kc times the 15 rad/s step
         "reduction_conditional": '100 * (1 - hand_overshoot(runs["conditional"]) / hand_overshoot(runs["none"]))',
     },
     "06-hardware-run": {
