@@ -87,3 +87,14 @@ def test_breakaway_step_under_the_limit_advances_the_angle_by_half_its_speed_tim
     out = simulate_arrays(m, 12.0, np.array([0.0, 1e-3]), dt=1e-3)
     assert out["omega"][1] > 0
     assert out["theta"][1] == pytest.approx(0.5 * out["omega"][1] * 1e-3, rel=1e-12)
+
+
+def test_under_the_current_limit_without_viscous_friction_the_speed_rises_linearly():
+    """B = 0: J domega/dt = Ks i_max - Tc exactly (Eqs. 2, 5), from the first internal step on."""
+    p = P.replace(B=0.0)
+    i_max = 0.5
+    m = MotorModel(p, (create("current_limit", i_max=i_max),))
+    t = np.arange(0, 0.05, 0.001)
+    out = simulate_arrays(m, 12.0, t, dt=1e-3)
+    slope = (p.Ks * i_max - p.Tc) / p.J
+    np.testing.assert_allclose(out["omega"], slope * t, rtol=1e-9, atol=1e-12)
