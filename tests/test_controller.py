@@ -303,3 +303,23 @@ def test_conditional_integration_keeps_integrating_out_of_the_upper_limit():
     assert pid.integral == 27.0
     assert pid(6.0, dt=0.05) == 12.0                     # P + I = -1 + 27 = 26 V: clamped
     assert pid.integral == pytest.approx(27.0 - 0.5, abs=1e-12)   # Ki e = 1 * 0.05 / 0.1 * -1
+
+
+def test_a_missing_limit_means_unbounded_on_that_side():
+    pid = PID(1.0, None, setpoint=0.0, output_limits=(None, 12.0))
+    assert pid(100.0, dt=0.05) == -100.0
+    assert PID(1.0, None, setpoint=0.0, output_limits=(-12.0, None))(-100.0, dt=0.05) == 100.0
+
+
+def test_conditional_integration_at_exactly_the_limit_still_integrates():
+    pid = PID(1.0, 0.1, setpoint=12.0, output_limits=(-12.0, 12.0), anti_windup="conditional")
+    assert pid(0.0, dt=0.05) == 12.0 and pid.u_unsat == 12.0     # on the limit, not beyond it
+    assert pid.integral == pytest.approx(0.5 * 12.0, abs=1e-12)
+
+
+def test_conditional_integration_keeps_integrating_up_from_below_the_lower_limit():
+    pid = PID(1.0, 0.1, setpoint=5.0, output_limits=(0.0, 12.0), anti_windup="conditional", auto_mode=False)
+    pid(-20.0)
+    pid.set_auto_mode(True, last_output=0.0)            # I = 0 - Kc (5 + 20) = -25 V
+    assert pid(4.5, dt=0.05) == 0.0                     # P + I = 0.5 - 25: clamped at 0 V
+    assert pid.integral == pytest.approx(-25.0 + 0.5 * 0.5, abs=1e-12)   # e = +0.5 pulls it back up
