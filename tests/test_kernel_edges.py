@@ -98,3 +98,27 @@ def test_under_the_current_limit_without_viscous_friction_the_speed_rises_linear
     out = simulate_arrays(m, 12.0, t, dt=1e-3)
     slope = (p.Ks * i_max - p.Tc) / p.J
     np.testing.assert_allclose(out["omega"], slope * t, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("Ra, La, Ks, J, B", [
+    (7.1, 0.0066, 0.51, 2.2e-3, 9.3e-4),     # the lab motor: two real eigenvalues (overdamped)
+    (2.0, 1.0, 1.0, 1.0, 0.0),               # a repeated eigenvalue: disc = 0 exactly
+    (1.0, 1.0, 2.0, 1.0, 0.0),               # complex eigenvalues: electrical-mechanical ringing
+])
+def test_discretize_is_the_exact_zero_order_hold_of_eqs_1_to_5(Ra, La, Ks, J, B):
+    """Phi = e^(A h), [g_v g_t] = A^-1 (Phi - I) [b_v b_t] (kernel docstring), against scipy's expm
+    of the augmented matrix [[A, Bu], [0, 0]] (Van Loan), for each branch of the closed form."""
+    from scipy.linalg import expm
+
+    h = 0.1 if La == 1.0 else 1e-3
+    A = np.array([[-Ra / La, -Ks / La], [Ks / J, -B / J]])
+    Bu = np.array([[1.0 / La, 0.0], [0.0, 1.0 / J]])
+    M = np.zeros((4, 4))
+    M[:2, :2], M[:2, 2:] = A * h, Bu * h
+    E = expm(M)
+    out = np.empty(9)
+    kernel.discretize(Ra, La, Ks, J, B, h, out)
+    np.testing.assert_allclose(out[:4], E[:2, :2].ravel(), rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(out[[4, 5]], E[:2, 2], rtol=1e-9, atol=1e-14)     # g_v
+    np.testing.assert_allclose(out[[6, 7]], E[:2, 3], rtol=1e-9, atol=1e-14)     # g_t
+    assert out[8] == pytest.approx(math.exp(-Ra * h / La), rel=1e-15)

@@ -103,6 +103,7 @@ def test_a_clear_winner_is_the_verdict_with_its_numbers():
     (-30.0, 0.05, "deadzone"),     # 5 % RMSE reduction is enough
     (-30.0, 0.0499, "none"),
     (-9.0, 0.01, "none"),
+    (5.0, 0.5, "none"),            # a worse information criterion, however much lower the RMSE
 ])
 def test_both_conditions_at_their_edges(dbic, improvement, verdict):
     assert _verdict(fit(rmse=2.0), [cand("deadzone", dbic, improvement=improvement)])[0] == verdict
@@ -124,3 +125,8 @@ def test_a_candidate_with_more_parameters_is_never_moved_ahead():
 def test_no_verdict_when_a_large_rmse_gain_does_not_pay_for_its_parameters():
     verdict, why = _verdict(fit(rmse=0.25), [cand("delay", -4.0, improvement=0.3)])
     assert verdict == "none" and "changes the RMSE by -30.0 % (dBIC -4.0," in why
+
+
+def test_the_verdict_message_rounds_the_rmse_reduction_to_whole_percent():
+    why = _verdict(fit(rmse=2.0), [cand("delay", -40.0, rmse=0.6, improvement=0.7)])[1]
+    assert "(70 % less)" in why and "by 40," in why
