@@ -59,7 +59,8 @@ AREAS = {
     "rule": _rule_area(),
     "grader": {"module": "labkit/instructor/grading_lessons.py",
                "functions": r"^(grade_\w+|_closest|_effect_param_outcome|_step_identification)$",
-               "tests": ["tests/test_grading.py", "-k", "not executed_lesson and not parallel"],
+               "tests": ["tests/test_grading_checks.py", "tests/test_grading.py", "-k",
+                         "not executed_lesson and not parallel"],
                "sample": 40},     # ~15 s per mutant (the graded class is simulated first)
     "kernel": {"module": "labkit/motor/kernel.py", "functions": ["discretize", "_from_rest", "run", "delay_buffer"],
                "tests": ["tests/test_kernel_edges.py", "tests/test_effects_mechanism.py", "tests/test_effects.py",

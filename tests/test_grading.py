@@ -318,6 +318,15 @@ def test_missing_fitted_parameters_and_no_improvement(variant, good):
     assert not o.passed and "not below rmse_before" in o.reason
 
 
+def test_missing_params_before_does_not_stop_rmse_after_being_graded(variant, good):
+    _, keys = good
+    bob = variant()
+    classroom.drop_value(bob, M, "params_before")
+    out = grade_one(bob, keys).outcomes
+    assert out[f"{M}.rmse_before"].reason.startswith("missing:") and "params_before" in out[f"{M}.rmse_before"].reason
+    assert out[f"{M}.rmse_after"].passed, out[f"{M}.rmse_after"].reason
+
+
 def test_answer_key_folder_errors(tmp_path):
     with pytest.raises(DataFileError, match="does not exist"):
         grading.AnswerKeys.load(tmp_path / "nope")
