@@ -39,3 +39,12 @@ def test_a_claim_for_the_wrong_effect_or_without_numbers_fails():
     assert not o.passed and "wrong effect" in o.reason
     o = outcome("deadzone", {"u_dead": 0.6}, {"u_dead": "0.6"})
     assert not o.passed and "u_dead missing or not a number" in o.reason
+
+
+def test_a_ripple_component_is_judged_against_the_ripple_magnitude():
+    """T_sin, T_cos: atol = rtol * sqrt(T_sin^2 + T_cos^2), so a component whose true value is 0 may be
+    off by 35 % of the magnitude, not by any amount."""
+    truth = {"T_sin": 0.01, "T_cos": 0.0}                        # [N m]
+    assert outcome("position_ripple", truth, {"T_sin": 0.01, "T_cos": 0.003}).passed
+    o = outcome("position_ripple", truth, {"T_sin": 0.01, "T_cos": 0.005})
+    assert not o.passed and "T_cos" in o.reason and "allowed +/-0.0035" in o.reason

@@ -122,3 +122,9 @@ def test_discretize_is_the_exact_zero_order_hold_of_eqs_1_to_5(Ra, La, Ks, J, B)
     np.testing.assert_allclose(out[[4, 5]], E[:2, 2], rtol=1e-9, atol=1e-14)     # g_v
     np.testing.assert_allclose(out[[6, 7]], E[:2, 3], rtol=1e-9, atol=1e-14)     # g_t
     assert out[8] == pytest.approx(math.exp(-Ra * h / La), rel=1e-15)
+
+
+def test_voltage_saturation_is_symmetric_in_reverse():
+    m = MotorModel(P, (create("voltage_saturation", v_max=6.0),))
+    assert simulate_arrays(m, -12.0, duration=0.05)["v"][-1] == -6.0
+    assert simulate_arrays(m, 12.0, duration=0.05)["v"][-1] == 6.0
