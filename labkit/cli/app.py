@@ -29,10 +29,17 @@ COMMAND_MODULES = [
 ]
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (and exit 2), like labkit's own."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from labkit import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="labkit",
         description="EMG30 DC-motor control lab: simulate, identify, tune, diagnose, run on hardware, grade.",
     )
@@ -43,20 +50,56 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line_warnings(command: str) -> None:
+    """Print warnings as one ``labkit COMMAND: warning: ...`` line each."""
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = " ".join(str(message).split())
+        print(f"labkit {command}: warning: {text}", file=sys.stderr)
+
+    warnings.showwarning = show
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
+    """Run one ``labkit`` command; returns the exit code (0 done, 2 a mistake, 130 interrupted).
+
+    A command module may set ``args.on_interrupt`` (what an interrupt leaves behind: the file
+    kept, the motor at 0 V) as it goes; Ctrl-C prints it on one line.
+    """
+    import signal
+
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        try:  # the console script ignored Ctrl-C while Python started; from here it is ours
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+        except ValueError:  # not the main thread
+            pass
+    args = None
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 2
+        _one_line_warnings(args.command)
         return int(args.func(args) or 0)
     except LabkitError as exc:
-        print(f"labkit {args.command}: error: {exc}", file=sys.stderr)
+        print(f"labkit {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"labkit {args.command}: interrupted (motor commanded to 0 V)", file=sys.stderr)
+        cmd = f"labkit {args.command}" if args is not None and getattr(args, "command", None) else "labkit"
+        kept = getattr(args, "on_interrupt", None) or "nothing was written; existing files are unchanged"
+        print(f"{cmd}: interrupted; {kept}.", file=sys.stderr)
         return 130
+    except OSError as exc:  # a file system problem the checks could not foresee (permissions, disk full)
+        where = f" ({exc.filename!r})" if getattr(exc, "filename", None) else ""
+        print(f"labkit {getattr(args, 'command', '')}: error: {exc.strerror or exc}{where}; "
+              "nothing was replaced.", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(f"labkit {getattr(args, 'command', '')}: error: out of memory; use a smaller input or "
+              "shorter run.", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

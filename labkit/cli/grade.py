@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 from pathlib import Path
+
+from labkit.cli import args as checks
+from labkit.cli.args import add_force
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,7 +24,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("submissions", metavar="SUBMISSIONS_DIR", help="folder with one folder per student")
-    p.add_argument("--out", default="grades.csv", help="grades table to write (default grades.csv)")
+    p.add_argument("--out", default="grades.csv",
+                   help="grades table to write (default grades.csv); never inside SUBMISSIONS_DIR; an existing "
+                        "file is refused unless --force")
     p.add_argument("--key", metavar="KEYS_DIR", default=None,
                    help="folder with the mystery answer keys from `labkit mystery` (without it the "
                         "mystery-effect items are skipped)")
@@ -30,18 +37,64 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="grade in N worker processes (default 1)")
     p.add_argument("--summary", metavar="PNG", default=None,
                    help="class summary chart (default: next to --out, named <out>-summary.png)")
-    p.set_defaults(func=run)
+    p.add_argument("--time-limit", type=float, default=None, metavar="S",
+                   help="seconds one submission may take before its row says so (default 30)")
+    p.add_argument("--quiet", action="store_true", help="no progress counter on stderr")
+    add_force(p, "grades table and chart")
+    p.set_defaults(func=run, on_interrupt="grades.csv was not written (an existing one is unchanged)")
+
+
+def _progress(stream):
+    """A one-line counter ``graded 12/300 (s012)``, redrawn in place on a terminal."""
+    tty = stream.isatty()
+
+    def show(done: int, total: int, label: str) -> None:
+        if tty:
+            stream.write(f"\rgraded {done}/{total} ({label[:30]})\033[K")
+            if done == total:
+                stream.write("\n")
+        elif done == total or done % max(1, total // 10) == 0:
+            stream.write(f"graded {done}/{total}\n")
+        stream.flush()
+
+    return show
 
 
 def run(args: argparse.Namespace) -> int:
-    from labkit.instructor.grading import grade
+    from labkit import safefiles
+    from labkit.errors import ParameterError
+    from labkit.instructor.grading import DEFAULT_TIME_LIMIT, grade
 
-    lessons = [x.strip() for x in args.lessons.split(",") if x.strip()] if args.lessons else None
-    grades = grade(args.submissions, args.key, lessons, jobs=args.jobs)
-    out = grades.to_csv(args.out)
+    jobs = checks.count("--jobs", args.jobs, 1, 64)
+    limit = DEFAULT_TIME_LIMIT if args.time_limit is None else \
+        checks.number("--time-limit", args.time_limit, "s", 0.0, 3600.0, lo_open=True)
+    subs = Path(args.submissions)
+    if not subs.is_dir():
+        raise ParameterError(f"submissions folder {str(subs)!r} does not exist or is not a folder.")
+    out = Path(args.out)
     png = Path(args.summary) if args.summary else out.with_name(out.stem + "-summary.png")
-    png.parent.mkdir(parents=True, exist_ok=True)
-    grades.plot_summary().savefig(png, dpi=110)
+    for path, what in ((out, "--out"), (png, "--summary")):
+        if safefiles.inside(path, subs):
+            raise ParameterError(f"{what} {str(path)!r} is inside the submissions folder {str(subs)!r}; write "
+                                 "the grades elsewhere (a student's file must never be replaced).")
+        if args.key and safefiles.inside(path, args.key):
+            raise ParameterError(f"{what} {str(path)!r} is inside the answer-key folder; write the grades elsewhere.")
+    if out.resolve() == png.resolve():
+        raise ParameterError(f"--summary {str(png)!r} is the same file as --out; choose another name.")
+    created = [str(p.parent) for p in (out, png) if not p.parent.exists()]
+    for p, what in ((out, "grades table"), (png, "summary chart")):
+        if p.parent.exists():
+            safefiles.check_output(p, force=args.force, what=what)
+    lessons = [x.strip() for x in args.lessons.split(",") if x.strip()] if args.lessons else None
+    progress = None if args.quiet else _progress(sys.stderr)
+    grades = grade(subs, args.key, lessons, jobs=jobs, progress=progress, time_limit=limit)
+    for folder in dict.fromkeys(created):
+        os.makedirs(folder, exist_ok=True)
+        print(f"created the folder {folder!r}", file=sys.stderr)
+    grades.to_csv(out, force=args.force)
+    fig = grades.plot_summary()
+    with safefiles.atomic_path(png, force=args.force, what="summary chart") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     print(grades.summary())
     print(f"grades saved to {str(out)!r}, summary chart to {str(png)!r}")
     return 0

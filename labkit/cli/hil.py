@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import os
+
+from labkit.cli import args as checks
+from labkit.cli.args import add_force
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,7 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--driver", choices=("mc33926", "l6207"), default="mc33926",
                    help="motor-driver build to simulate (default mc33926, the Pololu shield)")
     p.add_argument("--fault-at", type=float, metavar="S", help="simulate a driver fault (nSF low) at S seconds")
-    p.set_defaults(func=run)
+    add_force(p, "truth log")
+    p.set_defaults(func=run, on_interrupt="the simulated Arduino was stopped")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -35,6 +40,16 @@ def run(args: argparse.Namespace) -> int:
     from labkit.hardware.hil import SimulatedArduino
     from labkit.motor.params import EMG30, lab_motor
 
+    from labkit import safefiles
+    from labkit.errors import ParameterError
+
+    if args.fault_at is not None:
+        checks.number("--fault-at", args.fault_at, "s", 0.0, 1e6)
+    if args.truth_log:
+        safefiles.check_output(args.truth_log, force=args.force, what="--truth-log file")
+    if args.link and os.path.lexists(args.link) and not os.path.islink(args.link):
+        raise ParameterError(f"--link {args.link!r} exists and is not a link; choose a path that does not exist "
+                             "(e.g. /tmp/labkit-uno).")
     params = lab_motor() if args.motor == "lab" else EMG30
     sim = SimulatedArduino(
         params, realtime=args.realtime, truth_log=args.truth_log, link=args.link,

@@ -5,6 +5,12 @@ from __future__ import annotations
 import argparse
 import shlex
 
+from labkit.cli import args as checks
+from labkit.cli.args import add_force
+
+#: Most samples of a mystery run (its simulation at 0.2 ms steps takes ~1 s per 10,000 samples).
+MAX_MYSTERY_SAMPLES = 200_000
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -24,6 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sample-time", type=float, default=None,
                    help="sample time [s] (default: drawn from 0.01 and 0.02)")
     p.add_argument("--current", action="store_true", help="also record the armature current i [A]")
+    add_force(p, "measurement and key (a handed-out file must keep matching its key)")
     p.set_defaults(func=run)
 
 
@@ -36,6 +43,10 @@ def run(args: argparse.Namespace) -> int:
         if name.strip() not in (*CATALOGUE, "none", "random"):
             raise ParameterError(f"--effect {name.strip()!r} is not known; use one of {list(CATALOGUE)!r}, "
                                  "'none' or 'random' (or several names separated by commas).")
+    checks.count("--seed", args.seed, 0, 2**32 - 1)
+    checks.count("--samples", args.samples, 200, MAX_MYSTERY_SAMPLES)
+    if args.sample_time is not None:
+        checks.number("--sample-time", args.sample_time, "s", 0.002, 0.1)
     cmd = ["labkit", "mystery", "--effect", args.effect, "--seed", str(args.seed), "--out", args.out]
     if args.samples != 3000:
         cmd += ["--samples", str(args.samples)]
@@ -44,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
     if args.current:
         cmd.append("--current")
     out, key = write_mystery(args.out, args.effect, args.seed, key_out=args.key_out, command=shlex.join(cmd),
-                             n_samples=args.samples, sample_time=args.sample_time, with_current=args.current)
+                             n_samples=args.samples, sample_time=args.sample_time, with_current=args.current,
+                             force=args.force)
     print(f"wrote {out} ({args.samples} samples) and its answer key {key} (keep the key from students)")
     return 0

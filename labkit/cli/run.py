@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import argparse
 
-from labkit.cli.step import add_device_options, default_out, mean_last, open_from_args
+from labkit.cli import args as checks
+from labkit.cli.step import add_device_options, check_device_args, mean_last, motor_driven, open_from_args
+
+
+#: Largest setpoint magnitude [rad/s]: 1.5 x the EMG30's no-load output speed at 12 V
+#: (216 rpm = 22.6 rad/s, EMG30 datasheet); a larger one cannot be reached.
+MAX_SPEED = 34.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -27,12 +33,18 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from labkit.hardware.device import check_number, check_pi, run_pi_steps
+    from labkit.hardware.device import check_pi, run_pi_steps
 
     kc, ti, sp, mode, tt = check_pi(args.kc, args.ti, args.setpoint, args.anti_windup, args.tt)
-    duration = check_number("--duration", args.duration, "s", positive=True)
-    out = args.out or default_out("run")
+    checks.number("--kc", kc, "V/(rad/s)", 0.0, 1000.0, lo_open=True)
+    checks.number("--ti", ti, "s (0: no integral action)", 0.0, 1000.0)
+    checks.number("--setpoint", sp, "rad/s (1.5 x the EMG30's no-load speed)", -MAX_SPEED, MAX_SPEED)
+    if tt is not None:
+        checks.number("--tt", tt, "s", 0.0, 1000.0, lo_open=True)
+    duration = checks.duration("--duration", args.duration)
+    out = check_device_args(args, "run")
     with open_from_args(args) as motor:
+        motor_driven(args, out)
         samples = run_pi_steps(motor, kc, ti, sp, duration=duration, anti_windup=mode, tt=tt, record=out,
                                command="labkit run")
         rows, lost = motor.last_recorder.rows, motor.lost_samples

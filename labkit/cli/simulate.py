@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from labkit.errors import ParameterError
+from labkit.cli import args as checks
+from labkit.cli.args import add_force
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -16,26 +17,35 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=3.0, help="run length [s] (default 3)")
     p.add_argument("--sample-time", type=float, default=0.01, help="output sample time [s] (default 0.01)")
     p.add_argument("--lab-load", action="store_true", help="drive the lab's record-and-plates load")
-    p.add_argument("--out", default="-", help="output CSV (default: stdout)")
+    p.add_argument("--out", default="-", help="output CSV (default: stdout); an existing file is refused "
+                                              "unless --force")
+    add_force(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from labkit import safefiles
     from labkit.motor.params import EMG30, lab_motor
     from labkit.motor.sim import simulate
 
-    if args.sample_time <= 0 or args.duration <= args.sample_time:
-        raise ParameterError(
-            f"need 0 < --sample-time < --duration, got {args.sample_time!r} and {args.duration!r} s."
-        )
+    duration = checks.duration("--duration", args.duration)
+    ts = checks.number("--sample-time", args.sample_time, "s", 1e-4, duration / 2)
+    checks.samples_bound(duration, ts)
+    at = checks.step_time("--at", args.at, duration)
+    v_from = checks.voltage("--from", args.v_from)
+    v_to = checks.voltage("--to", args.v_to)
+    if args.out != "-":
+        safefiles.check_output(args.out, force=args.force, what="--out file")
     params = lab_motor() if args.lab_load else EMG30
-    t = np.round(np.arange(0.0, args.duration + 1e-12, args.sample_time), 9)
-    u = np.where(t < args.at, args.v_from, args.v_to)
+    t = np.round(np.arange(0.0, duration + 1e-12, ts), 9)
+    u = np.where(t < at, v_from, v_to)
     df = simulate(params, u, t)
     if args.out == "-":
         df.to_csv(sys.stdout, index=False, float_format="%.6g")
     else:
-        df.to_csv(args.out, index=False, float_format="%.6g")
+        with safefiles.atomic_write(args.out, force=args.force, what="--out file") as fh:
+            df.to_csv(fh, index=False, float_format="%.6g", lineterminator="\n")
+        print(f"wrote {len(df)} samples to {args.out}", file=sys.stderr)
     return 0

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
+
+from labkit.cli import args as checks
+from labkit.cli.args import add_force
 
 
 def add_device_options(p: argparse.ArgumentParser) -> None:
@@ -14,12 +18,34 @@ def add_device_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sample-time", type=float, default=0.05,
                    help="sample period Ts [s], whole ms (default 0.05, the paper's)")
     p.add_argument("--out", default=None,
-                   help="CSV file to write as samples arrive (default runs/<command>-<date>-<time>.csv)")
+                   help="CSV file to write as samples arrive (default runs/<command>-<date>-<time>.csv); "
+                        "an existing file is refused unless --force")
+    add_force(p, "recording")
     p.add_argument("--realtime", action="store_true",
                    help="with --port sim: pace the simulator by the wall clock (default: as fast as it computes)")
     p.add_argument("--watchdog", type=float, default=0.5,
                    help="board watchdog [s] (0.05-5, default 0.5): 0 V if the host goes silent this long; "
                         "use 5 for a simulated Arduino in --fast mode")
+
+
+def check_device_args(args: argparse.Namespace, command: str) -> str:
+    """Check the shared options before any motor is opened; returns the recording's path."""
+    from labkit import safefiles
+    from labkit.hardware.device import check_sample_time
+
+    check_sample_time(checks.number("--sample-time", args.sample_time, "s", 0.001, 1.0))
+    checks.number("--watchdog", args.watchdog, "s", 0.05, 5.0)
+    out = args.out or default_out(command)
+    if not args.out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+    safefiles.check_output(out, force=args.force, what="recording")
+    return out
+
+
+def motor_driven(args: argparse.Namespace, out: str) -> None:
+    """From now on Ctrl-C says the motor was commanded to 0 V and where the samples are."""
+    args.on_interrupt = (f"the samples so far are in {out} (no '# status: complete' line); "
+                         "motor commanded to 0 V")
 
 
 def open_from_args(args: argparse.Namespace):
@@ -60,20 +86,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from labkit.hardware.device import check_number, run_step
+    from labkit.hardware.device import run_step
     from labkit.errors import ParameterError
 
-    v_from = check_number("--from", args.v_from, "V")
-    v_to = check_number("--to", args.v_to, "V")
-    duration = check_number("--duration", args.duration, "s", positive=True)
-    at = check_number("--at", args.at, "s", non_negative=True)
-    if at >= duration:
-        raise ParameterError(f"--at ({at!r} s) must come before the end of the recording (--duration {duration!r} s).")
-    out = args.out or default_out("step")
+    duration = checks.duration("--duration", args.duration)
+    at = checks.step_time("--at", args.at, duration)
+    v_from = checks.voltage("--from", args.v_from)
+    v_to = checks.voltage("--to", args.v_to)
+    out = check_device_args(args, "step")
     with open_from_args(args) as motor:
         for v in (v_from, v_to):
             if abs(v) > motor.v_supply:
                 raise ParameterError(f"{v!r} V is beyond the {motor.v_supply:g} V supply; the board would clamp it.")
+        motor_driven(args, out)
         samples = run_step(motor, v_from, v_to, at=at, duration=duration, record=out, command="labkit step")
         rows, lost = motor.last_recorder.rows, motor.lost_samples
     t0 = samples[0].t

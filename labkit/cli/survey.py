@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
+
+from labkit.cli.args import add_force
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,13 +27,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true",
                    help='print one JSON object {"questions": [{"question", "n", "median", "mean", '
                         '"mode", "min", "max"}, ...]} on stdout instead of the table')
+    add_force(p, "chart")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from labkit.instructor import survey
 
-    report = survey.analyse(args.file, out_dir=args.out)
+    created = not Path(args.out).exists()
+    report = survey.analyse(args.file, out_dir=args.out, force=args.force)
+    if created:
+        print(f"labkit survey: created the folder {args.out!r}", file=sys.stderr)
     for problem in report.data.problems:
         print(f"labkit survey: {problem}", file=sys.stderr)
     if args.json:

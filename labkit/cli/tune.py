@@ -65,9 +65,12 @@ def run(args: argparse.Namespace) -> int:
     from labkit.identification.identify import identify_step
     from labkit.control.tuning import imc_tuning
 
-    if args.tau_cl is not None and not (math.isfinite(args.tau_cl) and args.tau_cl > 0):
-        raise ParameterError(f"--tau-cl must be a positive number of seconds, got {args.tau_cl!r}; e.g. --tau-cl 0.15.")
-    df = _load(args.file)
+    if args.tau_cl is not None and not (math.isfinite(args.tau_cl) and 0 < args.tau_cl <= 100):
+        raise ParameterError(f"--tau-cl must be a positive number of seconds, at most 100, got {args.tau_cl!r}; "
+                             "e.g. --tau-cl 0.15.")
+    from labkit.cli.args import input_file
+
+    df = _load(input_file("STEP.csv", args.file))
     ident = identify_step(df, u_timing=args.u_timing)
     model = {m.method: m for m in ident.methods}[METHODS[args.method]]
     gains = imc_tuning(model, tau_cl=args.tau_cl)

@@ -238,11 +238,14 @@ class MotorBase:
             old.close()
         return rec
 
-    def stop_recording(self) -> None:
-        """Close the CSV file (samples keep coming, but are no longer written)."""
+    def stop_recording(self, complete: bool = False) -> None:
+        """Close the CSV file (samples keep coming, but are no longer written).
+
+        ``complete``: the run ended normally; the file gets its ``# status: complete`` line.
+        """
         rec, self._recorder = self._recorder, None
         if rec is not None:
-            rec.close()
+            rec.finish() if complete else rec.close()
             self.last_recorder = rec
 
     @property
@@ -303,7 +306,9 @@ class MotorBase:
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is None and self._recorder is not None:
+            self.stop_recording(complete=True)  # the with block ended normally: a complete recording
         self.close()
 
     def __repr__(self) -> str:
@@ -443,7 +448,7 @@ def run_step(motor, v_from: float = 2.0, v_to: float = 10.0, *, at: float = 1.0,
         _stop_quietly(motor)
         raise
     if record is not None:
-        motor.stop_recording()  # the file holds exactly the run: not the 0 V sample after it
+        motor.stop_recording(complete=True)  # the file holds exactly the run: not the 0 V sample after it
     motor.stop()
     return out
 
@@ -489,7 +494,7 @@ def run_pi_steps(motor, kc: float, ti: float, setpoints, *, duration: float, ant
         _stop_quietly(motor)
         raise
     if record is not None:
-        motor.stop_recording()  # the file holds exactly the run: not the 0 V sample after it
+        motor.stop_recording(complete=True)  # the file holds exactly the run: not the 0 V sample after it
     motor.stop()
     return out
 

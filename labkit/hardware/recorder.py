@@ -9,21 +9,32 @@ lines, a header row, then one row per sample::
     # supply: 12
     # source: serial /dev/ttyACM0
     # firmware: labkit-motor 1.0.0
+    # status: running
     t,u,omega,counts,i,setpoint
     0.000,2.000,0,0,0.0000,0.0000
     ...
+    # status: complete
 
 Columns: ``t`` [s] from the first recorded sample, ``u`` applied voltage [V],
 ``omega`` output-shaft speed [rad/s], ``counts`` encoder count, ``i`` current [A],
 ``setpoint`` [rad/s]. Every row is flushed to the operating system as soon as
 the sample arrives, so a crashed kernel or a pulled USB cable loses nothing
-already received.
+already received. The header says ``# status: running``; a run that ends normally
+(:meth:`Recorder.finish`) gets a last line ``# status: complete``, so a file without it
+is a run that was cut short (the loader warns).
+
+The recorder never writes into an existing file: a new recording goes to a new file
+(created exclusively). Replacing a file (``replace=True``) writes a new temporary file
+beside it, which takes the old one's place when the recording is closed; until then the
+old file is untouched (a killed process leaves the old file and the partial
+``.NAME.recording-*.tmp`` beside it).
 """
 
 from __future__ import annotations
 
 import math
 import os
+import tempfile
 import threading
 from pathlib import Path
 
@@ -31,6 +42,12 @@ from labkit.errors import DataFileError
 
 #: Column order of a recorded run (the measurement format).
 COLUMNS = ("t", "u", "omega", "counts", "i", "setpoint")
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def _meta_value(v) -> str:
@@ -44,23 +61,42 @@ class Recorder:
     Parameters
     ----------
     path : str or Path
-        The CSV file (parent folders are created; an existing file is replaced).
+        The CSV file (parent folders are created).
     metadata : dict, optional
         Written first as ``# key: value`` lines (keys and values on one line each).
     fsync : bool
         Also ask the OS to write each line to disk (survives a power cut, slower).
         Default False: each line is flushed to the OS, which survives a crash of Python.
+    replace : bool
+        An existing ``path`` is replaced when the recording closes (default True, so a
+        notebook cell can be run again); False refuses it (``labkit step`` without ``--force``).
     """
 
-    def __init__(self, path, metadata: dict | None = None, *, fsync: bool = False) -> None:
+    STATUS_RUNNING = "# status: running"
+    STATUS_COMPLETE = "# status: complete"
+
+    def __init__(self, path, metadata: dict | None = None, *, fsync: bool = False, replace: bool = True) -> None:
         self.path = Path(path)
         self.rows = 0
         self.t0: float | None = None
+        self.complete = False
         self._fsync = fsync
         self._lock = threading.Lock()
+        self._tmp: Path | None = None
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = open(self.path, "w", encoding="utf-8", newline="")
+            if self.path.is_dir():
+                raise IsADirectoryError(21, "it is a folder")
+            if os.path.lexists(self.path):
+                if not replace:
+                    raise DataFileError(f"the recording {str(self.path)!r} already exists; pass --force "
+                                        "(replace=True) to replace it, or choose another name.")
+                fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.recording-", suffix=".tmp",
+                                           dir=self.path.parent)
+                self._tmp = Path(tmp)
+            else:
+                fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            self._file = os.fdopen(fd, "w", encoding="utf-8", newline="")
         except OSError as exc:
             raise DataFileError(
                 f"cannot write the recording {str(self.path)!r}: {exc.strerror or exc}. "
@@ -69,7 +105,10 @@ class Recorder:
         lines = []
         for key, value in (metadata or {}).items():
             key = str(key).strip().replace(":", "_").replace("\n", " ")
+            if key == "status":
+                continue
             lines.append(f"# {key}: {_meta_value(value)}\n")
+        lines.append(self.STATUS_RUNNING + "\n")
         lines.append(",".join(COLUMNS) + "\n")
         self._write("".join(lines))
 
@@ -102,17 +141,41 @@ class Recorder:
     def closed(self) -> bool:
         return self._file.closed
 
-    def close(self) -> None:
-        """Close the file (safe to call twice)."""
+    def finish(self) -> None:
+        """The run ended normally: write the ``# status: complete`` line and close the file."""
         with self._lock:
-            if not self._file.closed:
-                self._file.close()
+            if not self._file.closed and not self.complete:
+                self._write(self.STATUS_COMPLETE + "\n")
+                self.complete = True
+        self.close()
+
+    def close(self) -> None:
+        """Close the file (safe to call twice); a replacing recording takes the old file's place.
+
+        Without :meth:`finish` first the file keeps ``# status: running`` and no
+        ending line: a run that was cut short.
+        """
+        with self._lock:
+            if self._file.closed:
+                return
+            self._file.close()
+            if self._tmp is not None:
+                try:
+                    os.chmod(self._tmp, 0o666 & ~_umask())
+                    os.replace(self._tmp, self.path)
+                except OSError as exc:
+                    raise DataFileError(f"the recording could not replace {str(self.path)!r} "
+                                        f"({exc.strerror or exc}); the samples are in {str(self._tmp)!r}.") from None
+                self._tmp = None
 
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is None:
+            self.finish()
+        else:
+            self.close()
 
     def __repr__(self) -> str:
         return f"<Recorder {str(self.path)!r} rows={self.rows}{' closed' if self.closed else ''}>"

@@ -229,6 +229,12 @@ def load_measurement(path) -> pd.DataFrame:
         raise _fail(source, "the file has only comment lines and no header row; the first line after the "
                             "'#' lines must name the columns, e.g. 't,u,omega'.")
     _check_meta(meta, source)
+    if meta.get("status") == "running" and next((ln.strip() for ln in reversed(lines) if ln.strip()), "") \
+            != "# status: complete":  # a recording (labkit.hardware.recorder) that did not end normally
+        import warnings
+
+        warnings.warn(f"{source}: this recording has no final '# status: complete' line: the run was cut "
+                      "short (interrupted, unplugged or crashed), so its samples may end early.", stacklevel=2)
     header_line = lines[k]
     if "," not in header_line and (";" in header_line or "\t" in header_line):
         sep = "semicolons" if ";" in header_line else "tabs"

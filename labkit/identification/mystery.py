@@ -313,27 +313,32 @@ def default_key_path(out) -> Path:
 
 
 def write_mystery(out, effect: str = "random", seed: int = 0, *, key_out=None, command: str | None = None,
-                  **kwargs) -> tuple[Path, Path]:
+                  force: bool = False, **kwargs) -> tuple[Path, Path]:
     """Generate a mystery run and write the CSV (``out``) and its answer key (JSON).
 
     The key goes to ``key_out`` (default ``FILE.key.json`` beside the CSV) and
     records the CSV's SHA-256 so graders can tell the file was not changed.
+    An existing CSV or key is refused unless ``force`` (a handed-out file must keep
+    matching its key); both are written to temporary files and renamed into place
+    (the key first, then the CSV), so an interrupted run leaves the old pair or the new one.
     """
     from labkit.identification.measurement import write_measurement
+    from labkit.safefiles import atomic_path, check_output
 
-    df, key = make_mystery(effect, seed, **kwargs)
     out = Path(os.fspath(out))
-    if out.parent and not out.parent.exists():
-        raise ParameterError(f"folder {str(out.parent)!r} for --out does not exist; create it first.")
     key_path = default_key_path(out) if key_out is None else Path(os.fspath(key_out))
     if key_path.resolve() == out.resolve():
         raise ParameterError("the answer key cannot be written over the measurement; pass a different --key-out.")
-    write_measurement(df, out, comment="labkit measurement: simulated EMG30 run (labkit mystery)",
-                      float_format="%.6g")
-    key["file"] = out.name
-    key["sha256"] = sha256_of(out)
-    if command:
-        key["command"] = command
-    key_path.parent.mkdir(parents=True, exist_ok=True)
-    key_path.write_text(json.dumps(key, indent=2) + "\n", encoding="utf-8")
+    check_output(out, force=force, what="mystery file")
+    check_output(key_path, force=force, what="answer key")
+    df, key = make_mystery(effect, seed, **kwargs)
+    with atomic_path(out, force=force, what="mystery file") as tmp_csv:
+        write_measurement(df, tmp_csv, comment="labkit measurement: simulated EMG30 run (labkit mystery)",
+                          float_format="%.6g")
+        key["file"] = out.name
+        key["sha256"] = sha256_of(tmp_csv)
+        if command:
+            key["command"] = command
+        with atomic_path(key_path, force=force, what="answer key") as tmp_key:
+            tmp_key.write_text(json.dumps(key, indent=2) + "\n", encoding="utf-8")
     return out, key_path

@@ -22,180 +22,35 @@ why, are documented in ``docs/results-schema.md``.
 
 from __future__ import annotations
 
+import contextlib
 import csv
-import math
 import os
+import signal
+import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from labkit.instructor import results
+from labkit import safefiles
 from labkit.errors import DataFileError, LabkitError, ParameterError
+from labkit.instructor import results
+from labkit.instructor.grading_core import (FAIL, PASS, SKIP, ItemError, Lesson, LessonContext, Outcome,
+                                            Tolerance)
+from labkit.instructor.grading_lessons import (EFFECT_PARAM_TOLERANCES, LESSONS, NUISANCE_PARAMS, TOLERANCES,
+                                               UNGRADED_LESSONS, model_from_params, read_table)
 
-PASS, FAIL, SKIP = "pass", "fail", "skip"
+__all__ = [
+    "PASS", "FAIL", "SKIP", "Tolerance", "Outcome", "ItemError", "LessonContext", "Lesson",
+    "LESSONS", "TOLERANCES", "UNGRADED_LESSONS", "EFFECT_PARAM_TOLERANCES", "NUISANCE_PARAMS",
+    "model_from_params", "read_table", "all_items", "StudentGrade", "ClassGrades", "AnswerKeys", "Grader",
+    "submission_folders", "grade", "DEFAULT_TIME_LIMIT", "DataFileError", "ParameterError",
+]
 
-
-@dataclass(frozen=True)
-class Tolerance:
-    """Accepted difference between an exported number and the recomputed one.
-
-    A value passes when ``|answer - reference| <= max(atol, rtol |reference|)``.
-    """
-
-    rtol: float
-    atol: float = 0.0
-    why: str = ""
-
-    def accepts(self, answer: float, reference: float) -> bool:
-        return abs(answer - reference) <= max(self.atol, self.rtol * abs(reference))
-
-    def describe(self, unit: str = "") -> str:
-        parts = []
-        if self.rtol:
-            parts.append(f"{self.rtol:.0%}")
-        if self.atol:
-            parts.append(f"{self.atol:g}{' ' + unit if unit else ''}")
-        return " or ".join(parts)
-
-
-#: Tolerance per item. See docs/results-schema.md for the reasoning behind each.
-TOLERANCES: dict[str, Tolerance] = {}
-
-
-@dataclass(frozen=True)
-class Outcome:
-    """The grade of one item: ``status`` is ``pass``, ``fail`` or ``skip``; ``reason`` says why."""
-
-    status: str
-    reason: str
-
-    @property
-    def passed(self) -> bool:
-        return self.status == PASS
-
-    def cell(self) -> str:
-        """The grades.csv cell: ``pass: reason`` / ``fail: reason`` / ``skip: reason``."""
-        return f"{self.status}: {self.reason}"
-
-
-class ItemError(LabkitError):
-    """An item cannot be graded (missing or non-numeric value); the message is the reason."""
-
-
-def _fmt(x: float) -> str:
-    return f"{x:.4g}"
-
-
-def _mistakes(reference: float, specific: dict[str, float] | None) -> dict[str, float]:
-    """Typical slips: the lesson's own (first), then unit factors."""
-    out = dict(specific or {})
-    for f, label in ((1e4, "cm^2 instead of m^2 (x 10^4)"), (1e-4, "m^2 vs cm^2 the other way (x 10^-4)"),
-                     (1e3, "a factor 1000 (g vs kg, ms vs s?)"), (1e-3, "a factor 1/1000 (kg vs g, s vs ms?)"),
-                     (2.0, "a factor 2 (diameter for radius? the 1/2 of the disc?)"), (0.5, "a factor 1/2"),
-                     (4.0, "a factor 4 (diameter for radius, squared?)"), (0.25, "a factor 1/4")):
-        out.setdefault(label, f * reference)
-    return out
-
-
-# --- per-lesson context ------------------------------------------------------------
-@dataclass
-class LessonContext:
-    """One exported lesson of one submission, its data files verified.
-
-    Attributes
-    ----------
-    lesson : str
-    values : dict
-        The exported numbers.
-    files : list of Path
-        Its data files (present, unchanged since the export).
-    rel : list of str
-        The same paths as recorded (relative to the submission folder).
-    grader : Grader
-        For the shared cache and the answer keys.
-    """
-
-    lesson: str
-    values: dict
-    files: list[Path]
-    rel: list[str]
-    grader: "Grader"
-    folder: Path
-
-    def number(self, name: str, *, positive: bool = False) -> float:
-        """The exported number ``name``; raises :class:`ItemError` if missing or not a number."""
-        if name not in self.values:
-            raise ItemError(f"missing: {self.lesson} exported no {name!r}")
-        v = self.values[name]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ItemError(f"{name} = {v!r} is not a finite number")
-        if positive and v <= 0:
-            raise ItemError(f"{name} = {v!r} must be > 0")
-        return float(v)
-
-    def data_file(self, suffixes=(".csv",), index: int = 0) -> tuple[Path, str]:
-        """The ``index``-th data file with one of ``suffixes``: (path, recorded relative path)."""
-        found = [(p, r) for p, r in zip(self.files, self.rel) if p.suffix.lower() in suffixes]
-        if len(found) <= index:
-            raise DataFileError(
-                f"{self.lesson} lists no {'/'.join(suffixes)} data file"
-                + (f" (it lists {self.rel!r})" if self.rel else "")
-                + "; the numbers cannot be recomputed"
-            )
-        return found[index]
-
-    def compare(self, item: str, reference: float, *, unit: str = "", source: str = "",
-                mistakes: dict[str, float] | None = None, tol: Tolerance | None = None) -> Outcome:
-        """Grade the exported ``item`` against ``reference`` with ``TOLERANCES[lesson.item]``.
-
-        ``mistakes`` maps a description of a typical mistake to the value it
-        gives; a failing answer close to one (same tolerance) is named in the reason.
-        """
-        tol = tol or TOLERANCES[f"{self.lesson}.{item}"]
-        try:
-            a = self.number(item)
-        except ItemError as exc:
-            return Outcome(FAIL, str(exc))
-        u = f" {unit}" if unit else ""
-        src = f" from {source}" if source else ""
-        if tol.accepts(a, reference):
-            return Outcome(PASS, f"{item} {_fmt(a)}{u} matches {_fmt(reference)}{u} recomputed{src}")
-        off = f"{abs(a - reference) / abs(reference):.0%} off" if reference else f"{abs(a - reference):.3g}{u} off"
-        why = ""
-        for label, value in _mistakes(reference, mistakes).items():
-            if tol.accepts(a, value):
-                why = f"; looks like {label}"
-                break
-        return Outcome(FAIL, f"{item} {_fmt(a)}{u} but {_fmt(reference)}{u} recomputed{src} "
-                             f"({off}, {tol.describe(unit)} allowed{why})")
-
-
-@dataclass(frozen=True)
-class Lesson:
-    """How one lesson is graded: its items and the function that grades them."""
-
-    name: str
-    items: tuple[str, ...]
-    grade: Callable[[LessonContext], dict[str, Outcome]]
-    doc: str = ""
-
-
-LESSONS: dict[str, Lesson] = {}
-#: Course notebooks that may export practice values but are not graded (not reported as unknown).
-UNGRADED_LESSONS = {"00-getting-started": "practice export", "01-modelling": "no export",
-                    "08-instructor": "the instructor's notebook"}
-
-
-def lesson(name: str, items: tuple[str, ...], doc: str = ""):
-    """Decorator registering a lesson's grading function."""
-
-    def deco(fn):
-        LESSONS[name] = Lesson(name, tuple(items), fn, doc or (fn.__doc__ or "").strip())
-        return fn
-
-    return deco
+#: Seconds one submission may take to grade (a correct one takes ~0.1 s); past it the student's
+#: row says so and grading goes on. ``None`` or 0: no limit.
+DEFAULT_TIME_LIMIT = 30.0
 
 
 def all_items() -> list[str]:
@@ -250,17 +105,21 @@ class ClassGrades:
         """Number of students per number of items passed."""
         return Counter(s.passed for s in self.students)
 
-    def to_csv(self, path: str | os.PathLike) -> Path:
-        """Write grades.csv: folder, student_id, score, problems, then one column per item."""
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
+    def to_csv(self, path: str | os.PathLike, *, force: bool = True) -> Path:
+        """Write grades.csv: folder, student_id, score, problems, then one column per item.
+
+        Missing folders are created. Written to a temporary file beside ``path`` and renamed into place (an interrupted
+        write leaves the old table or none); every text cell is spreadsheet-safe
+        (:func:`labkit.safefiles.sheet_cell`). ``force=False`` refuses an existing file.
+        """
         cols = ["folder", "student_id", "score", "problems", *self.items]
-        with open(p, "w", newline="", encoding="utf-8") as f:
+        Path(os.fspath(path)).parent.mkdir(parents=True, exist_ok=True)
+        with safefiles.atomic_write(path, force=force, what="grades table") as f:
             w = csv.DictWriter(f, fieldnames=cols)
             w.writeheader()
             for s in self.students:
-                w.writerow(s.row(self.items))
-        return p
+                w.writerow(safefiles.sheet_row(s.row(self.items)))
+        return Path(os.fspath(path))
 
     def summary(self) -> str:
         """Plain-text class summary: pass rate per item and a histogram of scores."""
@@ -338,26 +197,30 @@ class AnswerKeys:
 
     @classmethod
     def load(cls, keys_dir: str | os.PathLike) -> "AnswerKeys":
-        """Read every ``*.json`` key under ``keys_dir`` (recursively).
+        """Read every ``*.json`` key under ``keys_dir`` (recursively, links not followed).
+
+        Only regular files inside the folder are read (a link leading outside it, a FIFO or
+        a device is refused), each at most :data:`labkit.safefiles.KEY_MAX_BYTES`, with the
+        JSON depth and number limits of :func:`labkit.safefiles.parse_json`.
 
         Raises
         ------
         DataFileError
             The folder does not exist or holds no answer key, or a key is unreadable.
         """
-        import json
-
         root = Path(keys_dir)
         if not root.is_dir():
             raise DataFileError(f"answer-key folder {str(root)!r} does not exist; pass the folder "
                                 "`labkit mystery` wrote the *.key.json files to.")
+        real_root = os.path.realpath(root)
         keys: dict[str, dict] = {}
-        for p in sorted(root.rglob("*.json")):
-            try:
-                doc = json.loads(p.read_text(encoding="utf-8"))
-            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-                raise DataFileError(f"answer key {str(p)!r} is not valid JSON ({exc}); regenerate it with "
-                                    "`labkit mystery`.") from None
+        found = []
+        for dirpath, dirnames, filenames in os.walk(root, followlinks=False):
+            dirnames.sort()
+            found += [Path(dirpath) / n for n in sorted(filenames) if n.lower().endswith(".json")]
+        for p in found:
+            doc = safefiles.load_json(p, max_bytes=safefiles.KEY_MAX_BYTES, what="answer key", root=real_root,
+                                      shown=str(p))
             if not isinstance(doc, dict) or not str(doc.get("schema", "")).startswith(cls.KEY_PREFIX):
                 continue  # some other JSON file in the folder
             sha = doc.get("sha256")
@@ -370,12 +233,39 @@ class AnswerKeys:
                                 "`labkit mystery` wrote the *.key.json files to.")
         return cls(keys, str(root))
 
-    def for_file(self, path: Path) -> dict | None:
-        """The key of the measurement ``path`` (by content), or ``None``."""
-        return self.by_sha256.get(results.sha256_file(path))
+    def for_file(self, path: Path, digest: str | None = None) -> dict | None:
+        """The key of the measurement ``path`` (by content; ``digest``: its SHA-256 if known), or ``None``."""
+        return self.by_sha256.get(digest or results.sha256_file(path))
 
 
 # --- the grader ----------------------------------------------------------------------
+class StudentTimeLimit(BaseException):
+    """One submission took longer than the grader's time limit (a BaseException, so that no
+    ``except Exception`` inside a lesson's checker swallows it)."""
+
+
+@contextlib.contextmanager
+def _time_limit(seconds: float | None):
+    """Raise :class:`StudentTimeLimit` in this thread after ``seconds`` [s] (SIGALRM; main thread
+    of a POSIX process only; elsewhere no limit)."""
+    usable = (seconds and hasattr(signal, "setitimer")
+              and threading.current_thread() is threading.main_thread())
+    if not usable:
+        yield
+        return
+
+    def expire(signum, frame):
+        raise StudentTimeLimit()
+
+    old = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, float(seconds))
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
+
+
 class Grader:
     """Grades submission folders; holds the answer keys and a cache of recomputations.
 
@@ -383,16 +273,29 @@ class Grader:
     so a file shared by two lessons (03 and 04 use the same step test) is
     identified once; different bytes are always recomputed.
 
+    Each submission is isolated: whatever goes wrong with it (a hostile file, a grader
+    bug, more than ``time_limit`` seconds) becomes that student's row ("could not grade:
+    ...") and grading goes on. Only regular files inside the submission folder are read,
+    within the size limits of :mod:`labkit.safefiles`.
+
     Parameters
     ----------
     keys : AnswerKeys, optional
         The instructor's mystery answer keys (``labkit mystery``); without them
         the mystery-effect items are skipped.
+    lessons : list of str, optional
+        Grade only these lessons (default: all of :data:`LESSONS`).
+    time_limit : float or None
+        Seconds one submission may take (default :data:`DEFAULT_TIME_LIMIT`); ``None``: no limit.
     """
 
-    def __init__(self, keys=None, lessons=None) -> None:
+    def __init__(self, keys=None, lessons=None, *, time_limit: float | None = DEFAULT_TIME_LIMIT) -> None:
         self.keys = keys
         self._cache: dict = {}
+        self._digests: dict = {}
+        if time_limit is not None and not (isinstance(time_limit, (int, float)) and 0 < time_limit < 1e6):
+            raise ParameterError(f"time_limit must be a number of seconds > 0 (or None), got {time_limit!r}.")
+        self.time_limit = time_limit
         if lessons is None:
             self.lessons = sorted(LESSONS)
         else:
@@ -406,8 +309,13 @@ class Grader:
         """The item columns of the graded lessons, ``lesson.value``, in course order."""
         return [f"{name}.{it}" for name in self.lessons for it in LESSONS[name].items]
 
+    def digest(self, path: Path) -> str:
+        """SHA-256 of a data file (the one verified against results.json, else computed)."""
+        d = self._digests.get(str(path))
+        return d if d is not None else results.sha256_file(path)
+
     def cached(self, kind: str, path: Path, compute: Callable):
-        key = (kind, results.sha256_file(path))
+        key = (kind, self.digest(path))
         if key not in self._cache:
             try:
                 self._cache[key] = (True, compute(path))
@@ -418,13 +326,40 @@ class Grader:
             raise val
         return val
 
-    def grade_folder(self, folder: str | os.PathLike) -> StudentGrade:
-        """Grade one submission folder; never raises for a broken submission."""
+    def _broken(self, name: str, why: str, sid: str = "") -> StudentGrade:
+        return StudentGrade(name, sid, {it: Outcome(FAIL, "could not grade (see problems)") for it in self.items},
+                            [f"could not grade: {why}"])
+
+    def grade_folder(self, folder: str | os.PathLike, root: str | os.PathLike | None = None) -> StudentGrade:
+        """Grade one submission folder; never raises for a broken submission.
+
+        ``root``: the submissions folder; a ``folder`` that leads outside it (a link) is
+        refused. Default: the folder's parent.
+        """
         folder = Path(folder)
+        root = os.path.realpath(folder.parent if root is None else root)
+        try:
+            with _time_limit(self.time_limit):
+                return self._grade_folder(folder, root)
+        except StudentTimeLimit:
+            return self._broken(folder.name, f"took longer than the {self.time_limit:g} s limit per "
+                                             "submission (a huge or hostile file?)")
+        except DataFileError as exc:
+            return self._broken(folder.name, str(exc).replace(str(folder), folder.name))
+        except Exception as exc:  # isolation: any other problem is this student's row, not the class's
+            return self._broken(folder.name, f"{type(exc).__name__}: {str(exc)[:200]}")
+        finally:
+            self._digests.clear()
+
+    def _grade_folder(self, folder: Path, root: str) -> StudentGrade:
         items = self.items
+        if not safefiles.inside(folder, root):
+            raise DataFileError(f"the folder {folder.name!r} leads outside the submissions folder "
+                                f"(a link to {os.path.realpath(folder)!r}); it is not read")
+        base = os.path.realpath(folder)
         res = folder / results.DEFAULT_PATH
         try:
-            doc = results.load(res)
+            doc = results.load(res, root=base)
         except DataFileError as exc:
             why = str(exc).replace(str(res), f"{folder.name}/{results.DEFAULT_PATH}")
             return StudentGrade(folder.name, "", {it: Outcome(FAIL, "no usable results file (see problems)")
@@ -436,7 +371,7 @@ class Grader:
             outcomes.update(self._grade_lesson(LESSONS[name], doc, folder, problems))
         extra = sorted(set(doc["lessons"]) - set(LESSONS) - set(UNGRADED_LESSONS))
         if extra:
-            problems.append(f"unknown lesson(s) {extra!r} ignored (misspelt lesson name?)")
+            problems.append(f"unknown lesson(s) {extra!r:.200} ignored (misspelt lesson name?)")
         return StudentGrade(folder.name, sid, outcomes, problems)
 
     def _grade_lesson(self, les: Lesson, doc: dict, folder: Path, problems: list[str]) -> dict[str, Outcome]:
@@ -449,68 +384,99 @@ class Grader:
             return all_fail(f"missing: lesson {les.name} not exported (run its export cell)")
         try:
             entry = results.lesson_entry(doc, les.name)
-            files = results.verify_data_files(entry, folder)
+            files = results.verify_data_files(entry, folder, digests=self._digests)
         except DataFileError as exc:
             return all_fail(str(exc))
         ctx = LessonContext(les.name, entry["values"], files, [f["path"] for f in entry.get("data_files", [])],
-                            self, folder)
+                            self, folder, TOLERANCES)
         try:
             got = les.grade(ctx)
         except LabkitError as exc:
             return all_fail(f"cannot recompute: {exc}")
         except Exception as exc:  # a grader bug must not stop the class's grading; it is reported
-            problems.append(f"internal grader error in {les.name}: {type(exc).__name__}: {exc}")
+            problems.append(f"internal grader error in {les.name}: {type(exc).__name__}: {str(exc)[:200]}")
             return all_fail(f"internal grader error ({type(exc).__name__}); see problems")
         return {f"{les.name}.{it}": got.get(it, Outcome(FAIL, "not graded")) for it in les.items}
 
-    def grade_class(self, submissions_dir: str | os.PathLike, jobs: int = 1) -> ClassGrades:
+    def grade_class(self, submissions_dir: str | os.PathLike, jobs: int = 1,
+                    progress: Callable[[int, int, str], None] | None = None) -> ClassGrades:
         """Grade every submission folder in ``submissions_dir`` (sorted by name).
 
         ``jobs`` > 1 grades in that many worker processes (each with its own cache); the
-        result is the same, in the same order.
+        result is the same, in the same order. The folder is resolved once; a submission
+        that leads outside it (a linked folder or file) is refused in its row.
+        ``progress(done, total, label)`` is called after each submission (``label``: its folder name).
         """
         t0 = time.perf_counter()
         root = Path(submissions_dir)
         folders = submission_folders(root)
         if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
             raise ParameterError(f"jobs must be a whole number >= 1 (worker processes), got {jobs!r}.")
+        real_root = os.path.realpath(root)
+        students: list[StudentGrade] = []
         if jobs > 1 and len(folders) > 1:
             from concurrent.futures import ProcessPoolExecutor
 
-            with ProcessPoolExecutor(jobs, initializer=_init_worker, initargs=(self.keys, self.lessons)) as ex:
-                students = list(ex.map(_grade_in_worker, folders, chunksize=max(1, len(folders) // (4 * jobs))))
+            with ProcessPoolExecutor(jobs, initializer=_init_worker,
+                                     initargs=(self.keys, self.lessons, self.time_limit)) as ex:
+                it = ex.map(_grade_in_worker, folders, [real_root] * len(folders),
+                            chunksize=max(1, len(folders) // (8 * jobs)))
+                for s in it:
+                    students.append(s)
+                    if progress is not None:
+                        progress(len(students), len(folders), s.folder)
         else:
-            students = [self.grade_folder(f) for f in folders]
+            for f in folders:
+                students.append(self.grade_folder(f, real_root))
+                if progress is not None:
+                    progress(len(students), len(folders), f.name)
         ids = Counter(s.student_id for s in students if s.student_id)
         for s in students:
             if s.student_id and ids[s.student_id] > 1:
                 others = [o.folder for o in students if o.student_id == s.student_id and o is not s]
-                s.problems.append(f"student_id {s.student_id!r} also in {others!r}")
+                s.problems.append(f"student_id {s.student_id!r:.80} also in {others!r:.200}")
         return ClassGrades(students, self.items, time.perf_counter() - t0)
 
 
 _WORKER: Grader | None = None
 
 
-def _init_worker(keys, lessons) -> None:
+def _init_worker(keys, lessons, time_limit=DEFAULT_TIME_LIMIT) -> None:
     global _WORKER
-    _WORKER = Grader(keys, lessons)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to report
+    _WORKER = Grader(keys, lessons, time_limit=time_limit)
 
 
-def _grade_in_worker(folder: Path) -> StudentGrade:
-    return _WORKER.grade_folder(folder)
+def _grade_in_worker(folder: Path, root: str | None = None) -> StudentGrade:
+    return _WORKER.grade_folder(folder, root)
 
 
 def submission_folders(root: Path) -> list[Path]:
-    """The submission folders under ``root`` (one per student; hidden and ``__MACOSX`` skipped)."""
+    """The submission folders under ``root`` (one per student; hidden and ``__MACOSX`` skipped).
+
+    Linked folders are listed too (:meth:`Grader.grade_folder` refuses one that leads outside).
+    """
+    root = Path(root)
     if not root.is_dir():
         raise DataFileError(f"submissions folder {str(root)!r} does not exist or is not a folder.")
-    if (root / results.DEFAULT_PATH).is_file():
+    if (root / results.DEFAULT_PATH).exists():
         raise DataFileError(
             f"{str(root)!r} holds a results.json itself: give the folder that holds one folder per "
             "student (e.g. put this submission in a subfolder)."
         )
-    folders = sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith((".", "__")))
+    try:
+        entries = sorted(os.scandir(root), key=lambda e: e.name)
+    except OSError as exc:
+        raise DataFileError(f"submissions folder {str(root)!r} cannot be listed ({exc.strerror or exc}).") from None
+    folders = []
+    for e in entries:
+        if e.name.startswith((".", "__")):
+            continue
+        try:
+            if e.is_dir():  # follows a link: where it leads is checked when graded
+                folders.append(Path(e.path))
+        except OSError:
+            continue
     if not folders:
         raise DataFileError(
             f"{str(root)!r} has no submission folders; expected one folder per student, each with "
@@ -520,7 +486,8 @@ def submission_folders(root: Path) -> list[Path]:
 
 
 def grade(submissions_dir: str | os.PathLike, keys_dir: str | os.PathLike | None = None,
-          lessons=None, jobs: int = 1) -> ClassGrades:
+          lessons=None, jobs: int = 1, *, progress: Callable[[int, int, str], None] | None = None,
+          time_limit: float | None = DEFAULT_TIME_LIMIT) -> ClassGrades:
     """Grade a class: ``labkit grade`` without the files. See :class:`Grader`.
 
     Parameters
@@ -533,19 +500,10 @@ def grade(submissions_dir: str | os.PathLike, keys_dir: str | os.PathLike | None
         Grade only these lessons (default: every lesson in :data:`LESSONS`).
     jobs : int
         Worker processes (default 1).
+    progress : callable, optional
+        ``progress(done, total, label)`` after each submission.
+    time_limit : float or None
+        Seconds per submission (default :data:`DEFAULT_TIME_LIMIT`).
     """
     keys = AnswerKeys.load(keys_dir) if keys_dir is not None else None
-    return Grader(keys, lessons).grade_class(submissions_dir, jobs=jobs)
-
-
-# the lessons' checkers register themselves on import (they need the classes above)
-from labkit.instructor import grading_lessons as _lessons  # noqa: E402
-
-_FROM_LESSONS = ("EFFECT_PARAM_TOLERANCES", "NUISANCE_PARAMS", "model_from_params", "read_table")
-
-
-def __getattr__(name: str):
-    """``grading.EFFECT_PARAM_TOLERANCES`` etc. live in :mod:`labkit.instructor.grading_lessons`."""
-    if name in _FROM_LESSONS:
-        return getattr(_lessons, name)
-    raise AttributeError(f"module 'labkit.instructor.grading' has no attribute {name!r}")
+    return Grader(keys, lessons, time_limit=time_limit).grade_class(submissions_dir, jobs=jobs, progress=progress)

@@ -1,9 +1,12 @@
 """How each lesson is graded: what is recomputed from the student's files, and the tolerances.
 
-Each ``@lesson`` function receives a :class:`labkit.instructor.grading.LessonContext` (the exported
-values, the verified data files, the shared cache and the answer keys) and returns one
-:class:`labkit.instructor.grading.Outcome` per item. Importing :mod:`labkit.instructor.grading` registers them.
-The reasoning behind every tolerance is in ``docs/results-schema.md``.
+Each lesson's function receives a :class:`labkit.instructor.grading_core.LessonContext` (the
+exported values, the verified data files, the shared cache and the answer keys) and returns one
+:class:`labkit.instructor.grading_core.Outcome` per item. The registry is explicit: :data:`LESSONS`
+at the end of this module lists every graded lesson, its items and its function, and
+:data:`TOLERANCES` every item's tolerance; :mod:`labkit.instructor.grading` imports both (this
+module never imports the grader). The reasoning behind every tolerance is in
+``docs/results-schema.md``.
 """
 
 from __future__ import annotations
@@ -12,8 +15,13 @@ import math
 from pathlib import Path
 
 from labkit.errors import DataFileError, LabkitError
-from labkit.instructor.grading import (FAIL, PASS, SKIP, TOLERANCES, ItemError, LessonContext, Outcome, Tolerance, _fmt,
-                            lesson)
+from labkit.safefiles import parse_json
+from labkit.instructor.grading_core import (FAIL, PASS, SKIP, ItemError, Lesson, LessonContext, Outcome, Tolerance,
+                                            fmt)
+
+#: Tolerance per item, ``lesson.item`` -> Tolerance (filled lesson by lesson below).
+#: See docs/results-schema.md for the reasoning behind each.
+TOLERANCES: dict[str, Tolerance] = {}
 
 
 # --- reading data files -------------------------------------------------------------
@@ -76,12 +84,9 @@ TOLERANCES.update({
 })
 
 
-@lesson("02-inertia", ("J_load", "J_estimated", "J_motor"))
 def grade_inertia(ctx: LessonContext) -> dict[str, Outcome]:
     """J_load from the student's load file (parts as measured), J_estimated from the time
     constant of the student's step file, J_motor = J_estimated - J_load (paper, Sect. 2)."""
-    import json
-
     from labkit.errors import ParameterError
     from labkit.identification.experiments import tau_63
     from labkit.motor.inertia import Load, estimate_inertia
@@ -89,9 +94,7 @@ def grade_inertia(ctx: LessonContext) -> dict[str, Outcome]:
 
     load_path, load_rel = ctx.data_file((".json",))
     try:
-        load = Load.from_dict(json.loads(load_path.read_text(encoding="utf-8")))
-    except json.JSONDecodeError as exc:
-        raise DataFileError(f"{load_rel!r} is not valid JSON ({exc.msg})") from None
+        load = Load.from_dict(parse_json(load_path.read_text(encoding="utf-8"), load_rel))
     except ParameterError as exc:
         raise DataFileError(f"{load_rel!r}: {exc}") from None
     out = {"J_load": ctx.compare("J_load", load.J, unit="kg m^2", source=load_rel)}
@@ -141,7 +144,6 @@ def _closest(ctx: LessonContext, item: str, candidates: dict[str, float], unit: 
                        mistakes=(mistakes or {}).get(method))
 
 
-@lesson("03-step-test", ("K", "tau"))
 def grade_step_test(ctx: LessonContext) -> dict[str, Outcome]:
     """K and tau against labkit's identification of the student's step file (closest of the
     63.2 %, two-point and least-squares methods the lesson teaches)."""
@@ -163,7 +165,6 @@ TOLERANCES.update({
 })
 
 
-@lesson("04-imc-tuning", ("Kc", "Ti"))
 def grade_imc_tuning(ctx: LessonContext) -> dict[str, Outcome]:
     """Kc by Eq. (7) and Ti = tau, recomputed from the student's step file and tau_cl."""
     from labkit.control.tuning import imc_tuning
@@ -254,7 +255,6 @@ def run_metrics(df, mode: str, sample_time: float) -> dict:
     return step_metrics(res)
 
 
-@lesson("05-windup", ("overshoot_none", "settling_none", "overshoot_conditional", "settling_conditional"))
 def grade_windup(ctx: LessonContext) -> dict[str, Outcome]:
     """Overshoot [%] and 2 % settling time [s] without and with conditional integration,
     recomputed from the runs in the student's scenario file."""
@@ -317,7 +317,6 @@ def _pi_run_rmse(path: Path) -> float:
     return float(np.sqrt(np.mean(err**2)))
 
 
-@lesson("06-hardware-run", ("K", "tau", "Kc", "Ti", "rmse_vs_simulation"))
 def grade_hardware_run(ctx: LessonContext) -> dict[str, Outcome]:
     """K, tau from the kit's step file; Kc, Ti by Eq. (7) with tau_cl = tau; the RMSE between the
     recorded on-board PI run and its simulation (lab kit model, the run's own gains)."""
@@ -379,7 +378,7 @@ def _key_for(ctx: LessonContext):
     keys = ctx.grader.keys
     if keys is None:
         return None, path, rel
-    return keys.for_file(path), path, rel
+    return keys.for_file(path, ctx.grader.digest(path)), path, rel
 
 
 def model_from_params(params: dict, effect: str | None):
@@ -434,7 +433,7 @@ def _effect_param_outcome(ctx: LessonContext, key: dict, claimed: str) -> Outcom
             continue
         spec = specs.get(name)
         if spec is not None and not spec.bounds[0] <= v <= spec.bounds[1]:
-            bad.append(f"{name} {_fmt(v)} is outside its possible range {spec.bounds!r} {spec.unit}")
+            bad.append(f"{name} {fmt(v)} is outside its possible range {spec.bounds!r} {spec.unit}")
             continue
         rtol, atol = EFFECT_PARAM_TOLERANCES.get(name, (0.35, 0.0))
         if atol is None:
@@ -445,15 +444,14 @@ def _effect_param_outcome(ctx: LessonContext, key: dict, claimed: str) -> Outcom
         if name in _CYCLIC:  # a phase in counts: 0.98 and 0.02 are 0.04 apart
             diff = min(diff % _CYCLIC[name], -diff % _CYCLIC[name])
         if diff <= lim:
-            ok.append(f"{name} {_fmt(v)}")
+            ok.append(f"{name} {fmt(v)}")
         else:
-            bad.append(f"{name} {_fmt(v)} vs key {_fmt(true)} (allowed +/-{lim:.3g})")
+            bad.append(f"{name} {fmt(v)} vs key {fmt(true)} (allowed +/-{lim:.3g})")
     if bad:
         return Outcome(FAIL, "; ".join(bad))
     return Outcome(PASS, f"{', '.join(ok)} within tolerance of the key {key.get('key_file', '')}".rstrip())
 
 
-@lesson("07-model-vs-measurement", ("effect", "effect_params", "rmse_before", "rmse_after"))
 def grade_model_vs_measurement(ctx: LessonContext) -> dict[str, Outcome]:
     """The hidden effect and its parameters against the instructor's answer key (matched to the
     student's mystery file by SHA-256, not refitted); the RMSE before and after recomputed by
@@ -497,6 +495,25 @@ def grade_model_vs_measurement(ctx: LessonContext) -> dict[str, Outcome]:
         out[item] = ctx.compare(item, ref, unit="rad/s", source=f"{rel} with the exported {pkey}")
     if claimed != "none" and out["rmse_after"].passed \
             and out["rmse_before"].passed and ctx.values["rmse_after"] >= ctx.values["rmse_before"]:
-        out["rmse_after"] = Outcome(FAIL, f"rmse_after {_fmt(ctx.values['rmse_after'])} is not below rmse_before "
-                                          f"{_fmt(ctx.values['rmse_before'])}: the effect did not improve the model")
+        out["rmse_after"] = Outcome(FAIL, f"rmse_after {fmt(ctx.values['rmse_after'])} is not below rmse_before "
+                                          f"{fmt(ctx.values['rmse_before'])}: the effect did not improve the model")
     return out
+
+
+# --- the registry ---------------------------------------------------------------------------
+def _lesson(name: str, items: tuple[str, ...], fn) -> Lesson:
+    return Lesson(name, tuple(items), fn, (fn.__doc__ or "").strip())
+
+
+#: Every graded lesson, in course order: name -> :class:`Lesson` (its items and grading function).
+LESSONS: dict[str, Lesson] = {les.name: les for les in (
+    _lesson("02-inertia", ("J_load", "J_estimated", "J_motor"), grade_inertia),
+    _lesson("03-step-test", ("K", "tau"), grade_step_test),
+    _lesson("04-imc-tuning", ("Kc", "Ti"), grade_imc_tuning),
+    _lesson("05-windup", ("overshoot_none", "settling_none", "overshoot_conditional", "settling_conditional"), grade_windup),
+    _lesson("06-hardware-run", ("K", "tau", "Kc", "Ti", "rmse_vs_simulation"), grade_hardware_run),
+    _lesson("07-model-vs-measurement", ("effect", "effect_params", "rmse_before", "rmse_after"), grade_model_vs_measurement),
+)}
+#: Course notebooks that may export practice values but are not graded (not reported as unknown).
+UNGRADED_LESSONS = {"00-getting-started": "practice export", "01-modelling": "no export",
+                    "08-instructor": "the instructor's notebook"}

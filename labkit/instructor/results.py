@@ -78,54 +78,62 @@ def schema_version(schema) -> int | None:
     if not isinstance(schema, str) or not schema.startswith(SCHEMA_PREFIX):
         return None
     tail = schema[len(SCHEMA_PREFIX):]
-    return int(tail) if tail.isdigit() else None
+    return int(tail) if tail.isdigit() and len(tail) <= 9 else None  # no 5,000-digit int()
 
 
 def parse(text: str, source: str = "results.json") -> dict:
-    """Parse the text of a results file; see :func:`load`."""
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise DataFileError(
-            f"{source!r} is not valid JSON ({exc.msg} at line {exc.lineno}, column {exc.colno}); "
-            "it was edited by hand or cut short: export the lessons again."
-        ) from None
+    """Parse the text of a results file; see :func:`load`.
+
+    The JSON is parsed with :func:`labkit.safefiles.parse_json` (nesting depth and number
+    length limited), so a hostile file is a :class:`DataFileError`, never a RecursionError.
+    """
+    from labkit.safefiles import parse_json
+
+    doc = parse_json(text, source, hint="it was edited by hand or cut short: export the lessons again")
     if not isinstance(doc, dict):
         raise DataFileError(f"{source!r} holds a JSON {type(doc).__name__}, not a labkit results object.")
     schema = doc.get("schema")
     version = schema_version(schema)
     if version is None:
         raise DataFileError(
-            f"{source!r} has schema {schema!r}: not a labkit results file (expected {SCHEMA!r})."
+            f"{source!r} has schema {schema!r:.80}: not a labkit results file (expected {SCHEMA!r})."
         )
     if version != SCHEMA_VERSION:
         newer = "newer than" if version > SCHEMA_VERSION else "older than"
         raise DataFileError(
-            f"{source!r} has unknown schema version {schema!r}, {newer} the {SCHEMA!r} this labkit "
+            f"{source!r} has unknown schema version {schema!r:.80}, {newer} the {SCHEMA!r} this labkit "
             "reads; grade it with the labkit version that wrote it, or export it again."
         )
     if not isinstance(doc.get("lessons"), dict):
         raise DataFileError(f"{source!r} has no 'lessons' object; export at least one lesson.")
     sid = doc.get("student_id")
     if sid is not None and not isinstance(sid, str):
-        raise DataFileError(f"{source!r} has student_id {sid!r}; it must be text.")
+        raise DataFileError(f"{source!r} has student_id {sid!r:.80}; it must be text.")
+    if sid is not None and len(sid) > 200:
+        raise DataFileError(f"{source!r} has a student_id of {len(sid)} characters (limit 200).")
     return doc
 
 
-def load(path: str | os.PathLike = DEFAULT_PATH) -> dict:
+def load(path: str | os.PathLike = DEFAULT_PATH, *, root: str | os.PathLike | None = None) -> dict:
     """Read a results file; raises :class:`DataFileError` with the reason if it is unusable.
 
-    Checked: valid JSON, an object, schema ``labkit-results/1`` (an unknown
-    version is named as such), a ``lessons`` object, ``student_id`` text.
-    Each lesson's entry is checked when it is used (:func:`lesson_entry`).
+    Checked: a regular file (not a folder, FIFO or device) of at most
+    :data:`labkit.safefiles.RESULTS_MAX_BYTES`, inside ``root`` once links are resolved
+    (when given), valid JSON within the depth and number limits, an object, schema
+    ``labkit-results/1`` (an unknown version is named as such), a ``lessons`` object,
+    ``student_id`` text. Each lesson's entry is checked when it is used (:func:`lesson_entry`).
     """
+    from labkit.safefiles import RESULTS_MAX_BYTES, read_text
+
     p = Path(path)
+    if not os.path.lexists(p):
+        raise DataFileError(f"no results file at {str(p)!r}; run the lessons' export cells first.")
     try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise DataFileError(f"no results file at {str(p)!r}; run the lessons' export cells first.") from None
-    except UnicodeDecodeError:
-        raise DataFileError(f"{str(p)!r} is not UTF-8 text; it is not a labkit results file.") from None
+        text = read_text(p, max_bytes=RESULTS_MAX_BYTES, what="results file", root=root)
+    except DataFileError as exc:
+        if "not UTF-8" in str(exc):
+            raise DataFileError(f"{str(p)!r} is not UTF-8 text; it is not a labkit results file.") from None
+        raise
     return parse(text, source=str(p))
 
 
@@ -155,7 +163,7 @@ def lesson_entry(doc: dict, lesson: str) -> dict:
     return entry
 
 
-def verify_data_files(entry: dict, base: str | os.PathLike) -> list[Path]:
+def verify_data_files(entry: dict, base: str | os.PathLike, *, digests: dict | None = None) -> list[Path]:
     """Check a lesson's data files against their recorded SHA-256; return their paths.
 
     Parameters
@@ -164,28 +172,39 @@ def verify_data_files(entry: dict, base: str | os.PathLike) -> list[Path]:
         A lesson entry (see :func:`lesson_entry`).
     base : path
         The folder that holds the results file (paths are relative to it).
+    digests : dict, optional
+        Filled with ``str(path) -> sha256`` of each verified file (the grader's cache key).
 
     Raises
     ------
     DataFileError
-        A path leaves the folder, a file is missing, or its bytes changed after
-        the export (hash mismatch).
+        A path leaves the folder (also through a link), a file is missing, is not a
+        regular file (folder, FIFO, device), is larger than
+        :data:`labkit.safefiles.DATA_MAX_BYTES`, or its bytes changed after the export
+        (hash mismatch).
     """
+    from labkit.safefiles import DATA_MAX_BYTES, read_regular
+
     base = Path(base).resolve()
     out = []
     for f in entry.get("data_files", []):
         rel = f["path"]
+        if "\x00" in rel:
+            raise DataFileError(f"data file {rel!r:.80} is not a valid path.")
         fp = (base / rel).resolve()
         if Path(rel).is_absolute() or not fp.is_relative_to(base):
-            raise DataFileError(f"data file {rel!r} is outside the submission folder; it cannot be graded.")
-        if not fp.is_file():
-            raise DataFileError(f"data file {rel!r} is missing from the submission.")
-        digest = sha256_file(fp)
+            raise DataFileError(f"data file {rel!r:.80} is outside the submission folder; it cannot be graded.")
+        if not os.path.lexists(fp):
+            raise DataFileError(f"data file {rel!r:.80} is missing from the submission.")
+        data = read_regular(fp, max_bytes=DATA_MAX_BYTES, what="data file", root=base, shown=rel[:80])
+        digest = hashlib.sha256(data).hexdigest()
         if digest != f["sha256"].lower():
             raise DataFileError(
-                f"data file {rel!r} was changed after export (sha256 mismatch: recorded "
+                f"data file {rel!r:.80} was changed after export (sha256 mismatch: recorded "
                 f"{f['sha256'][:12]!r}..., file has {digest[:12]!r}...)."
             )
+        if digests is not None:
+            digests[str(fp)] = digest
         out.append(fp)
     return out
 

@@ -214,13 +214,16 @@ def parse_survey(text: str, source: str = "<text>") -> SurveyData:
 
 def read_survey(path: str | os.PathLike) -> SurveyData:
     """Read a survey CSV file (see the module docstring for the format)."""
+    from labkit.safefiles import DATA_MAX_BYTES, read_regular
+
     p = Path(path)
+    if not os.path.lexists(p):
+        raise DataFileError(f"no survey file at {str(p)!r}; check the path.")
+    if p.is_dir():
+        raise DataFileError(f"{str(p)!r} is a folder; give the survey's CSV file.")
+    data = read_regular(p, max_bytes=DATA_MAX_BYTES, what="survey")  # regular files only, size-limited
     try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise DataFileError(f"no survey file at {str(p)!r}; check the path.") from None
-    except IsADirectoryError:
-        raise DataFileError(f"{str(p)!r} is a folder; give the survey's CSV file.") from None
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise DataFileError(
             f"survey {str(p)!r} is not UTF-8 text (byte {exc.start}); save it from the spreadsheet as "
@@ -346,19 +349,27 @@ class SurveyReport:
         return to_json(self.stats)
 
 
-def analyse(path: str | os.PathLike, out_dir: str | os.PathLike | None = None) -> SurveyReport:
+def analyse(path: str | os.PathLike, out_dir: str | os.PathLike | None = None, *,
+            force: bool = True) -> SurveyReport:
     """Read a survey, compute Table 3 and, if ``out_dir`` is given, save the Fig. 8 chart there.
 
-    The chart is saved as ``<file stem>-distribution.png`` in ``out_dir``.
+    The chart is saved as ``<file stem>-distribution.png`` in ``out_dir`` (created if
+    missing), written to a temporary file and renamed into place; ``force=False`` refuses
+    to replace an existing chart (``labkit survey`` without ``--force``).
     """
+    from labkit.safefiles import atomic_path, check_output
+
+    chart = Path(out_dir) / f"{Path(path).stem}-distribution.png" if out_dir is not None else None
+    if chart is not None and chart.parent.is_dir():
+        check_output(chart, force=force, what="survey chart")
     data = read_survey(path)
     report = SurveyReport(data, summarize(data))
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
+    if chart is not None:
+        chart.parent.mkdir(parents=True, exist_ok=True)
         fig = plot_diverging(data)
-        report.figure_path = out / f"{Path(path).stem}-distribution.png"
-        fig.savefig(report.figure_path, dpi=120)
+        with atomic_path(chart, force=force, what="survey chart") as tmp:
+            fig.savefig(tmp, dpi=120, format="png")
+        report.figure_path = chart
     return report
 
 
