@@ -179,6 +179,14 @@ def read_regular(path, *, max_bytes: int, what: str = "file", root=None, shown: 
     real = os.path.realpath(path)
     if root is not None and not inside(real, root):
         raise DataFileError(f"{what} {name!r} leads outside {str(root)!r} (a link?); it is not read.")
+    try:  # refuse a device, FIFO or folder before opening it at all (opening some devices acts)
+        first = os.stat(real)
+    except FileNotFoundError:
+        raise DataFileError(f"{what} {name!r} does not exist.") from None
+    except OSError as exc:
+        raise DataFileError(f"{what} {name!r} cannot be read ({exc.strerror or exc}).") from None
+    if not stat.S_ISREG(first.st_mode):
+        raise DataFileError(f"{what} {name!r} is {_kind(first.st_mode)}, not a regular file; it is not read.")
     flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_BINARY", 0)
     try:
         fd = os.open(real, flags)

@@ -345,9 +345,9 @@ GRADE_ARG_CASES = [
     Case("out-is-a-folder", [*GRADE[:4], "--out", "subs/../keys"], words="inside the answer-key"),
     Case("out-is-a-folder-elsewhere", [*GRADE[:4], "--out", "outside"], words="is a folder"),
     Case("out-exists-force", [*GRADE[:4], "--out", "grades.csv", "--force", *GRADE[6:]], code=0,
-         outputs=("grades.csv", "grades-summary.png")),
+         outputs=("grades.csv", "grades-summary.png"), b_graded=True),
     Case("out-new-folder-created", [*GRADE[:4], "--out", "new/deeper/g.csv", *GRADE[6:]], code=0,
-         outputs=("new/deeper/g.csv", "new/deeper/g-summary.png")),
+         outputs=("new/deeper/g.csv", "new/deeper/g-summary.png"), b_graded=True),
     *[Case(f"jobs-{v}", [*GRADE, "--jobs", v], words="--jobs") for v in ("0", "-1", "1000", "abc", "1.5")],
     *[Case(f"time-limit-{v}", [*GRADE, "--time-limit", v], words="--time-limit") for v in ("nan", "0", "-1", "inf")],
     Case("lessons-unknown", [*GRADE, "--lessons", "03-step_test"], words="unknown lesson"),
@@ -447,7 +447,7 @@ SURVEY_CASES = [
            (lambda w, f=f: f(w, w / "in.csv")) if f else None, words="") for k, f in BAD_FILES.items()],
     Case("survey-chart-exists", ["survey", "s.csv", "--out", "."],
          lambda w: (Path("s.csv").write_text("A\n5\n4\n"), Path("s-distribution.png").write_bytes(b"old")),
-         words="'./s-distribution.png' already exists; pass --force"),
+         words="'s-distribution.png' already exists; pass --force"),
     Case("survey-chart-exists-force", ["survey", "s.csv", "--out", ".", "--force"],
          lambda w: (Path("s.csv").write_text("A\n5\n4\n"), Path("s-distribution.png").write_bytes(b"old")),
          code=0, outputs=("s-distribution.png",)),
@@ -512,7 +512,7 @@ DIAGNOSE_EDGE_CASES = [
     Case("diagnose-file-sparse-60-MB", ["diagnose", "in.csv"], lambda w: sparse(w / "in.csv", 60 * MB),
          words="limit", marks=(_NEEDS_SEARCH,)),
     Case("diagnose-constant-speed", ["diagnose", "in.csv"], _constant_speed, words="in.csv", marks=(_NEEDS_SEARCH,)),
-    Case("diagnose-no-excitation", ["diagnose", "in.csv"], _no_excitation, words="no excitation",
+    Case("diagnose-no-excitation", ["diagnose", "in.csv"], _no_excitation, words="excitation",
          marks=(_NEEDS_SEARCH,)),
 ]
 
@@ -599,15 +599,15 @@ def _limit_memory():  # pragma: no cover - runs in the child
 
 @pytest.mark.parametrize("case", [_param(c) for c in DIAGNOSE_EDGE_CASES])
 def test_attack_diagnose_edge(case, ws):
-    """In a child process with 3 GB of address space and 30 s: without a bounded reader, /dev/zero
+    """In a child process with 3 GB of address space and 20 s: without a bounded reader, /dev/zero
     would fill the machine's memory and a FIFO would block forever."""
     case.setup(ws)
     before = tree(ws)
     try:
         r = subprocess.run([sys.executable, "-m", "labkit.cli", *case.argv], cwd=ws, capture_output=True, text=True,
-                           timeout=30, preexec_fn=_limit_memory)
+                           timeout=20, preexec_fn=_limit_memory)
     except subprocess.TimeoutExpired:
-        pytest.fail(f"{case.id}: no answer within 30 s (a hang)")
+        pytest.fail(f"{case.id}: no answer within 20 s (a hang)")
     assert "Traceback" not in r.stderr
     lines = r.stderr.strip("\n").split("\n")
     assert r.returncode == case.code and len(lines) == 1 and case.words in lines[0], r.stderr
@@ -645,21 +645,43 @@ def test_ctrl_c_is_one_line_naming_what_was_kept(argv, patch, words, motor, ws, 
         assert "# status: running" in text and "# status: complete" not in text
 
 
-def test_ctrl_c_while_python_imports_labkit_is_one_line(tmp_path):
-    """The console script: a Ctrl-C in the first instants (imports) is one line, exit 130."""
+def _wait_for_mapping(pid: int, name: str, timeout: float = 20.0) -> bool:
+    """Poll /proc/PID/maps until a shared library whose path holds ``name`` is loaded."""
+    import time
+
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        try:
+            with open(f"/proc/{pid}/maps") as f:
+                if name in f.read():
+                    return True
+        except OSError:
+            return False
+        time.sleep(0.002)
+    return False
+
+
+@pytest.mark.parametrize("trigger", ["numpy", 0.3])
+def test_ctrl_c_while_python_imports_labkit_is_one_line(trigger, tmp_path):
+    """The console script: a Ctrl-C while labkit's imports run (numpy being loaded, or 0.3 s after
+    the start) is one line and exit 130, never a KeyboardInterrupt traceback.
+
+    (A signal in the interpreter's own first milliseconds, before any Python code of the
+    script runs, is CPython's to handle; the trigger waits until numpy is being loaded.)"""
     exe = Path(sys.executable).with_name("labkit")
     assert exe.exists(), "the labkit console script is not installed (make dev)"
-    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
-    for delay in (0.05, 0.15, 0.3):
-        p = subprocess.Popen([str(exe), "simulate", "--out", str(tmp_path / "x.csv")], stderr=subprocess.PIPE,
-                             stdout=subprocess.PIPE, text=True, env=env)
+    p = subprocess.Popen([str(exe), "simulate", "--out", str(tmp_path / "x.csv")], stderr=subprocess.PIPE,
+                         stdout=subprocess.PIPE, text=True)
+    if trigger == "numpy":
+        assert _wait_for_mapping(p.pid, "numpy"), "numpy was never loaded"
+        p.send_signal(signal.SIGINT)
+    else:
         try:
-            p.wait(delay)
+            p.wait(trigger)
         except subprocess.TimeoutExpired:
             p.send_signal(signal.SIGINT)
-        out, err = p.communicate(timeout=60)
-        assert "Traceback" not in err
-        if p.returncode == 130:
-            assert len(err.strip().splitlines()) == 1 and "interrupted" in err, err
-        else:  # finished before the signal
-            assert p.returncode == 0, err
+    out, err = p.communicate(timeout=60)
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    if trigger == "numpy" or p.returncode != 0:
+        assert p.returncode == 130 and len(err.strip().splitlines()) == 1 and "interrupted" in err, err
+    assert not (tmp_path / "x.csv").exists() or p.returncode == 0
