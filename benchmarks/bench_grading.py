@@ -34,6 +34,8 @@ from pathlib import Path
 
 N = int(sys.argv[1]) if len(sys.argv) > 1 and __name__ == "__main__" else 300
 TARGET_S = 60.0
+#: The commit before issue 10's safety work (the grader it is compared with).
+BASE = "f275ea0"
 N_REFIT = 3
 
 
@@ -56,7 +58,7 @@ def _replace(folder: Path, make) -> None:
 def make_hostile(subs: Path, outside: Path) -> dict[str, str]:
     """Break 10 submissions spread through the class; returns folder -> what was done."""
     names = sorted(p.name for p in subs.iterdir())
-    picks = [names[k] for k in range(7, len(names), max(1, len(names) // 10))][:10]
+    picks = [names[k] for k in range(7 if len(names) > 20 else 0, len(names), max(1, len(names) // 10))][:10]
     shutil.copytree(subs / picks[0], outside / "stolen")
     hostile = {
         "folder": lambda f: _replace(f, lambda p: p.mkdir()),
@@ -93,6 +95,38 @@ def main() -> int:
             classroom.do_lessons(subs / f"s{k:03d}", f"s{k:03d}", seed=10_000 + k, keys_dir=keys, diagnose=False)
         t_build = time.perf_counter() - t0
         print(f"built {N} submissions in {t_build:.1f} s (not part of the grading time)")
+        # 0. the cost of the safety checks: the grader before them (labkit at BASE, exported read-only
+        #    with git archive) against this one, same honest class, same machine, back to back
+        honest = root / "honest"
+        shutil.copytree(subs, honest)
+        t_base = t_safe = None
+        old_src = root / "old-labkit"
+        old_src.mkdir()
+        repo = Path(__file__).resolve().parent.parent
+        arch = subprocess.run(["git", "-C", str(repo), "archive", BASE, "labkit"], capture_output=True)
+        if arch.returncode == 0:
+            subprocess.run(["tar", "-x", "-C", str(old_src)], input=arch.stdout, check=True)
+            warm = root / "warm"
+            for name in sorted(p.name for p in honest.iterdir())[:2]:
+                shutil.copytree(honest / name, warm / name)
+            for label, env in (("before the safety checks", dict(os.environ, PYTHONPATH=str(old_src))),
+                               ("with the safety checks", dict(os.environ))):
+                # a first run on two submissions fills each version's numba cache (not timed)
+                subprocess.run([sys.executable, "-m", "labkit.cli", "grade", str(warm), "--key", str(keys), "--out",
+                                str(root / f"warm-{len(label)}.csv")], capture_output=True, env=env, cwd=root)
+                cmd = [sys.executable, "-m", "labkit.cli", "grade", str(honest), "--key", str(keys),
+                       "--out", str(root / f"honest-{len(label)}.csv")]
+                t0 = time.perf_counter()
+                r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=root)
+                dt = time.perf_counter() - t0
+                if r.returncode != 0:
+                    print(r.stdout, r.stderr[-2000:])
+                    return 1
+                print(f"honest class ({N}), labkit grade {label}: {dt:.1f} s")
+                t_base, t_safe = (dt, t_safe) if t_base is None else (t_base, dt)
+            print(f"  the safety checks cost {t_safe / t_base:.2f}x the time of the grader before them")
+        else:
+            print(f"(no git history for {BASE}: the before/after comparison is skipped)")
         (root / "outside").mkdir()
         hostile = make_hostile(subs, root / "outside")
         print(f"{len(hostile)} of them made hostile: {', '.join(hostile.values())}")
@@ -167,8 +201,6 @@ def main() -> int:
 
         ok = (t_cli <= TARGET_S and all_pass == N - len(hostile) and same and len(reported) == len(hostile)
               and honest_full == N - len(hostile) and formula == 0 and len(rows) == N)
-        import os
-
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
         print(f"target: {N} submissions <= {TARGET_S:.0f} s (one process) -> {'met' if ok else 'MISSED'} "
               f"({t_cli:.1f} s, {t_cli / TARGET_S:.2f} of the budget; load average now {load:.1f} "
