@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -36,6 +37,7 @@ N = int(sys.argv[1]) if len(sys.argv) > 1 and __name__ == "__main__" else 300
 TARGET_S = 60.0
 #: The commit before issue 10's safety work (the grader it is compared with).
 BASE = "f275ea0"
+ROUNDS = 2
 N_REFIT = 3
 
 
@@ -109,22 +111,28 @@ def main() -> int:
             warm = root / "warm"
             for name in sorted(p.name for p in honest.iterdir())[:2]:
                 shutil.copytree(honest / name, warm / name)
-            for label, env in (("before the safety checks", dict(os.environ, PYTHONPATH=str(old_src))),
-                               ("with the safety checks", dict(os.environ))):
+            runs = {"before the safety checks": dict(os.environ, PYTHONPATH=str(old_src)),
+                    "with the safety checks": dict(os.environ)}
+            best = {label: math.inf for label in runs}
+            for label, env in runs.items():
                 # a first run on two submissions fills each version's numba cache (not timed)
                 subprocess.run([sys.executable, "-m", "labkit.cli", "grade", str(warm), "--key", str(keys), "--out",
                                 str(root / f"warm-{len(label)}.csv")], capture_output=True, env=env, cwd=root)
-                cmd = [sys.executable, "-m", "labkit.cli", "grade", str(honest), "--key", str(keys),
-                       "--out", str(root / f"honest-{len(label)}.csv")]
-                t0 = time.perf_counter()
-                r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=root)
-                dt = time.perf_counter() - t0
-                if r.returncode != 0:
-                    print(r.stdout, r.stderr[-2000:])
-                    return 1
-                print(f"honest class ({N}), labkit grade {label}: {dt:.1f} s")
-                t_base, t_safe = (dt, t_safe) if t_base is None else (t_base, dt)
-            print(f"  the safety checks cost {t_safe / t_base:.2f}x the time of the grader before them")
+            for rnd in range(ROUNDS):  # alternated, best of ROUNDS: the machine is shared and its load drifts
+                for label, env in runs.items():
+                    cmd = [sys.executable, "-m", "labkit.cli", "grade", str(honest), "--key", str(keys),
+                           "--out", str(root / f"honest-{rnd}-{len(label)}.csv")]  # (no --quiet: the old one lacks it)
+                    t0 = time.perf_counter()
+                    r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=root)
+                    dt = time.perf_counter() - t0
+                    if r.returncode != 0:
+                        print(r.stdout, r.stderr[-2000:])
+                        return 1
+                    best[label] = min(best[label], dt)
+                    print(f"honest class ({N}), labkit grade {label}, round {rnd + 1}: {dt:.1f} s")
+            t_base, t_safe = best.values()
+            print(f"  best of {ROUNDS}: {t_base:.1f} s before, {t_safe:.1f} s with the safety checks: "
+                  f"{t_safe / t_base:.2f}x the time")
         else:
             print(f"(no git history for {BASE}: the before/after comparison is skipped)")
         (root / "outside").mkdir()

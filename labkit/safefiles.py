@@ -177,7 +177,7 @@ def read_regular(path, *, max_bytes: int, what: str = "file", root=None, shown: 
     """
     name = shown or str(path)
     real = os.path.realpath(path)
-    if root is not None and not inside(real, root):
+    if root is not None and not Path(real).is_relative_to(os.path.realpath(root)):
         raise DataFileError(f"{what} {name!r} leads outside {str(root)!r} (a link?); it is not read.")
     try:  # refuse a device, FIFO or folder before opening it at all (opening some devices acts)
         first = os.stat(real)

@@ -39,7 +39,7 @@ def test_a_with_block_that_ends_normally_is_complete_one_that_raises_is_not(tmp_
         with open_motor("sim", record=bad) as m:
             m.set_voltage(5.0)
             [m.read() for _ in range(12)]
-            1 / 0
+            raise ZeroDivisionError("a bug in the cell")
     assert good.read_text().splitlines()[-1] == "# status: complete"
     assert "# status: complete" not in bad.read_text()
     _, warned = _load_quietly(bad)

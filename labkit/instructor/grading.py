@@ -16,8 +16,15 @@ mystery-effect items, when no answer keys are given) and a short reason. A
 problem with the whole submission (no results file, malformed JSON, unknown
 schema version) is reported in the row and fails every item; nothing raises.
 
-The per-lesson checkers are in :mod:`labkit.instructor.grading_lessons`; the tolerances, and
-why, are documented in ``docs/results-schema.md``.
+The per-lesson checkers are in :mod:`labkit.instructor.grading_lessons`, an explicit registry
+(``LESSONS``, ``TOLERANCES``) built on :mod:`labkit.instructor.grading_core`; this module imports
+both and neither imports it (no cycle). The tolerances, and why, are documented in
+``docs/results-schema.md``.
+
+A submission is hostile until proven otherwise: each is graded in isolation (any exception, or
+more than ``time_limit`` seconds, is that student's row, ``could not grade: ...``); only regular
+files inside the student's folder are read, within the size and JSON limits of
+:mod:`labkit.safefiles`; a folder or file that leads outside the submissions folder is refused.
 """
 
 from __future__ import annotations
@@ -364,7 +371,7 @@ class Grader:
         try:
             doc = results.load(res, root=base)
         except DataFileError as exc:
-            why = str(exc).replace(str(res), f"{folder.name}/{results.DEFAULT_PATH}")
+            why = str(exc).replace(str(res), f"{folder.name}/{results.DEFAULT_PATH}").replace(base, folder.name)
             return StudentGrade(folder.name, "", {it: Outcome(FAIL, "no usable results file (see problems)")
                                                   for it in items}, [why])
         sid = doc.get("student_id") or ""
