@@ -52,11 +52,14 @@ class MotorBase:
             old.close()
         return rec
 
-    def stop_recording(self) -> None:
-        """Close the CSV file (samples keep coming, but are no longer written)."""
+    def stop_recording(self, complete: bool = False) -> None:
+        """Close the CSV file (samples keep coming, but are no longer written).
+
+        ``complete``: the run ended normally; the file gets its ``# status: complete`` line.
+        """
         rec, self._recorder = self._recorder, None
         if rec is not None:
-            rec.close()
+            rec.finish() if complete else rec.close()
             self.last_recorder = rec
 
     @property
@@ -117,7 +120,9 @@ class MotorBase:
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is None and self._recorder is not None:
+            self.stop_recording(complete=True)  # the with block ended normally: a complete recording
         self.close()
 
     def __repr__(self) -> str:

@@ -91,7 +91,7 @@ def _run(motor, start, duration: float, events, on_sample, record) -> list:
         _stop_quietly(motor)
         raise
     if record is not None:
-        motor.stop_recording()  # the file holds exactly the run: not the 0 V sample after it
+        motor.stop_recording(complete=True)  # the file holds exactly the run: not the 0 V sample after it
     motor.stop()
     return out
 
