@@ -67,6 +67,7 @@ from labkit.errors import DataFileError, ParameterError
 from labkit.motor.model import MotorModel
 from labkit.motor.params import EMG30, UNITS, MotorParams
 from labkit.identification.residuals import effective_samples, fit_percent, rmse, smooth_derivative
+from labkit.identification.sensors import sense_like
 
 #: Bounds of the base parameters during fits (physically possible, wide).
 BASE_BOUNDS = {"Ks": (0.05, 5.0), "J": (1e-6, 1.0), "B": (0.0, 0.1), "Tc": (0.0, 1.0), "Ra": (0.3, 100.0)}
@@ -92,7 +93,15 @@ def fit_dt(sample_time: float) -> float:
 
 @dataclass
 class Data:
-    """A measurement as arrays (SI units), ready for fitting."""
+    """A measurement as arrays (SI units), ready for fitting.
+
+    Besides the samples it carries what the fit needs to compare like with like:
+    ``speed_sensor`` (``"measured"``, ``"counts per sample"`` or ``"derived"``, see
+    :mod:`labkit.identification.sensors`), how ``theta`` and ``counts_per_rev`` were
+    obtained, the declared motor (``motor``, ``motor_source``) and notes on anything
+    done to the data (decimation). ``input_t``/``input_u`` are the full-rate input
+    the simulation is driven with (equal to ``t``/``u`` unless the outputs were decimated).
+    """
 
     t: np.ndarray
     u: np.ndarray
@@ -104,32 +113,62 @@ class Data:
     counts_per_rev: int = 360
     v_supply: float = 12.0
     source: str = "data"
+    speed_sensor: str = "measured"
+    theta_source: str = "measured"
+    counts_per_rev_source: str = "declared"
+    motor: MotorParams | None = None
+    motor_source: str = "EMG30 datasheet values (no motor declared)"
+    motor_keys: tuple = ()
+    notes: list = field(default_factory=list)
+    input_t: np.ndarray | None = None
+    input_u: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.motor is None:
+            self.motor = EMG30.replace(counts_per_rev=int(self.counts_per_rev), v_supply=float(self.v_supply))
+        if self.input_t is None:
+            self.input_t, self.input_u = self.t, self.u
 
     @property
     def n(self) -> int:
         return self.t.size
 
     @classmethod
-    def from_frame(cls, df: pd.DataFrame) -> "Data":
-        from labkit.identification.measurement import check_measurement
+    def from_frame(cls, df: pd.DataFrame, *, max_samples: int | None = None, progress=None) -> "Data":
+        """From a measurement DataFrame (checked first unless it comes from ``load_measurement``).
 
-        if "omega_source" not in df.attrs or "input" not in df.attrs:
+        ``max_samples`` (default :data:`MAX_SAMPLES`) bounds the samples fitted: longer runs are
+        decimated (see :func:`decimate`), with a note in ``notes``.
+        """
+        from labkit.identification.measurement import check_measurement
+        from labkit.identification.motorfile import declared_motor
+
+        if "omega_source" not in df.attrs or "input" not in df.attrs or "speed_sensor" not in df.attrs:
             df = check_measurement(df)
         if df.attrs.get("input") != "u":
             raise DataFileError(
                 f"{df.attrs.get('source', 'data')}: the fit simulates a voltage-driven motor, but this run's input "
-                "is 'torque' (current-controlled drive). Record the run with a voltage command 'u' [V], or use "
-                "fit_inverse_dynamics, which works with a torque input."
+                "is 'torque' (current-controlled drive). Use labkit.identification.idim.fit_torque_model, which "
+                "fits J domega/dt = tau - B omega - Tc sgn(omega) by inverse dynamics."
             )
 
         def col(name):
             return df[name].to_numpy(dtype=float) if name in df else None
 
         counts = df["counts"].to_numpy(dtype=np.int64) if "counts" in df else None
-        return cls(t=col("t"), u=col("u"), omega=col("omega"), theta=col("theta"), counts=counts,
+        cpr = int(df.attrs.get("counts_per_rev", 360))
+        v_supply = float(df.attrs.get("v_supply", 12.0))
+        attrs = dict(df.attrs)
+        attrs["counts_per_rev"], attrs["v_supply"] = cpr, v_supply
+        motor, motor_source, motor_keys = declared_motor(attrs, source=str(df.attrs.get("source", "data")))
+        data = cls(t=col("t"), u=col("u"), omega=col("omega"), theta=col("theta"), counts=counts,
                    i=col("i"), sample_time=float(df.attrs.get("sample_time", np.median(np.diff(col("t"))))),
-                   counts_per_rev=int(df.attrs.get("counts_per_rev", 360)),
-                   v_supply=float(df.attrs.get("v_supply", 12.0)), source=str(df.attrs.get("source", "data")))
+                   counts_per_rev=cpr, v_supply=v_supply, source=str(df.attrs.get("source", "data")),
+                   speed_sensor=str(df.attrs.get("speed_sensor", "measured")),
+                   theta_source=str(df.attrs.get("theta_source", "measured")),
+                   counts_per_rev_source=str(df.attrs.get("counts_per_rev_source", "declared")),
+                   motor=motor, motor_source=motor_source, motor_keys=motor_keys)
+        return decimate(data, MAX_SAMPLES if max_samples is None else max_samples, progress=progress)
 
     def encoder_counts(self) -> np.ndarray:
         """Encoder counts: the column, else from theta, else the running sum of omega * T_s."""
@@ -158,15 +197,69 @@ def _noise(y: np.ndarray) -> float:
     return max(s, 1e-3 * float(np.max(np.abs(y))) + 1e-9)
 
 
-def as_data(data) -> Data:
-    """Accept a :class:`Data`, a measurement DataFrame or a path to a measurement file."""
+def as_data(data, *, max_samples: int | None = None, progress=None) -> Data:
+    """Accept a :class:`Data`, a measurement DataFrame or a path to a measurement file.
+
+    ``max_samples`` and ``progress`` are passed to :meth:`Data.from_frame` (a :class:`Data`
+    is returned as it is).
+    """
     if isinstance(data, Data):
         return data
     if isinstance(data, pd.DataFrame):
-        return Data.from_frame(data)
+        return Data.from_frame(data, max_samples=max_samples, progress=progress)
     from labkit.identification.measurement import load_measurement
 
-    return Data.from_frame(load_measurement(data))
+    return Data.from_frame(load_measurement(data), max_samples=max_samples, progress=progress)
+
+
+#: Largest number of samples fitted; longer runs are decimated (:func:`decimate`). 20,000 samples
+#: keep one simulation of a 1 ms run at a few ms and leave ample information for a dozen parameters.
+MAX_SAMPLES = 20_000
+
+
+def decimate(data: Data, max_samples: int = MAX_SAMPLES, progress=None) -> Data:
+    """Keep every ``m``-th output sample when a run has more than ``max_samples`` samples.
+
+    The output samples are picked, not averaged (an average would add a lag the model does
+    not have); a counts-per-sample speed is recomputed over the longer period from the
+    angle, so that it stays the firmware's speed for the new sample time; a derived speed is
+    derived again. The input stays at full rate (``input_t``, ``input_u``) and drives the
+    simulation, so no command change is lost. ``data.notes`` says what was done.
+    """
+    from labkit.identification import sensors
+    from labkit.identification.measurement import derive_speed
+
+    n = data.n
+    if max_samples is None or n <= max_samples:
+        return data
+    if max_samples < 100:
+        raise ParameterError(f"max_samples must be at least 100, got {max_samples!r}.")
+    m = math.ceil(n / max_samples)
+    if progress is not None:
+        progress(0, 1, f"decimating {n} samples by {m}")
+    keep = np.arange(0, n, m)
+
+    def pick(a):
+        return None if a is None else a[keep]
+
+    t, theta = data.t[keep], pick(data.theta)
+    if data.speed_sensor == "counts per sample" and theta is not None:
+        omega = sensors.per_sample_speed(t, theta)
+    elif data.speed_sensor == "derived" and theta is not None:
+        omega = derive_speed(t, theta)
+    else:
+        omega = data.omega[keep]
+    note = (f"decimated: {n} samples are more than max_samples = {max_samples}; every {m}th kept "
+            f"(T_s {data.sample_time:g} s -> {m * data.sample_time:g} s); the input stays at full rate")
+    out = Data(t=t, u=data.u[keep], omega=omega, theta=theta, counts=pick(data.counts), i=pick(data.i),
+               sample_time=m * data.sample_time, counts_per_rev=data.counts_per_rev, v_supply=data.v_supply,
+               source=data.source, speed_sensor=data.speed_sensor, theta_source=data.theta_source,
+               counts_per_rev_source=data.counts_per_rev_source, motor=data.motor,
+               motor_source=data.motor_source, motor_keys=data.motor_keys, notes=list(data.notes) + [note],
+               input_t=data.input_t, input_u=data.input_u)
+    if progress is not None:
+        progress(1, 1, note)
+    return out
 
 
 # ----------------------------------------------------------------------------- simulator
@@ -196,7 +289,7 @@ class Simulator:
         counts (the counter must tick within the same sample as the real one)."""
         if self.fixed_dt is not None:
             return self.fixed_dt
-        if any(getattr(e, "fit_output", None) == "counts" for e in model.effects):
+        if any(e.fit_stages for e in model.effects):
             return min(FIT_DT, fit_dt(self.data.sample_time))
         return fit_dt(self.data.sample_time)
 
@@ -206,8 +299,9 @@ class Simulator:
             t0 = t[0]
             n = max(1, math.ceil((t[-1] - t0) / dt - 1e-9))
             tau = t0 + dt * np.arange(n)
-            idx = np.searchsorted(t, tau + 1e-9 * dt, side="right") - 1
-            v_cmd = np.ascontiguousarray(self.data.u[np.clip(idx, 0, t.size - 1)])
+            t_in, u_in = self.data.input_t, self.data.input_u
+            idx = np.searchsorted(t_in, tau + 1e-9 * dt, side="right") - 1
+            v_cmd = np.ascontiguousarray(u_in[np.clip(idx, 0, t_in.size - 1)])
             pos = (t - t0) / dt
             k = np.clip(np.floor(pos + 1e-9).astype(np.int64), 0, n)
             frac = np.clip(pos - k, 0.0, 1.0)
@@ -257,6 +351,8 @@ class Simulator:
             before_sense(out)
         for e in model.effects:
             e.sense(out, counts_per_rev=cpr, dt=self.data.sample_time)
+        # the same sensor path as the data's speed (labkit.identification.sensors)
+        sense_like(self.data, out, counts_effect=any(e.fit_stages for e in model.effects))
         return out
 
 
@@ -412,6 +508,12 @@ class FitResult:
     notes: list[str] = field(default_factory=list)
     nfev: int = 0
     seconds: float = 0.0
+    #: where the motor parameters come from (declared in the file, a JSON motor, or the EMG30 default)
+    motor_source: str = ""
+    #: what the speed was compared as (labkit.identification.sensors)
+    speed_sensor: str = "measured"
+    #: centre of the Ks prior [V s/rad] (None: no prior, the current was measured)
+    ks_prior: float | None = None
 
     @property
     def effects(self) -> tuple[str, ...]:
@@ -438,10 +540,15 @@ def evaluate(data, model: MotorModel, *, sim: Simulator | None = None) -> dict:
 
 
 class _Problem:
-    """Residual function of one output-error fit."""
+    """Residual function of one output-error fit (one stage of it).
+
+    ``stage`` None compares the speed (and the current, when measured); otherwise the residual
+    rows come from the effect that declares that fit stage (:attr:`Effect.fit_stages`).
+    ``ks_prior`` [V s/rad] adds the prior row ``(Ks - ks_prior) / (KS_PRIOR_REL ks_prior)``.
+    """
 
     def __init__(self, data: Data, sim: Simulator, model: MotorModel, free: list[FreeParam],
-                 ks_prior: float | None, mode: str) -> None:
+                 ks_prior: float | None, stage: str | None = None) -> None:
         self.data, self.sim, self.model, self.free = data, sim, model, free
         self.sigma = data.noise_std()
         self.use_current = data.i is not None
@@ -449,73 +556,61 @@ class _Problem:
             self.sigma_i = data.current_noise_std()
         self.ks_prior = ks_prior
         self.ks_index = next((j for j, f in enumerate(free) if f.name == "Ks"), None)
-        self.mode = mode
-        if mode in ("counts", "interval"):
-            counts = data.encoder_counts()
-            self.target = counts + 0.5
-            # where the shaft rests the count stays put and its centre is a biased target (the
-            # shaft sits wherever friction stopped it): those samples count less
-            moving = np.zeros(counts.size, dtype=bool)
-            moving[1:] |= np.diff(counts) != 0
-            moving[:-1] |= np.diff(counts) != 0
-            self.weight = np.where(moving, 1.0, 0.05)
-            enc = next(e for e in model.effects if getattr(e, "fit_output", None) == "counts")
-            self.enc_index = model.effects.index(enc)
+        self.stage = stage
+        self.stage_index = (next(j for j, e in enumerate(model.effects) if e.fit_stages)
+                            if stage is not None else None)
 
     def _keep(self, out: dict) -> None:
         # the simulated angle and speed before the sensor stage replaces the speed
-        self._theta, self._omega = out["theta"].copy(), out["omega"].copy()
+        self._pre = {"theta": out["theta"].copy(), "omega": out["omega"].copy()}
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        try:
-            m = _build(self.model, self.free, x)
-        except ParameterError:
-            return np.full(self.size, 1e6)
-        out = self.sim.run(m, before_sense=self._keep) if self.mode in ("counts", "interval") else self.sim.run(m)
-        if self.mode in ("counts", "interval"):
-            enc = m.effects[self.enc_index]
-            pos = enc.count_position(self._theta, self._omega)
-            if self.mode == "counts":
-                # stage 1: the model's count position against the centre of each measured count
-                parts = [(pos - self.target) * (math.sqrt(12.0) * self.weight)]
-            else:
-                # stage 2: distance outside the measured count's interval [c, c + 1) (zero when the
-                # model's counter reads the same), plus a weak pull to the centre
-                c = self.target - 0.5
-                out_of = np.maximum(0.0, c + 0.02 - pos) + np.maximum(0.0, pos - (c + 0.98))
-                parts = [out_of * 10.0, (pos - self.target) * (0.1 * self.weight)]
+        # _build cannot fail inside the bounds of _x_bounds: every value is clipped to its Param bounds
+        m = _build(self.model, self.free, x)
+        if self.stage is not None:
+            out = self.sim.run(m, before_sense=self._keep)
+            parts = [m.effects[self.stage_index].fit_residual(self.stage, self._pre, self.data)]
         else:
+            out = self.sim.run(m)
             parts = [(out["omega"] - self.data.omega) / self.sigma]
         if self.use_current:
             parts.append((out["i"] - self.data.i) / self.sigma_i)
         if self.ks_prior is not None and self.ks_index is not None:
-            ks = m.params.Ks
-            parts.append(np.array([(ks - self.ks_prior) / (KS_PRIOR_REL * self.ks_prior)]))
+            parts.append(np.array([(m.params.Ks - self.ks_prior) / (KS_PRIOR_REL * self.ks_prior)]))
         r = np.concatenate(parts)
-        self.size = r.size
-        return np.where(np.isfinite(r), r, 1e6)
+        if not np.all(np.isfinite(r)):
+            raise ParameterError(f"the simulation of {m!r} on {self.data.source} gave non-finite outputs; "
+                                 "the starting values are far from physical: check the declared motor.")
+        return r
 
 
-def _solve(problem: _Problem, x0: np.ndarray, max_nfev: int) -> tuple[np.ndarray, object]:
-    lo, hi = _x_bounds(problem.free, problem.model)
-    x0 = np.clip(x0, lo + 1e-12 * np.maximum(1, np.abs(lo)), hi - 1e-12 * np.maximum(1, np.abs(hi)))
-    problem.size = problem(x0).size
-    # ftol 1e-5: the cost is known to 1e-5 relative, far finer than any decision taken on it (a dBIC
-    # of N ln(SSE ratio) moves by N 1e-5 ~ 0.03)
-    res = least_squares(problem, x0, bounds=(lo, hi), method="trf", diff_step=1e-3, x_scale=1.0,
-                        ftol=1e-5, xtol=1e-5, gtol=1e-8, max_nfev=max_nfev)
-    nfev = res.nfev
-    if problem.mode == "counts":
-        # the count-centre fit leaves the model's counter ticking a little early or late; refine so
-        # that it reads what the real counter read (a small step: the angle is very sensitive)
-        problem.mode = "interval"
-        problem.size = problem(res.x).size
-        res = least_squares(problem, res.x, bounds=(lo, hi), method="trf", diff_step=1e-5, x_scale=1.0,
-                            ftol=1e-8, xtol=1e-8, gtol=1e-10, max_nfev=min(max_nfev, 12))
-        problem.mode = "counts"
-        nfev += res.nfev
+#: least-squares options of a speed fit. ftol 1e-5: the cost is known to 1e-5 relative, far finer
+#: than any decision taken on it (a dBIC of N ln(SSE ratio) moves by N 1e-5 ~ 0.03).
+_SPEED_STAGE = ((None, dict(diff_step=1e-3, ftol=1e-5, xtol=1e-5, gtol=1e-8, max_nfev=None)),)
+
+
+def _stages(model: MotorModel) -> tuple:
+    """The fit stages of ``model``: those of its effect that declares some, else the speed fit."""
+    return next((e.fit_stages for e in model.effects if e.fit_stages), _SPEED_STAGE)
+
+
+def _solve(data: Data, sim: Simulator, model: MotorModel, free: list[FreeParam], ks_prior: float | None,
+           x0: np.ndarray, max_nfev: int) -> tuple[_Problem, np.ndarray, object]:
+    """Run every fit stage of ``model`` in turn (each a fresh :class:`_Problem`, from the last stage's x)."""
+    lo, hi = _x_bounds(free, model)
+    x = np.clip(x0, lo + 1e-12 * np.maximum(1, np.abs(lo)), hi - 1e-12 * np.maximum(1, np.abs(hi)))
+    nfev = 0
+    problem = res = None
+    for stage, options in _stages(model):
+        problem = _Problem(data, sim, model, free, ks_prior, stage)
+        opts = dict(options)
+        budget = opts.pop("max_nfev")
+        res = least_squares(problem, x, bounds=(lo, hi), method="trf", x_scale=1.0,
+                            max_nfev=max_nfev if budget is None else min(max_nfev, budget), **opts)
+        nfev += int(res.nfev)
+        x = res.x
     res.nfev = nfev
-    return res.x, res
+    return problem, x, res
 
 
 def _finish(data: Data, sim: Simulator, problem: _Problem, x: np.ndarray, res, method: str,
@@ -562,10 +657,12 @@ def _finish(data: Data, sim: Simulator, problem: _Problem, x: np.ndarray, res, m
                 params[p.name] = float(e_.values[p.name])
                 stderr[p.name] = 0.0
                 units[p.name] = p.unit
-    notes = []
+    notes = [f"motor: {data.motor_source}", f"speed compared as {_sensor_words(data)}"] + list(data.notes)
     if data.i is None:
-        notes.append("Ra, La fixed from the datasheet; Ks held near its datasheet value by a +/-10 % prior "
-                     "(speed data fix only K/(Ks^2+B Ra), J Ra/(Ks^2+B Ra) and Tc Ra/Ks).")
+        ks = problem.ks_prior
+        prior = f"held near {ks:.4g} V s/rad by a +/-10 % prior" if ks is not None else "not held by a prior"
+        notes.append(f"Ra = {model.params.Ra:.4g} ohm, La = {model.params.La:.4g} H fixed ({data.motor_source}); "
+                     f"Ks {prior} (speed data fix only K/(Ks^2+B Ra), J Ra/(Ks^2+B Ra) and Tc Ra/Ks).")
     else:
         notes.append("current measured: Ks and Ra identified from the torque and voltage balance; La fixed.")
     if "B" in stderr and params.get("B", 0) > 0 and stderr["B"] > 0.5 * params["B"]:
@@ -574,12 +671,23 @@ def _finish(data: Data, sim: Simulator, problem: _Problem, x: np.ndarray, res, m
     return FitResult(model=model, params=params, stderr=stderr, units=units, rmse=rmse(data.omega, out["omega"]),
                      fit_percent=fit_percent(data.omega, out["omega"]), sse=float(np.dot(e, e)), n=n, k=k,
                      n_eff=n_eff, residuals=e, prediction=out, method=method, notes=notes, nfev=nfev,
-                     seconds=seconds)
+                     seconds=seconds, motor_source=data.motor_source, speed_sensor=data.speed_sensor,
+                     ks_prior=problem.ks_prior)
+
+
+def _sensor_words(data: Data) -> str:
+    if data.speed_sensor == "counts per sample":
+        return (f"counts per sample ({data.counts_per_rev} counts/rev, {data.counts_per_rev_source}): the model's "
+                "speed is its angle's change per sample")
+    if data.speed_sensor == "derived":
+        return "derived from the angle: the model's angle goes through the same Savitzky-Golay differentiator"
+    return "measured (the model's speed as it is)"
 
 
 def fit_model(data, model: MotorModel | None = None, *, base_free: tuple[str, ...] | None = None,
               fit_effects: bool | tuple[str, ...] = True, starts: list[MotorModel] | None = None,
-              max_nfev: int = 30, sim: Simulator | None = None) -> FitResult:
+              max_nfev: int = 30, sim: Simulator | None = None, ks_prior: float | None = None,
+              progress=None) -> FitResult:
     """Output-error fit of the model's free parameters to a measurement.
 
     Parameters
@@ -588,7 +696,9 @@ def fit_model(data, model: MotorModel | None = None, *, base_free: tuple[str, ..
         The measurement (voltage input).
     model : MotorModel, optional
         Structure (effects) and, unless ``starts`` is given, the starting values.
-        Default: the base model of the paper started from the inverse-dynamics fit.
+        Default: the base model of the paper on the data's declared motor
+        (``data.motor``: the file's ``# Ra:``, ``# La:``, ... lines or a JSON motor, else
+        the EMG30), started from the inverse-dynamics fit.
     base_free : tuple of str
         Base parameters to fit; default ``Ks, J, B, Tc`` (+ ``Ra`` when the current
         is measured).
@@ -596,17 +706,25 @@ def fit_model(data, model: MotorModel | None = None, *, base_free: tuple[str, ..
         Fit the effects' parameters (all, none, or those of the named effects).
         Parameters an effect lists as ``fixed`` or ``choices`` are never fitted.
     starts : list of MotorModel, optional
-        Starting points (same structure). Default: ``model``, the
-        inverse-dynamics estimate and the datasheet values; the best is kept.
+        Starting points (same structure), all searched (best by one simulation first;
+        the search stops early once the fit explains 90 % of the speed). Default
+        without ``model``: the inverse-dynamics estimate, the declared motor, and the
+        estimate with its inertia doubled; with ``model``: ``model`` alone.
     max_nfev : int
         Iteration budget per start (each iteration costs ``1 + k`` simulations).
+    ks_prior : float, optional
+        Centre of the +/-10 % prior on ``Ks`` [V s/rad] when no current is measured.
+        Default: the declared motor's ``Ks`` when the data declare one, else the
+        (first) start model's ``Ks``.
+    progress : callable(done, total, label), optional
+        Called after each start is searched.
 
     Returns
     -------
     FitResult
     """
     t_start = time.perf_counter()
-    data = as_data(data)
+    data = as_data(data, progress=progress)
     sim = sim or Simulator(data)
     if base_free is None:
         base_free = ("Ks", "J", "B", "Tc") + (("Ra",) if data.i is not None else ())
@@ -614,46 +732,44 @@ def fit_model(data, model: MotorModel | None = None, *, base_free: tuple[str, ..
         idf = fit_inverse_dynamics(data)
         model = MotorModel(idf.params_model)
         if starts is None:
-            # multi-start: the inverse-dynamics estimate, the datasheet, and the estimate with the
-            # inertia (the least certain from noisy accelerations) halved and doubled
+            # multi-start: the inverse-dynamics estimate, the declared motor, and the estimate with the
+            # inertia (the least certain from noisy accelerations) doubled
             p = idf.params_model
-            starts = [model, MotorModel(_datasheet_start(data)), MotorModel(p.replace(J=p.J * 2)),
-                      MotorModel(p.replace(J=p.J / 2))]
+            starts = [model, MotorModel(data.motor), MotorModel(p.replace(J=p.J * 2))]
     if starts is None:
         starts = [model]
-    mode = "counts" if any(getattr(e, "fit_output", None) == "counts" for e in model.effects) else "speed"
     free = _free_params(model, base_free, fit_effects)
-    ks_prior = EMG30.Ks if data.i is None else None
-    problems = [_Problem(data, sim, s, free, ks_prior, mode) for s in starts]
+    if data.i is not None:
+        ks_prior = None
+    elif ks_prior is None:
+        ks_prior = data.motor.Ks if _declares(data, "Ks") else starts[0].params.Ks
+    # rank the starts by their cost (one simulation each) and search them all, best first, stopping
+    # once a fit explains 90 % of the speed
     if len(starts) > 1:
-        # rank the starts by their cost (one simulation each); search from the best, and from the
-        # next ones only while the result is still poor
-        costs = [float(np.sum(pr(_vector(s, free)) ** 2)) for pr, s in zip(problems, starts)]
-        order = list(np.argsort(costs))
+        first = _Problem(data, sim, model, free, ks_prior, _stages(model)[0][0])
+        order = list(np.argsort([float(np.sum(first(_vector(s, free)) ** 2)) for s in starts]))
     else:
         order = [0]
     best = None
     nfev = 0
     for rank, j in enumerate(order):
-        if best is not None and fit_percent(data.omega, data.omega - best[4]) > 90.0:
+        if best is not None and fit_percent(data.omega, data.omega - best[3]) > 90.0:
             break
-        problem, s = problems[j], starts[j]
-        x, res = _solve(problem, _vector(s, free), max_nfev)
+        s = starts[j]
+        problem, x, res = _solve(data, sim, s, free, ks_prior, _vector(s, free), max_nfev)
         nfev += int(res.nfev)
-        cost = float(res.cost)
-        if best is None or cost < best[0]:
+        if best is None or float(res.cost) < best[0]:
             out = sim.run(_build(s, free, x))
-            best = (cost, problem, x, res, data.omega - out["omega"])
-        if rank >= 2:
-            break
-    _, problem, x, res, _ = best
+            best = (float(res.cost), problem, x, data.omega - out["omega"], res)
+        if progress is not None:
+            progress(rank + 1, len(order), "fit starts")
+    _, problem, x, _, res = best
     return _finish(data, sim, problem, x, res, "output error", nfev, time.perf_counter() - t_start)
 
 
-def _datasheet_start(data: Data) -> MotorParams:
-    from labkit.motor.params import lab_motor
-
-    return lab_motor()
+def _declares(data: Data, key: str) -> bool:
+    """Whether the data declare motor parameter ``key`` (in the file or a JSON motor)."""
+    return key in data.motor_keys
 
 
 # ----------------------------------------------------------------------------- inverse dynamics
@@ -706,8 +822,8 @@ def fit_inverse_dynamics(data, *, Ra: float | None = None, Ks: float | None = No
     moving = minimum_filter1d(np.abs(w), win) > min_speed
     moving[: win // 2] = moving[-(win // 2):] = False
     notes = []
-    ks0 = EMG30.Ks if Ks is None else Ks
-    ra0 = EMG30.Ra if Ra is None else Ra
+    ks0 = d.motor.Ks if Ks is None else Ks
+    ra0 = d.motor.Ra if Ra is None else Ra
     u_prev = np.concatenate([[d.u[0]], d.u[:-1]])
     if d.i is not None:
         X = np.column_stack([d.i, w])
@@ -719,7 +835,7 @@ def fit_inverse_dynamics(data, *, Ra: float | None = None, Ks: float | None = No
         # current at t_k from the voltage held before it; at a command step the speed's smoothing
         # window straddles both voltages, as the smoothed torque does
         torque = _smooth(d.t, ks0 * (u_prev - ks0 * w) / ra0, window_s)
-        notes.append(f"no current measured: Ks = {ks0:.3g} V s/rad and Ra = {ra0:.3g} ohm from the datasheet")
+        notes.append(f"no current measured: Ks = {ks0:.3g} V s/rad and Ra = {ra0:.3g} ohm from {d.motor_source}")
     sg = _smooth(d.t, np.sign(w), window_s)
     m = moving
     if m.sum() < 10:
@@ -743,7 +859,7 @@ def fit_inverse_dynamics(data, *, Ra: float | None = None, Ks: float | None = No
         "B": min(max(params["B"], 0.0), 0.05),
         "Tc": min(max(params["Tc"], 0.0), 0.5),
     }
-    pm = EMG30.replace(**safe)
+    pm = d.motor.replace(**safe)
     return InverseDynamicsResult(params=params, stderr=stderr, rmse_torque=float(np.sqrt(np.mean(res ** 2))),
                                  n_used=int(m.sum()), params_model=pm, notes=notes)
 
@@ -772,7 +888,7 @@ def effect_starts(name: str, base: FitResult, data: Data, sim: Simulator, n_grid
     residual. The best points come first.
     """
     cls = REGISTRY[name]
-    fixed = _fixed_values(cls, data)
+    fixed = cls.fixed_from_data(data)
     if n_grid is None:
         free_cont = [p for p in cls.parameters if p.name not in fixed and p.name not in getattr(cls, "choices", {})
                      and p.name not in getattr(cls, "start_grid", {})]
@@ -801,9 +917,8 @@ def effect_starts(name: str, base: FitResult, data: Data, sim: Simulator, n_grid
         rng = np.random.default_rng(0)
         mesh = mesh[rng.choice(len(mesh), budget, replace=False)]
     trials = [dict(zip(names, map(float, row))) for row in mesh]
-    special = _INITIALISERS.get(name)
-    if special is not None:
-        trials = special(base, data) + trials
+    trials = cls.fit_starts(data, lambda: _torque_residual(base, data)) + trials
+    stage = _stages(base.model.with_effects(cls(**fixed)))[0][0]
     scored = []
     for trial in trials:
         values = dict(fixed)
@@ -813,11 +928,11 @@ def effect_starts(name: str, base: FitResult, data: Data, sim: Simulator, n_grid
         except ParameterError:
             continue
         m = base.model.with_effects(eff)
-        if getattr(cls, "fit_output", None) == "counts":
+        if stage is not None:
+            # an effect fitted on its own output is started by the cost of its first fit stage
             keep = {}
             sim.run(m, before_sense=lambda o, keep=keep: keep.update(theta=o["theta"].copy(), omega=o["omega"].copy()))
-            pos = eff.count_position(keep["theta"], keep["omega"])
-            cost = float(np.mean((pos - data.encoder_counts() - 0.5) ** 2))
+            cost = float(np.mean(eff.fit_residual(stage, keep, data) ** 2))
         else:
             out = sim.run(m)
             cost = float(np.mean((out["omega"] - data.omega) ** 2))
@@ -841,35 +956,6 @@ def _torque_residual(base: FitResult, data: Data) -> tuple[np.ndarray, np.ndarra
     return res, moving
 
 
-def _ripple_starts(base: FitResult, data: Data) -> list[dict]:
-    """Ripple amplitudes for n = 1..4 per turn, regressed on the unexplained torque (best first)."""
-    if data.theta is None:
-        return []
-    res, m = _torque_residual(base, data)
-    if m.sum() < 20:
-        return []
-    out = []
-    for n in REGISTRY["position_ripple"].choices["ripple_n"]:
-        X = np.column_stack([np.sin(n * data.theta[m]), np.cos(n * data.theta[m]), np.ones(m.sum())])
-        coef, *_ = np.linalg.lstsq(X, res[m], rcond=None)
-        gain = float(np.sum((X[:, :2] @ coef[:2]) ** 2))
-        out.append((gain, {"T_sin": float(coef[0]), "T_cos": float(coef[1]), "ripple_n": float(n)}))
-    out.sort(key=lambda g: -g[0])
-    return [v for _, v in out[:2]]
-
-
-#: Effect-specific starting points (from the inverse-dynamics residual), tried before the grid.
-_INITIALISERS = {"position_ripple": _ripple_starts}
-
-
-def _fixed_values(cls, data: Data) -> dict:
-    fixed = {}
-    for name in getattr(cls, "fixed", ()):
-        if name == "counts_per_rev":
-            fixed[name] = float(data.counts_per_rev)
-    return fixed
-
-
 def fit_with_effect(data, base: FitResult, name: str, *, sim: Simulator | None = None, n_starts: int = 1,
                     max_nfev: int = 25) -> FitResult:
     """Add effect ``name`` to ``base.model`` and refit everything (base parameters and the effect's).
@@ -889,7 +975,7 @@ def fit_with_effect(data, base: FitResult, name: str, *, sim: Simulator | None =
     base_free = tuple(k for k in ("Ks", "J", "B", "Tc", "Ra") if k in base.params and
                       any(f == k for f in base.params))
     for s in chosen:
-        r = fit_model(data, s, base_free=base_free, starts=[s], max_nfev=max_nfev, sim=sim)
+        r = fit_model(data, s, base_free=base_free, starts=[s], max_nfev=max_nfev, sim=sim, ks_prior=base.ks_prior)
         if best is None or r.sse < best.sse:
             best = r
     best.seconds = time.perf_counter() - t0

@@ -66,7 +66,16 @@ COLUMN_UNITS = {
     "i": "A",
     "counts": "counts",
     "setpoint": "rad/s",
+    # linear axis (``# axis: linear``): force in, position out
+    "force": "N",
+    "x": "m",
+    "v": "m/s",
 }
+
+#: Linear-axis column names and the rotary name the fitters use (with ``# axis: linear``
+#: every unit switches: N for N m, m for rad, kg for kg m^2).
+LINEAR_ALIASES = {"force": "torque", "x": "theta", "v": "omega"}
+_LINEAR_UNITS = {"torque": "N", "theta": "m", "omega": "m/s"}
 
 #: Column order of the returned DataFrame (extra columns follow).
 ORDER = ["t", "u", "torque", "omega", "theta", "i", "counts", "setpoint"]
@@ -80,6 +89,9 @@ _UNIT_ALIASES = {
     "rad": {"rad", "radian", "radians"},
     "A": {"a", "amp", "amps", "ampere", "amperes"},
     "counts": {"counts", "count", "-", "cnt", ""},
+    "N": {"n", "newton", "newtons"},
+    "m": {"m", "metre", "meter", "metres", "meters"},
+    "m/s": {"m/s", "m s^-1", "m s-1"},
 }
 
 #: Conversions suggested for common wrong units (column, unit) -> advice.
@@ -140,7 +152,7 @@ def _check_meta(meta: dict, source: str) -> None:
         meta[key] = kind(v)
 
 
-def _parse_header(cells: list[str], source: str, lineno: int) -> tuple[list[str], dict]:
+def _parse_header(cells: list[str], source: str, lineno: int, linear: bool = False) -> tuple[list[str], dict]:
     names: list[str] = []
     units: dict[str, str] = {}
     for cell in cells:
@@ -156,6 +168,8 @@ def _parse_header(cells: list[str], source: str, lineno: int) -> tuple[list[str]
             units[name] = unit
     for name, unit in units.items():
         want = COLUMN_UNITS.get(name)
+        if linear and name in _LINEAR_UNITS:
+            want = _LINEAR_UNITS[name]
         if want is None:
             continue
         if unit.strip().lower() in _UNIT_ALIASES.get(want, {want.lower()}):
@@ -235,12 +249,19 @@ def load_measurement(path) -> pd.DataFrame:
         raise _fail(source, f"line {k + 1}: the columns are separated by {sep}; labkit reads comma-separated "
                             "files. Re-export with commas (and a '.' as decimal point).")
     header_cells = next(csv.reader([header_line]))
-    names, _units = _parse_header(header_cells, source, k + 1)
+    linear = str(meta.get("axis", "rotary")).strip().lower() == "linear"
+    names, _units = _parse_header(header_cells, source, k + 1, linear=linear)
+    names = _rotary_names(names, meta)
     _check_columns(names, source)
+    body = lines[k + 1:]
+    df = _fast_rows(body, names)
+    if df is not None:
+        row_lines = [j for j, line in enumerate(body, start=k + 2) if line.strip() and not line.lstrip().startswith("#")]
+        return _finish(df, meta, source, np.asarray(row_lines))
 
     rows: list[list[float]] = []
-    row_lines: list[int] = []
-    for lineno, line in enumerate(lines[k + 1:], start=k + 2):
+    row_lines = []
+    for lineno, line in enumerate(body, start=k + 2):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         cells = next(csv.reader([line]))
@@ -272,6 +293,30 @@ def load_measurement(path) -> pd.DataFrame:
     return _finish(df, meta, source, np.asarray(row_lines))
 
 
+def _fast_rows(body: list[str], names: list[str]) -> pd.DataFrame | None:
+    """All data rows parsed at once (pandas' C reader), or None when any row is not clean numbers:
+    the row-by-row reader then finds the first bad cell and says where it is."""
+    if len(body) < 2000:
+        return None
+    try:
+        df = pd.read_csv(io.StringIO("\n".join(body)), header=None, names=names, comment="#",
+                         skip_blank_lines=True, dtype=float, engine="c", on_bad_lines="error")
+    except (ValueError, pd.errors.ParserError):
+        return None
+    if len(df) < 10 or df.shape[1] != len(names) or not np.isfinite(df.to_numpy()).all():
+        return None
+    return df
+
+
+def _rotary_names(names: list[str], meta: dict) -> list[str]:
+    """Linear-axis columns (``force``, ``x``, ``v``) under the rotary names the fitters use; the
+    axis is recorded in ``meta['axis']``."""
+    if any(n in LINEAR_ALIASES for n in names):
+        meta["axis"] = "linear"
+    meta.setdefault("axis", "rotary")
+    return [LINEAR_ALIASES.get(n, n) for n in names]
+
+
 def check_measurement(df: pd.DataFrame, meta: dict | None = None, source: str = "data") -> pd.DataFrame:
     """Check an in-memory measurement (same rules as :func:`load_measurement`).
 
@@ -279,10 +324,11 @@ def check_measurement(df: pd.DataFrame, meta: dict | None = None, source: str = 
     """
     if not isinstance(df, pd.DataFrame):
         raise DataFileError(f"expected a pandas DataFrame of samples, got {type(df).__name__} {df!r:.60}.")
-    names = [str(c) for c in df.columns]
+    m = dict(df.attrs if meta is None else meta)
+    names = _rotary_names([str(c) for c in df.columns], m)
     _check_columns(names, source)
     try:
-        data = df.astype(float)
+        data = df.set_axis(names, axis=1).astype(float)
     except (TypeError, ValueError):
         raise DataFileError(f"{source}: every column must be numeric; check {names!r}.") from None
     for name in names:
@@ -292,9 +338,9 @@ def check_measurement(df: pd.DataFrame, meta: dict | None = None, source: str = 
                                 "must be a finite number (drop lost samples).")
     if len(data) < 10:
         raise _fail(source, f"only {len(data)} samples; a measurement needs at least 10.")
-    m = dict(df.attrs if meta is None else meta)
-    for key in ("omega_source", "theta_source"):
-        m.pop(key, None)
+    for key in _DERIVED_KEYS:
+        if key not in ("omega_source", "savgol_window"):   # a derived omega stays derived
+            m.pop(key, None)
     _check_meta(m, source)
     return _finish(data.reset_index(drop=True), m, source, np.arange(len(data)), row_word="row")
 
@@ -313,7 +359,14 @@ def _check_columns(names: list[str], source: str) -> None:
                             "(or the encoder 'counts').")
 
 
+#: metadata keys :func:`_finish` derives (dropped and derived again when a frame is re-checked)
+_DERIVED_KEYS = ("omega_source", "theta_source", "speed_sensor", "counts_per_rev_source", "lattice_q",
+                 "counts_source", "savgol_window", "motor_source")
+
+
 def _finish(df: pd.DataFrame, meta: dict, source: str, row_lines: np.ndarray, row_word: str = "line") -> pd.DataFrame:
+    from labkit.identification.motorfile import declared_motor
+
     t = df["t"].to_numpy()
     steps = np.diff(t)
     bad = np.flatnonzero(steps <= 0)
@@ -337,27 +390,77 @@ def _finish(df: pd.DataFrame, meta: dict, source: str, row_lines: np.ndarray, ro
         meta["sample_time"] = dt
     v_supply = float(meta.get("v_supply", 12.0))
     meta["v_supply"] = v_supply
-    meta.setdefault("counts_per_rev", 360)
+    axis = str(meta.get("axis", "rotary")).strip().lower()
+    if axis not in ("rotary", "linear"):
+        raise _fail(source, f"metadata 'axis' must be 'rotary' or 'linear', got {meta['axis']!r}.")
+    meta["axis"] = axis
+    motor, motor_source, declared = declared_motor(meta, source=source)
+    meta["motor_source"] = motor_source
+    _check_magnitudes(df, source, v_supply, motor if declared else None, axis)
 
+    _speed_sensor(df, meta, source, dt)
+    if "counts" in df:
+        df["counts"] = np.round(df["counts"].to_numpy()).astype(np.int64)
+    meta["input"] = "u" if "u" in df else "torque"
+    meta["source"] = source
+    cols = [c for c in ORDER if c in df] + [c for c in df.columns if c not in ORDER]
+    out = df[cols].copy()
+    out.attrs.update(meta)
+    return out
+
+
+def _check_magnitudes(df: pd.DataFrame, source: str, v_supply: float, motor, axis: str) -> None:
+    """Values whose size shows a wrong unit, judged against the declared motor (else the EMG30)."""
     def peak(col):
         return float(np.max(np.abs(df[col].to_numpy())))
 
     if "u" in df and peak("u") > 1.5 * v_supply:
         raise _fail(source, f"u reaches {peak('u'):g} but the supply is {v_supply:g} V: it looks like a PWM "
                             "duty (0-255) or percent, not volts. Convert: u = duty / 255 * v_supply.")
-    if "omega" in df and peak("omega") > _SPEED_LIMIT:
+    if axis == "linear":
+        return
+    name = "the EMG30's" if motor is None else "the declared motor's"
+    no_load = 22.6 if motor is None else v_supply / motor.Ks
+    speed_limit = _SPEED_LIMIT if motor is None else 2.5 * no_load
+    if "omega" in df and "u" in df and peak("omega") > speed_limit:
         w = peak("omega")
         guess = ("rpm (multiply by 2*pi/60)" if w < 400 else
-                 "deg/s (multiply by pi/180) or the motor-side speed before the 30:1 gearbox (divide by 30)")
-        raise _fail(source, f"omega reaches {w:g}, far above the EMG30's no-load 22.6 rad/s at the output "
+                 "deg/s (multiply by pi/180) or the motor-side speed before the gearbox (divide by the ratio)")
+        raise _fail(source, f"omega reaches {w:g}, far above {name} no-load {no_load:.3g} rad/s at the output "
                             f"shaft: it looks like {guess}. labkit wants rad/s at the output shaft.")
-    if "i" in df and peak("i") > _CURRENT_LIMIT:
-        raise _fail(source, f"i reaches {peak('i'):g} but the EMG30 stalls at 2.5 A: it looks like mA. "
-                            "Divide by 1000 to get A.")
-    if "torque" in df and peak("torque") > _TORQUE_LIMIT:
-        raise _fail(source, f"torque reaches {peak('torque'):g}, far above the EMG30's ~1.3 N m stall torque: "
-                            "it looks like N mm or mN m. Divide by 1000 to get N m.")
+    i_limit = _CURRENT_LIMIT if motor is None else 4 * v_supply / motor.Ra
+    if "i" in df and peak("i") > i_limit:
+        stall = "the EMG30 stalls at 2.5 A" if motor is None else f"the declared motor stalls at {v_supply / motor.Ra:.3g} A"
+        raise _fail(source, f"i reaches {peak('i'):g} but {stall}: it looks like mA. Divide by 1000 to get A.")
+    # a torque-input drive is not the EMG30: its torque is judged only against a declared motor
+    if "torque" in df and motor is not None and peak("torque") > 4 * motor.Ks * v_supply / motor.Ra:
+        raise _fail(source, f"torque reaches {peak('torque'):g}, far above the declared motor's "
+                            f"{motor.Ks * v_supply / motor.Ra:.3g} N m stall torque: it looks like N mm or mN m. "
+                            "Divide by 1000 to get N m.")
 
+
+def _speed_sensor(df: pd.DataFrame, meta: dict, source: str, dt: float) -> None:
+    """Decide what the speed column is (:mod:`labkit.identification.sensors`), derive what is missing."""
+    from labkit.identification import sensors
+
+    declared = "counts_per_rev" in meta
+    lattice = None
+    if "omega" in df and meta.get("omega_source", "measured") == "measured":
+        w = df["omega"].to_numpy()
+        if declared and sensors.lattice_fraction(w, 2 * math.pi / (meta["counts_per_rev"] * dt)) >= sensors.LATTICE_FRACTION \
+                and np.any(w != 0):
+            q = 2 * math.pi / (meta["counts_per_rev"] * dt)
+            lattice = sensors.Lattice(q, int(meta["counts_per_rev"]), int(np.unique(np.round(w / q)).size), 1.0)
+        else:
+            lattice = sensors.infer_lattice(w, dt)
+    if declared:
+        meta["counts_per_rev_source"] = "declared"
+    elif lattice is not None:
+        meta["counts_per_rev"] = lattice.counts_per_rev
+        meta["counts_per_rev_source"] = "inferred: " + lattice.describe(dt)
+    else:
+        meta["counts_per_rev"] = 360
+        meta["counts_per_rev_source"] = "absent (360, the EMG30's, assumed where an encoder is needed)"
     cpr = int(meta["counts_per_rev"])
     if "theta" not in df and "counts" in df:
         df["theta"] = df["counts"].to_numpy() * (2 * math.pi / cpr)
@@ -369,16 +472,26 @@ def _finish(df: pd.DataFrame, meta: dict, source: str, row_lines: np.ndarray, ro
         w = _savgol_window(dt)
         meta["omega_source"] = (f"derived from theta: zero-phase Savitzky-Golay differentiator, polynomial "
                                 f"order 2, {w} samples ({w * dt * 1e3:.0f} ms)")
+        meta["speed_sensor"] = "derived"
+        meta["savgol_window"] = w
+    elif str(meta.get("omega_source", "measured")).startswith("derived"):
+        meta["speed_sensor"] = "derived"
+        meta.setdefault("savgol_window", _savgol_window(dt))
     else:
         meta.setdefault("omega_source", "measured")
-    if "counts" in df:
-        df["counts"] = np.round(df["counts"].to_numpy()).astype(np.int64)
-    meta["input"] = "u" if "u" in df else "torque"
-    meta["source"] = source
-    cols = [c for c in ORDER if c in df] + [c for c in df.columns if c not in ORDER]
-    out = df[cols].copy()
-    out.attrs.update(meta)
-    return out
+        meta["speed_sensor"] = "counts per sample" if lattice is not None else "measured"
+    if lattice is not None:
+        meta["lattice_q"] = lattice.q
+        if "counts" not in df and "theta" not in df:
+            df["counts"] = sensors.counts_from_lattice_speed(df["omega"].to_numpy(), lattice.q)
+            meta["counts_source"] = f"implied by the speed lattice (q = {lattice.q:.6g} rad/s)"
+    if "theta" not in df:
+        if "counts" in df:
+            df["theta"] = df["counts"].to_numpy() * (2 * math.pi / cpr)
+            meta["theta_source"] = f"2 pi counts / {cpr} (counts implied by the speed lattice)"
+        else:
+            df["theta"] = sensors.integrate_speed(df["t"].to_numpy(), df["omega"].to_numpy())
+            meta["theta_source"] = "integrated from omega (trapezoidal rule, starting at 0)"
 
 
 def _check_theta_units(df: pd.DataFrame, source: str, cpr: int) -> None:
@@ -436,7 +549,7 @@ def write_measurement(df: pd.DataFrame, path, meta: dict | None = None, *, comme
     """
     p = Path(os.fspath(path))
     m = dict(df.attrs if meta is None else meta)
-    skip = {"source", "input", "omega_source", "theta_source"}
+    skip = {"source", "input", "motor", *_DERIVED_KEYS}
     with p.open("w", encoding="utf-8", newline="") as fh:
         if comment:
             for line in comment.splitlines():

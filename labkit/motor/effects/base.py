@@ -19,6 +19,8 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
+import numpy as np
+
 from labkit.errors import ParameterError
 
 
@@ -101,6 +103,29 @@ class Effect:
     def replace(self, **values: float) -> "Effect":
         """A copy with some parameters changed."""
         return type(self)(**{**self.values, **values})
+
+    #: Fitting hooks (used by :mod:`labkit.identification.fit`; the generic fitter knows no effect).
+    #: ``fit_stages``: for an effect fitted on its own output rather than the speed (the encoder's
+    #: counts), the stages of that fit as ``(stage name, least-squares options)``; empty: the speed.
+    fit_stages: ClassVar[tuple] = ()
+
+    @classmethod
+    def fixed_from_data(cls, data) -> dict:
+        """Parameters set from the measurement, not fitted (e.g. the encoder resolution)."""
+        return {}
+
+    @classmethod
+    def fit_starts(cls, data, torque_residual) -> list[dict]:
+        """Effect-specific starting values, tried before the generic grid (best first).
+
+        ``torque_residual()`` returns ``(T_res [N m], moving)``: the torque the base model leaves
+        unexplained at each sample (inverse dynamics on the measured speed) and where the shaft turns.
+        """
+        return []
+
+    def fit_residual(self, stage: str, pre: dict, data) -> np.ndarray:
+        """Residual rows of fit stage ``stage`` from the outputs ``pre`` before the sensor stage."""
+        raise NotImplementedError(f"effect {self.name!r} declares no fit stages")
 
     def apply(self, coef) -> None:
         """Edit the plant coefficients (``labkit.motor.model.PlantCoefficients``) in place."""

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from labkit.motor.effects.base import Effect, Param, register
 
 
@@ -95,6 +97,26 @@ class PositionRipple(Effect):
     choices = {"ripple_n": (1.0, 2.0, 3.0, 4.0)}
     #: the ripple is evaluated at the shaft angle, which the encoder measures (see labkit.identification.fit)
     uses_angle = True
+
+    @classmethod
+    def fit_starts(cls, data, torque_residual) -> list[dict]:
+        """Amplitudes for each ``ripple_n``, regressed on the unexplained torque against the measured
+        (or integrated) angle: ``T_res ~ T_sin sin(n theta) + T_cos cos(n theta) + c``; the two that
+        explain most come first."""
+        if data.theta is None:
+            return []
+        res, m = torque_residual()
+        if m.sum() < 20:
+            return []
+        out = []
+        th = data.theta[m]
+        for n in cls.choices["ripple_n"]:
+            X = np.column_stack([np.sin(n * th), np.cos(n * th), np.ones(th.size)])
+            coef, *_ = np.linalg.lstsq(X, res[m], rcond=None)
+            gain = float(np.sum((X[:, :2] @ coef[:2]) ** 2))
+            out.append((gain, {"T_sin": float(coef[0]), "T_cos": float(coef[1]), "ripple_n": float(n)}))
+        out.sort(key=lambda g: -g[0])
+        return [v for _, v in out[:2]]
 
     def apply(self, coef) -> None:
         import math

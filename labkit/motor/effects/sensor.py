@@ -76,10 +76,38 @@ class EncoderQuantization(Effect):
     )
     #: parameters set from the data, not fitted (see labkit.identification.fit)
     fixed = ("counts_per_rev",)
-    #: fitted on the encoder counts rather than the speed (see labkit.identification.fit)
-    fit_output = "counts"
+    #: fitted on the encoder counts rather than the speed, in two stages (see :meth:`fit_residual`);
+    #: ``max_nfev`` None: the caller's budget. Stage 2 takes small steps: the angle is very sensitive.
+    fit_stages = (
+        ("counts", dict(diff_step=1e-3, ftol=1e-5, xtol=1e-5, gtol=1e-8, max_nfev=None)),
+        ("interval", dict(diff_step=1e-5, ftol=1e-8, xtol=1e-8, gtol=1e-10, max_nfev=12)),
+    )
     #: starting values tried by the fit (the count fit finds the phase from any start)
     start_grid = {"count_phase": (0.25, 0.75), "latch_offset": (0.0,)}
+
+    @classmethod
+    def fixed_from_data(cls, data) -> dict:
+        return {"counts_per_rev": float(data.counts_per_rev)}
+
+    def fit_residual(self, stage: str, pre: dict, data) -> np.ndarray:
+        """Counter residuals. ``"counts"``: the model's count position against the centre ``c + 1/2`` of
+        each measured count (x sqrt(12), the count's uniform spread). ``"interval"``: the distance outside
+        the measured count's interval ``[c, c + 1)`` (zero when the model's counter reads the same) x 10,
+        plus a weak pull (x 0.1) to the centre. Where the count stays put the shaft rests wherever friction
+        stopped it and the centre is a biased target: those samples weigh 0.05."""
+        counts = data.encoder_counts()
+        moving = np.zeros(counts.size, dtype=bool)
+        moving[1:] |= np.diff(counts) != 0
+        moving[:-1] |= np.diff(counts) != 0
+        weight = np.where(moving, 1.0, 0.05)
+        pos = self.count_position(pre["theta"], pre["omega"])
+        centre = counts + 0.5
+        if stage == "counts":
+            return (pos - centre) * (math.sqrt(12.0) * weight)
+        if stage == "interval":
+            out_of = np.maximum(0.0, counts + 0.02 - pos) + np.maximum(0.0, pos - (counts + 0.98))
+            return np.concatenate([out_of * 10.0, (pos - centre) * (0.1 * weight)])
+        raise ValueError(f"unknown fit stage {stage!r}; stages: {[s for s, _ in self.fit_stages]!r}")
 
     def count_position(self, theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
         """Continuous counter position [counts] at the latch instants, from angle [rad] and speed [rad/s]."""

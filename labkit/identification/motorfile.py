@@ -1,0 +1,143 @@
+"""Which motor a measurement was made on: metadata keys or a ``MotorParams`` JSON file.
+
+A measurement file may declare its motor in its header (units as on
+:class:`labkit.motor.params.MotorParams`)::
+
+    # Ra: 2.4          [ohm]      armature resistance
+    # La: 1.1e-3       [H]        armature inductance
+    # Ks: 0.95         [V s/rad]  torque / back-EMF constant at the output shaft (optional)
+    # J: 8e-4          [kg m^2]   inertia at the output shaft (optional)
+    # B: 1e-3          [N m s/rad] (optional)
+    # Tc: 0.05         [N m]      (optional)
+    # gear_ratio: 60   [-]        (optional)
+
+or the user passes ``--motor FILE.json`` (a JSON object with any of the
+``MotorParams`` fields, e.g. written by ``json.dump(params.as_dict(), f)``).
+Declared values fix ``Ra`` and ``La`` and start (and centre the prior of) the
+others. When nothing is declared the EMG30 values of
+:data:`labkit.motor.params.EMG30` are used, and :func:`declared_motor` says so in
+its source string, which the fit result carries as ``motor_source``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+from labkit.errors import DataFileError, ParameterError
+from labkit.motor.params import EMG30, UNITS, MotorParams
+
+#: Metadata keys that describe the motor (MotorParams fields), as written in a file header.
+MOTOR_KEYS = ("Ra", "La", "Ks", "J", "B", "Tc", "gear_ratio")
+#: Source string when nothing is declared.
+DEFAULT_SOURCE = "EMG30 datasheet values (no motor declared: add '# Ra:' and '# La:' lines or pass --motor FILE.json)"
+
+
+def _lookup(meta: dict, key: str):
+    """Metadata are stored with lower-case keys (``read_metadata``); accept both spellings."""
+    for k in (key, key.lower()):
+        if k in meta:
+            return meta[k]
+    return None
+
+
+def declared_motor(meta: dict, base: MotorParams | None = None, source: str = "data") -> tuple[MotorParams, str, tuple]:
+    """The motor a file's metadata declares.
+
+    Parameters
+    ----------
+    meta : dict
+        Metadata (``df.attrs`` or the header's ``# key: value`` lines).
+    base : MotorParams, optional
+        Values for the keys the file does not give (default: the EMG30, or the
+        ``motor`` entry of ``meta`` when a JSON motor was attached).
+    source : str
+        Name of the file, for error messages.
+
+    Returns
+    -------
+    (MotorParams, str, tuple of str)
+        The parameters, where they come from (``motor_source``) and the declared keys.
+
+    Raises
+    ------
+    labkit.errors.DataFileError
+        A declared value that is not a positive number (or is physically impossible).
+    """
+    attached = meta.get("motor")
+    if base is None:
+        base = attached if isinstance(attached, MotorParams) else EMG30
+    given = {}
+    for key in MOTOR_KEYS + ("v_supply",):
+        v = _lookup(meta, key)
+        if v is None:
+            continue
+        if isinstance(v, str) or isinstance(v, bool) or not math.isfinite(float(v)):
+            raise DataFileError(f"{source}: metadata {key!r} must be a number in [{UNITS[key]}], got {v!r}; "
+                                f"write e.g. '# {key}: {getattr(EMG30, key)!r}'.")
+        given[key] = float(v)
+    motor_keys = tuple(k for k in given if k in MOTOR_KEYS)
+    all_keys = tuple(dict.fromkeys(motor_keys + (MOTOR_KEYS if isinstance(attached, MotorParams) else ())))
+    try:
+        params = base.replace(**given)
+    except ParameterError as exc:
+        raise DataFileError(f"{source}: the declared motor is not possible: {exc}") from None
+    if motor_keys:
+        where = ", ".join(f"{k} = {given[k]:g} {UNITS[k]}" for k in motor_keys)
+        rest = "JSON motor file" if isinstance(attached, MotorParams) else "EMG30 datasheet"
+        src = f"declared in the file ({where}); other values from the {rest}"
+    elif isinstance(attached, MotorParams):
+        src = str(meta.get("motor_file", "motor JSON file"))
+    else:
+        src = DEFAULT_SOURCE
+    return params, src, all_keys
+
+
+def motor_from_json(path) -> MotorParams:
+    """Read a :class:`~labkit.motor.params.MotorParams` from a JSON file (``--motor FILE.json``).
+
+    The file holds one JSON object whose keys are ``MotorParams`` fields
+    (``Ra`` [ohm], ``La`` [H], ``Ks`` [V s/rad], ``J`` [kg m^2], ``B`` [N m s/rad],
+    ``Tc`` [N m], ``gear_ratio``, ``counts_per_rev``, ``v_supply`` [V]); missing
+    keys keep their EMG30 values.
+
+    Raises
+    ------
+    labkit.errors.DataFileError
+        Missing file, not JSON, not an object, unknown key or impossible value.
+    """
+    p = Path(os.fspath(path))
+    if not p.is_file():
+        raise DataFileError(f"motor file {str(p)!r} does not exist; pass a JSON file such as "
+                            "{\"Ra\": 2.4, \"La\": 0.0011, \"Ks\": 0.95}.")
+    try:
+        obj = json.loads(p.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataFileError(f"motor file {str(p)!r} is not valid JSON ({exc}); write one object such as "
+                            "{\"Ra\": 2.4, \"La\": 0.0011}.") from None
+    if not isinstance(obj, dict):
+        raise DataFileError(f"motor file {str(p)!r} must hold one JSON object of MotorParams fields, "
+                            f"got {type(obj).__name__}.")
+    unknown = sorted(set(obj) - set(UNITS))
+    if unknown:
+        raise DataFileError(f"motor file {str(p)!r}: unknown key(s) {unknown!r}; known: {sorted(UNITS)!r}.")
+    if "counts_per_rev" in obj and isinstance(obj["counts_per_rev"], float) and obj["counts_per_rev"].is_integer():
+        obj["counts_per_rev"] = int(obj["counts_per_rev"])
+    try:
+        return EMG30.replace(**obj)
+    except ParameterError as exc:
+        raise DataFileError(f"motor file {str(p)!r}: {exc}") from None
+
+
+def attach_motor(df, motor: MotorParams, name: str = "motor JSON file"):
+    """Return ``df`` with ``motor`` attached (``df.attrs['motor']``), as ``--motor FILE.json`` does.
+
+    Values declared in the file's own header still take precedence over the JSON's.
+    """
+    out = df.copy()
+    out.attrs.update(df.attrs)
+    out.attrs["motor"] = motor
+    out.attrs["motor_file"] = name
+    return out
