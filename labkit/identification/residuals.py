@@ -92,17 +92,25 @@ def cross_correlation(e, u, max_lag: int = 25) -> tuple[np.ndarray, np.ndarray, 
 
 
 def effective_samples(e, max_lag: int = 1) -> float:
-    """Effective number of independent residuals, ``N (1 - rho1) / (1 + rho1)``.
+    """Effective number of independent residuals, ``N / (1 + 2 sum_k rho_k)``.
 
-    ``rho1`` is the lag-1 autocorrelation (taken as >= 0: negative correlation is
-    not counted as extra information). This is the AR(1) correction used for the
-    information criterion of :mod:`labkit.identification.diagnose`.
+    The autocorrelations ``rho_1 .. rho_L`` (``L = max_lag``, each taken as >= 0:
+    negative correlation is not counted as extra information) are summed, and the
+    tail beyond ``L`` is continued geometrically with ratio ``rho_1``
+    (``2 rho_L rho_1 / (1 - rho_1)``). For ``max_lag = 1`` this is exactly the AR(1)
+    correction ``N (1 - rho1) / (1 + rho1)`` used for the information criterion of
+    :mod:`labkit.identification.diagnose`; a larger ``max_lag`` also counts
+    correlation an AR(1) model misses (e.g. the smoothing window of a derived speed).
     """
     e = np.asarray(e, dtype=float)
     n = e.size
-    _, r, _ = autocorrelation(e, 1)
-    rho = float(np.clip(r[1], 0.0, 0.999))
-    return max(2.0, n * (1.0 - rho) / (1.0 + rho))
+    if int(max_lag) < 1:
+        raise ValueError(f"max_lag must be at least 1, got {max_lag!r}.")
+    _, r, _ = autocorrelation(e, int(max_lag))
+    rho = np.clip(r[1:], 0.0, 0.999)
+    r1 = float(rho[0])
+    factor = 1.0 + 2.0 * float(np.sum(rho)) + 2.0 * float(rho[-1]) * r1 / (1.0 - r1)
+    return max(2.0, n / factor)
 
 
 # ----------------------------------------------------------------------------- residual table

@@ -1,0 +1,135 @@
+"""The measurement path: every file layout and sample time compares like with like.
+
+Clean data are made with labkit's own model (no hidden effect) and written in each
+layout the issue names: a measured speed, a counts-per-sample speed without any
+``counts_per_rev`` line (the resolution is inferred from the lattice), an angle only,
+and counts only. The baseline fit must then reach the noise, and the candidates that
+were falsely named before (``thermal_drift``, ``delay``) must not be.
+"""
+
+import io
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from labkit.identification import sensors
+from labkit.identification.diagnose import diagnose
+from labkit.identification.fit import Data, fit_model
+from labkit.identification.measurement import derive_speed, load_measurement
+from labkit.identification.mystery import excitation
+from labkit.motor.model import MotorModel
+from labkit.motor.params import EMG30
+from labkit.motor.sim import simulate_arrays
+
+LAYOUTS = ("speed", "lattice", "angle", "counts")
+
+
+def _clean(sample_time, seed=5, duration=30.0, cpr=360, layout="speed"):
+    """A run of the EMG30 base model in one file layout (DataFrame as load_measurement returns it)."""
+    rng = np.random.default_rng(seed)
+    t, u, _ = excitation(rng, duration, sample_time)
+    out = simulate_arrays(MotorModel(EMG30), u, t)
+    counts = np.floor(out["theta"] * cpr / (2 * math.pi) + 0.37).astype(np.int64)
+    meta = {"sample_time": sample_time}
+    if layout == "speed":
+        cols = {"t": t, "u": u, "omega": out["omega"] + rng.normal(0, 0.03, t.size)}
+    elif layout == "lattice":
+        w = np.zeros(t.size)
+        w[1:] = np.diff(counts) * 2 * math.pi / (cpr * sample_time)
+        cols = {"t": t, "u": u, "omega": w}          # no counts_per_rev line: inferred
+    elif layout == "angle":
+        cols = {"t": t, "u": u, "theta": out["theta"] + rng.normal(0, 1e-4, t.size)}
+    else:
+        cols = {"t": t, "u": u, "counts": counts}
+        meta["counts_per_rev"] = cpr
+    head = "".join(f"# {k}: {v}\n" for k, v in meta.items())
+    text = head + pd.DataFrame(cols).to_csv(index=False, float_format="%.8g", lineterminator="\n")
+    return load_measurement(io.StringIO(text))
+
+
+def test_lattice_gives_the_encoder_resolution_and_its_counts_without_the_metadata_line():
+    df = _clean(0.01, layout="lattice", cpr=48)
+    assert df.attrs["counts_per_rev"] == 48
+    assert df.attrs["counts_per_rev_source"].startswith("inferred")
+    assert "48 counts/rev" in df.attrs["counts_per_rev_source"]
+    assert df.attrs["speed_sensor"] == "counts per sample"
+    # the counts it implies are the encoder's, up to the unknown start count
+    rng = np.random.default_rng(5)
+    t, u, _ = excitation(rng, 30.0, 0.01)
+    true = np.floor(simulate_arrays(MotorModel(EMG30), u, t)["theta"] * 48 / (2 * math.pi) + 0.37)
+    assert np.array_equal(df["counts"].to_numpy() - df["counts"].iloc[0], true - true[0])
+    assert df["theta"].to_numpy() == pytest.approx(df["counts"].to_numpy() * 2 * math.pi / 48)
+
+
+@pytest.mark.parametrize("cpr, ts", [(360, 0.01), (100, 0.05), (2000, 0.001), (12, 0.02)])
+def test_lattice_inference_finds_each_resolution(cpr, ts):
+    rng = np.random.default_rng(cpr)
+    k = rng.integers(-6, 7, 800)
+    q = 2 * math.pi / (cpr * ts)
+    lat = sensors.infer_lattice(np.round(k * q, 5), ts)
+    assert lat is not None and lat.counts_per_rev == cpr
+
+
+def test_a_noisy_or_smooth_speed_is_no_lattice():
+    rng = np.random.default_rng(1)
+    t = np.arange(3000) * 0.01
+    smooth = 10 * np.sin(t)
+    assert sensors.infer_lattice(smooth, 0.01) is None
+    assert sensors.infer_lattice(smooth + rng.normal(0, 0.02, t.size), 0.01) is None
+    df = _clean(0.01, layout="speed")
+    assert df.attrs["speed_sensor"] == "measured"
+    assert df.attrs["counts_per_rev_source"].startswith("absent")
+
+
+def test_speed_only_file_gets_its_angle_by_integration():
+    df = _clean(0.01, layout="speed")
+    assert df.attrs["theta_source"].startswith("integrated")
+    w = df["omega"].to_numpy()
+    assert df["theta"].to_numpy()[-1] == pytest.approx(np.sum(0.5 * (w[1:] + w[:-1]) * 0.01), rel=1e-9)
+
+
+@pytest.mark.parametrize("ts", (0.001, 0.01, 0.02, 0.05))
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_baseline_reaches_the_sensor_noise_in_every_layout_and_sample_time(layout, ts):
+    duration = 12.0 if ts == 0.001 else 30.0
+    data = Data.from_frame(_clean(ts, layout=layout, duration=duration))
+    fit = fit_model(data)
+    # the floor: the true model's angle through the data's own sensor, against the data
+    rng = np.random.default_rng(5)
+    t, u, _ = excitation(rng, duration, ts)
+    theta = simulate_arrays(MotorModel(EMG30), u, t)["theta"]
+    if layout == "speed":
+        floor = 0.03                                  # the white noise added
+    elif layout == "lattice":
+        w = np.zeros(t.size)
+        w[1:] = np.diff(theta) / ts                   # average speed over each sample
+        floor = float(np.sqrt(np.mean((data.omega - w) ** 2)))
+    else:
+        floor = float(np.sqrt(np.mean((data.omega - derive_speed(t, theta)) ** 2)))
+    assert fit.rmse < 1.25 * floor + 2e-3, (fit.rmse, floor)
+    assert fit.speed_sensor == {"speed": "measured", "lattice": "counts per sample"}.get(layout, "derived")
+
+
+@pytest.mark.parametrize("layout, ts", [("angle", 0.05), ("counts", 0.05), ("lattice", 0.05), ("speed", 0.02)])
+def test_no_false_effect_at_slow_sampling(layout, ts):
+    data = Data.from_frame(_clean(ts, layout=layout, seed=8))
+    d = diagnose(data, candidates=["thermal_drift", "delay", "stiction"])
+    assert d.verdict == "none", d.report()
+
+
+def test_the_model_goes_through_the_data_sensor_path():
+    """Without the path, a derived 50 ms speed cannot be matched: its filter smooths a 250 ms window."""
+    data = Data.from_frame(_clean(0.05, layout="angle"))
+    out = {"t": data.t, "theta": data.theta.copy(), "omega": np.zeros(data.n)}
+    sensors.sense_like(data, out)
+    assert out["omega"] == pytest.approx(data.omega)         # same angle in, same speed out
+    lat = Data.from_frame(_clean(0.01, layout="lattice"))
+    out = {"t": lat.t, "theta": lat.theta.copy(), "omega": np.zeros(lat.n)}
+    sensors.sense_like(lat, out)
+    assert out["omega"] == pytest.approx(lat.omega, rel=1e-6, abs=1e-9)
+    # an encoder effect that already counts keeps its own counts-per-sample speed
+    keep = {"t": lat.t, "theta": lat.theta.copy(), "omega": np.full(lat.n, 7.0)}
+    sensors.sense_like(lat, keep, counts_effect=True)
+    assert np.all(keep["omega"] == 7.0)
