@@ -133,3 +133,27 @@ def test_the_model_goes_through_the_data_sensor_path():
     keep = {"t": lat.t, "theta": lat.theta.copy(), "omega": np.full(lat.n, 7.0)}
     sensors.sense_like(lat, keep, counts_effect=True)
     assert np.all(keep["omega"] == 7.0)
+
+
+def test_a_long_run_is_decimated_with_a_note_and_the_full_rate_input_drives_the_fit():
+    df = _clean(0.001, layout="speed", duration=60.0)            # 60,000 samples
+    calls = []
+    data = Data.from_frame(df, max_samples=2000, progress=lambda d, n, label: calls.append((d, n, label)))
+    assert data.n == 2000 and data.sample_time == pytest.approx(0.03)
+    assert data.input_t.size == 60000 and data.input_u.size == 60000
+    assert any(n.startswith("decimated: 60000 samples") and "every 30th kept" in n for n in data.notes)
+    assert calls and calls[-1][0] == calls[-1][1]
+    fit = fit_model(data)
+    assert any(n.startswith("decimated") for n in fit.notes)
+    assert fit.rmse < 1.15 * 0.03                                   # the noise: nothing lost
+    # the friction voltage Tc Ra / Ks, which speed data determine (labkit.identification.fit docstring)
+    assert fit.params["Tc"] / fit.params["Ks"] == pytest.approx(EMG30.Tc / EMG30.Ks, rel=0.03)
+
+
+def test_decimating_a_counts_per_sample_speed_keeps_it_the_firmware_speed():
+    df = _clean(0.001, layout="lattice", duration=20.0, cpr=2000)
+    data = Data.from_frame(df, max_samples=4000)
+    q = 2 * math.pi / (2000 * data.sample_time)                     # the lattice of the new period
+    assert np.allclose(data.omega / q, np.round(data.omega / q), atol=1e-6)
+    fit = fit_model(data)
+    assert fit.rmse < 0.6 * q

@@ -282,7 +282,9 @@ class Simulator:
         self.evaluations = 0
         self.theta0 = float(data.theta[0]) if data.theta is not None else 0.0
         self._grids: dict[float, tuple] = {}
-        self._use(dt if dt is not None else fit_dt(data.sample_time))
+        # the internal step also resolves the input: a decimated run keeps its full-rate command
+        self.base_ts = min(data.sample_time, float(np.median(np.diff(data.input_t))))
+        self._use(dt if dt is not None else fit_dt(self.base_ts))
 
     def dt_for(self, model: MotorModel) -> float:
         """Internal step for ``model``: :func:`fit_dt`, but 1 ms when the model reproduces encoder
@@ -290,8 +292,8 @@ class Simulator:
         if self.fixed_dt is not None:
             return self.fixed_dt
         if any(e.fit_stages for e in model.effects):
-            return min(FIT_DT, fit_dt(self.data.sample_time))
-        return fit_dt(self.data.sample_time)
+            return min(FIT_DT, fit_dt(self.base_ts))
+        return fit_dt(self.base_ts)
 
     def _use(self, dt: float) -> None:
         if dt not in self._grids:
