@@ -116,6 +116,9 @@ class Data:
     speed_sensor: str = "measured"
     theta_source: str = "measured"
     counts_per_rev_source: str = "declared"
+    #: resolution the data really show [counts/rev]: below ``counts_per_rev`` when the counts move in
+    #: steps of several counts (an encoder decoded x1 while x4 is declared); None: as declared
+    effective_counts_per_rev: int | None = None
     motor: MotorParams | None = None
     motor_source: str = "EMG30 datasheet values (no motor declared)"
     motor_keys: tuple = ()
@@ -167,13 +170,17 @@ class Data:
                    speed_sensor=str(df.attrs.get("speed_sensor", "measured")),
                    theta_source=str(df.attrs.get("theta_source", "measured")),
                    counts_per_rev_source=str(df.attrs.get("counts_per_rev_source", "declared")),
+                   effective_counts_per_rev=df.attrs.get("effective_counts_per_rev"),
                    motor=motor, motor_source=motor_source, motor_keys=motor_keys)
         return decimate(data, MAX_SAMPLES if max_samples is None else max_samples, progress=progress)
 
     def encoder_counts(self) -> np.ndarray:
-        """Encoder counts: the column, else from theta, else the running sum of omega * T_s."""
-        cpr = self.counts_per_rev
+        """Encoder counts at the resolution the data show (``effective_counts_per_rev`` when set):
+        the column, else from theta, else the running sum of omega * T_s."""
+        cpr = self.effective_counts_per_rev or self.counts_per_rev
         if self.counts is not None:
+            if cpr != self.counts_per_rev:
+                return np.floor(self.counts * (cpr / self.counts_per_rev) + 1e-9)
             return self.counts.astype(float)
         if self.theta is not None:
             return np.round(self.theta * cpr / (2 * math.pi))
@@ -255,6 +262,7 @@ def decimate(data: Data, max_samples: int = MAX_SAMPLES, progress=None) -> Data:
                sample_time=m * data.sample_time, counts_per_rev=data.counts_per_rev, v_supply=data.v_supply,
                source=data.source, speed_sensor=data.speed_sensor, theta_source=data.theta_source,
                counts_per_rev_source=data.counts_per_rev_source, motor=data.motor,
+               effective_counts_per_rev=data.effective_counts_per_rev,
                motor_source=data.motor_source, motor_keys=data.motor_keys, notes=list(data.notes) + [note],
                input_t=data.input_t, input_u=data.input_u)
     if progress is not None:
@@ -891,6 +899,7 @@ def effect_starts(name: str, base: FitResult, data: Data, sim: Simulator, n_grid
     """
     cls = REGISTRY[name]
     fixed = cls.fixed_from_data(data)
+    scales = motor_scales(base.model.params, data)
     if n_grid is None:
         free_cont = [p for p in cls.parameters if p.name not in fixed and p.name not in getattr(cls, "choices", {})
                      and p.name not in getattr(cls, "start_grid", {})]
@@ -905,7 +914,7 @@ def effect_starts(name: str, base: FitResult, data: Data, sim: Simulator, n_grid
         if p.name in getattr(cls, "start_grid", {}):
             grid_axes[p.name] = list(cls.start_grid[p.name])
             continue
-        lo, hi = p.typical
+        lo, hi = cls.start_range(p, scales)
         if lo == hi:
             grid_axes[p.name] = [lo]
         elif lo < 0 < hi:
@@ -941,6 +950,24 @@ def effect_starts(name: str, base: FitResult, data: Data, sim: Simulator, n_grid
         scored.append((cost, m))
     scored.sort(key=lambda s: s[0])
     return [m for _, m in scored]
+
+
+def motor_scales(params: MotorParams, data: Data) -> dict:
+    """This motor's size relative to the EMG30's, per unit, for the effects' starting ranges.
+
+    ``"N m"``: the stall torque ``Ks v_supply / Ra`` (fitted ``Ks``, declared ``Ra``) over the EMG30's;
+    ``"V"``: supply over 12 V; ``"A"``: stall current ``v_supply / Ra`` over
+    the EMG30's; ``"1/A^2"``: its inverse square; ``"N m s/rad"``: the total damping
+    ``Ks^2/Ra + B`` over the EMG30's. Also ``sample_time`` and ``duration`` [s] of the run.
+    """
+    ref_stall_i = EMG30.v_supply / EMG30.Ra
+    stall_i = data.v_supply / params.Ra
+    # the stall torque, not the fitted friction: a hidden friction effect inflates the base fit's Tc
+    torque = params.Ks * stall_i / (EMG30.Ks * ref_stall_i)
+    return {"N m": torque, "V": data.v_supply / EMG30.v_supply, "A": stall_i / ref_stall_i,
+            "1/A^2": (ref_stall_i / stall_i) ** 2,
+            "N m s/rad": (params.Ks ** 2 / params.Ra + params.B) / (EMG30.Ks ** 2 / EMG30.Ra + EMG30.B),
+            "sample_time": data.sample_time, "duration": float(data.t[-1] - data.t[0])}
 
 
 def _torque_residual(base: FitResult, data: Data) -> tuple[np.ndarray, np.ndarray]:

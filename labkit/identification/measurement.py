@@ -361,7 +361,8 @@ def _check_columns(names: list[str], source: str) -> None:
 
 #: metadata keys :func:`_finish` derives (dropped and derived again when a frame is re-checked)
 _DERIVED_KEYS = ("omega_source", "theta_source", "speed_sensor", "counts_per_rev_source", "lattice_q",
-                 "counts_source", "savgol_window", "motor_source")
+                 "counts_source", "savgol_window", "motor_source", "effective_counts_per_rev",
+                 "effective_counts_note")
 
 
 def _finish(df: pd.DataFrame, meta: dict, source: str, row_lines: np.ndarray, row_word: str = "line") -> pd.DataFrame:
@@ -445,14 +446,30 @@ def _speed_sensor(df: pd.DataFrame, meta: dict, source: str, dt: float) -> None:
 
     declared = "counts_per_rev" in meta
     lattice = None
-    if "omega" in df and meta.get("omega_source", "measured") == "measured":
+    speed_given = "omega" in df and meta.get("omega_source", "measured") == "measured"
+    if speed_given:
         w = df["omega"].to_numpy()
-        if declared and sensors.lattice_fraction(w, 2 * math.pi / (meta["counts_per_rev"] * dt)) >= sensors.LATTICE_FRACTION \
-                and np.any(w != 0):
-            q = 2 * math.pi / (meta["counts_per_rev"] * dt)
-            lattice = sensors.Lattice(q, int(meta["counts_per_rev"]), int(np.unique(np.round(w / q)).size), 1.0)
-        else:
-            lattice = sensors.infer_lattice(w, dt)
+    else:
+        # an angle (or counts) only: its change per sample is on the lattice 2 pi / cpr when it comes
+        # from an encoder
+        pos = df["theta"].to_numpy() if "theta" in df else df["counts"].to_numpy() * (2 * math.pi / meta.get(
+            "counts_per_rev", 360))
+        w = sensors.per_sample_speed(df["t"].to_numpy(), pos)
+    if declared and np.any(w != 0) and \
+            sensors.lattice_fraction(w, 2 * math.pi / (meta["counts_per_rev"] * dt)) >= sensors.LATTICE_FRACTION:
+        q = 2 * math.pi / (meta["counts_per_rev"] * dt)
+        lattice = sensors.Lattice(q, int(meta["counts_per_rev"]), int(np.unique(np.round(w / q)).size), 1.0)
+        coarse = sensors.infer_lattice(w, dt)
+        if coarse is not None and coarse.counts_per_rev < lattice.counts_per_rev:
+            ratio = lattice.counts_per_rev / coarse.counts_per_rev
+            if abs(ratio - round(ratio)) < 0.02:
+                meta["effective_counts_per_rev"] = coarse.counts_per_rev
+                meta["effective_counts_note"] = (
+                    f"the data move in steps of {round(ratio)} counts: {coarse.counts_per_rev} effective counts/rev, "
+                    f"coarser than the declared {lattice.counts_per_rev}")
+    elif not declared and (speed_given or "theta" in df):
+        # (counts alone cannot tell their own resolution)
+        lattice = sensors.infer_lattice(w, dt)
     if declared:
         meta["counts_per_rev_source"] = "declared"
     elif lattice is not None:
@@ -480,7 +497,7 @@ def _speed_sensor(df: pd.DataFrame, meta: dict, source: str, dt: float) -> None:
     else:
         meta.setdefault("omega_source", "measured")
         meta["speed_sensor"] = "counts per sample" if lattice is not None else "measured"
-    if lattice is not None:
+    if lattice is not None and speed_given:
         meta["lattice_q"] = lattice.q
         if "counts" not in df and "theta" not in df:
             df["counts"] = sensors.counts_from_lattice_speed(df["omega"].to_numpy(), lattice.q)

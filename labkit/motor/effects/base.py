@@ -115,6 +115,15 @@ class Effect:
         return {}
 
     @classmethod
+    def start_range(cls, p: Param, scales: dict) -> tuple[float, float]:
+        """Range of starting values of ``p`` on the motor at hand: ``p.typical`` (set for the EMG30
+        bench) times ``scales[p.unit]``, the ratio of this motor's size in that unit to the EMG30's
+        (see :func:`labkit.identification.fit.effect_starts`), kept inside ``p.bounds``."""
+        f = scales.get(p.unit, 1.0)
+        lo, hi = sorted((p.typical[0] * f, p.typical[1] * f))
+        return max(lo, p.bounds[0]), min(hi, p.bounds[1])
+
+    @classmethod
     def fit_starts(cls, data, torque_residual) -> list[dict]:
         """Effect-specific starting values, tried before the generic grid (best first).
 

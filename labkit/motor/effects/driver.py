@@ -179,5 +179,12 @@ class Delay(Effect):
         Param("t_delay", "s", 0.02, (0.0, 1.0), (0.01, 0.06), "delay from command to applied voltage"),
     )
 
+    @classmethod
+    def start_range(cls, p, scales: dict) -> tuple[float, float]:
+        """A delay of a few sample periods is common (a command computed in one sample, applied in
+        the next): the range reaches 0.02 s + 2 T_s."""
+        lo, hi = super().start_range(p, scales)
+        return lo, min(p.bounds[1], max(hi, 0.02 + 2 * scales.get("sample_time", 0.0)))
+
     def apply(self, coef) -> None:
         coef.delay += self.values["t_delay"]

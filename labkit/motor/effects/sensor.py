@@ -87,7 +87,8 @@ class EncoderQuantization(Effect):
 
     @classmethod
     def fixed_from_data(cls, data) -> dict:
-        return {"counts_per_rev": float(data.counts_per_rev)}
+        # the resolution the data show: coarser than the declared one when the counts move in steps
+        return {"counts_per_rev": float(getattr(data, "effective_counts_per_rev", None) or data.counts_per_rev)}
 
     def fit_residual(self, stage: str, pre: dict, data) -> np.ndarray:
         """Counter residuals. ``"counts"``: the model's count position against the centre ``c + 1/2`` of

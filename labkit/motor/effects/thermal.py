@@ -52,6 +52,14 @@ class ThermalDrift(Effect):
               "thermal time constant of the winding"),
     )
 
+    @classmethod
+    def start_range(cls, p, scales: dict) -> tuple[float, float]:
+        """The winding's time constant is seen only when it is comparable with the run: 0.3-1x its duration."""
+        if p.name == "thermal_tau" and scales.get("duration"):
+            d = scales["duration"]
+            return max(p.bounds[0], 0.3 * d), min(p.bounds[1], d)
+        return super().start_range(p, scales)
+
     def apply(self, coef) -> None:
         coef.thermal_gain += self.values["thermal_gain"]
         coef.thermal_tau = self.values["thermal_tau"]
