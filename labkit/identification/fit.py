@@ -7,16 +7,19 @@ Two methods, as used for drives and industrial robots:
   acceleration from a zero-phase differentiator. Fast, needs no start, but
   sensitive to noise in the acceleration; used as the starting point.
 * :func:`fit_model` -- output-error (simulation-error) fit: the model is
-  *simulated* from the input alone and its speed compared with the measured
-  speed (as MATLAB ``compare``), minimised with
+  *simulated* from the input alone, its outputs go through the same sensor path
+  as the data's speed (:mod:`labkit.identification.sensors`: counts per sample,
+  a derived speed, or a measured one), and that speed is compared with the
+  file's (as MATLAB ``compare``), minimised with
   :func:`scipy.optimize.least_squares` from several starts (the inverse-dynamics
-  estimate, the datasheet, and the estimate with its inertia halved and doubled;
-  the best by one simulation each goes first). Standard errors come from the
-  Jacobian at the optimum, ``cov = (J^T J / s^2)^-1``, with the data's
+  estimate, the declared motor ``data.motor``, and the estimate with its inertia
+  doubled; all searched, the best by one simulation first). Standard errors come
+  from the Jacobian at the optimum, ``cov = (J^T J / s^2)^-1``, with the data's
   information divided by ``N / N_eff`` for correlated residuals.
 * :func:`fit_with_effect` -- the same with one more effect: a coarse grid over
-  the effect's realistic range (``Param.typical``), one simulation per point,
-  picks the start; everything is then refitted.
+  the effect's realistic range on this motor (``Effect.start_range``: ``Param.typical``
+  scaled by :func:`motor_scales`), one simulation per point, picks the start;
+  everything is then refitted.
 
 How the search is set up
 ------------------------
@@ -25,16 +28,17 @@ The base parameters are searched in the coordinates the speed data see:
 ``ln gamma = ln(Tc / J)`` and ``Ks = (beta/alpha) sigmoid(z)`` (so ``B >= 0``
 always holds without a bound the search could stick on); the weakly determined
 direction is then one coordinate, ``z``. Models run on a fixed internal step
-(:func:`fit_dt`: 1 ms, 2 ms from 20 ms samples; 1 ms whenever encoder counts
-are reproduced). Two effects need more than the speed residual:
+(:func:`fit_dt` of the finer of the sample time and the input's own step: 1 ms,
+2 ms from 20 ms samples; 1 ms whenever encoder counts are reproduced).
 
-* ``encoder_quantization`` is fitted on the counts (the quantity the encoder
-  reports): first the model's counter position against the centre of each
-  measured count, then refined until the model's counter reads what the real
-  one read; the reported RMSE is that of the speed computed from the counts.
-* ``position_ripple`` depends on the shaft angle; its simulated angle is reset
-  to the measured one every 0.5 s (:class:`Simulator`), so that a small speed
-  error does not scramble the ripple's phase over a long run.
+The generic fitter knows no effect. Effects that need more than the speed
+residual say so through hooks on their class (:class:`labkit.motor.effects.Effect`):
+``fit_stages`` and ``fit_residual`` (``encoder_quantization`` is fitted on the
+counts, in two stages, each a separate least-squares problem), ``fixed_from_data``
+(its resolution, the one the data show), ``fit_starts`` (``position_ripple``'s
+amplitudes regressed on the unexplained torque against the angle), ``start_range``
+and ``uses_angle`` (the ripple's simulated angle is reset to the measured, or
+integrated, one every 0.5 s, :class:`Simulator`).
 
 What the data can tell (identifiability)
 ----------------------------------------
@@ -43,9 +47,11 @@ sample time, speed data fix only three combinations of the four base
 parameters: the gain ``K_s / (K_s^2 + B R_a)``, the time constant
 ``J R_a / (K_s^2 + B R_a)`` and the friction voltage ``T_c R_a / K_s``. Scaling
 ``K_s, J, T_c`` together (with a matching ``B``) gives the same speed. So ``R_a``
-and ``L_a`` are fixed from the datasheet and ``K_s`` is held near its datasheet
-value by a weak prior (+/- 10 %, :data:`KS_PRIOR_REL`), which decides only the
-direction the data cannot; ``B`` is poorly determined because the electrical
+and ``L_a`` are fixed from the declared motor (the file's ``# Ra:``, ``# La:`` lines or
+``--motor FILE.json``, :mod:`labkit.identification.motorfile`; the EMG30 datasheet when
+nothing is declared, and ``FitResult.motor_source`` says which) and ``K_s`` is held near
+the declared ``Ks`` (else the start model's) by a weak prior (+/- 10 %,
+:data:`KS_PRIOR_REL`), which decides only the direction the data cannot; ``B`` is poorly determined because the electrical
 damping ``K_s^2 / R_a`` (~0.037 N m s/rad) dwarfs it (~0.001), and its standard
 error says so. With a measured current ``i`` the torque ``K_s i`` is known: ``K_s``
 is identified without the prior and ``R_a`` is fitted too (``L_a`` stays fixed).

@@ -32,7 +32,21 @@ Format (CSV, comma separated)::
 * When ``omega`` is missing it is derived from ``theta`` (or ``counts``) with a
   zero-phase Savitzky-Golay differentiator (2nd-order polynomial, window about
   50 ms), recorded in ``df.attrs["omega_source"]``. When ``theta`` is missing but
-  ``counts`` is there, ``theta = 2 pi counts / counts_per_rev``.
+  ``counts`` is there, ``theta = 2 pi counts / counts_per_rev``; with a speed only,
+  ``theta`` is its integral (``theta_source``).
+* What the speed column is, ``df.attrs["speed_sensor"]`` (see
+  :mod:`labkit.identification.sensors`): ``"counts per sample"`` when its values lie
+  on the lattice ``2 pi / (cpr T_s)``, ``"derived"`` (from the angle) or ``"measured"``.
+  The encoder resolution is the ``# counts_per_rev:`` line, else inferred from the
+  lattice of the speed (or of the angle's change per sample), else absent;
+  ``counts_per_rev_source`` says which, and a lattice coarser than the declared one
+  gives ``effective_counts_per_rev``.
+* Motor: ``# Ra:``, ``# La:`` and optionally ``# Ks:``, ``# J:``, ``# B:``, ``# Tc:``,
+  ``# gear_ratio:`` declare it (:mod:`labkit.identification.motorfile`); the unit checks
+  compare with it (the EMG30's limits only when nothing is declared; a torque input only
+  against a declared motor).
+* ``# axis: linear`` (or columns ``force`` [N], ``x`` [m], ``v`` [m/s]): a linear axis; the
+  columns are stored under ``torque``, ``theta``, ``omega`` with those units.
 
 :func:`load_measurement` returns a :class:`pandas.DataFrame` with the columns in
 the order above and the metadata in ``df.attrs`` (``sample_time``,
