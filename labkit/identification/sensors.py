@@ -71,26 +71,34 @@ def infer_lattice(omega, sample_time: float) -> Lattice | None:
     :data:`LATTICE_FRACTION` of the samples fall, refined by least squares on the
     levels. A noisy or smooth speed has about as many distinct values as samples
     and is never a lattice; nor is a lattice finer than 1e-4 of the largest speed
-    or implying a resolution outside :data:`CPR_RANGE`.
+    or implying a resolution outside :data:`CPR_RANGE`. (The smallest gap of a noisy speed is
+    no step its other values are multiples of: only about 2 x LATTICE_TOL of them fall on it.)
     """
     w = np.asarray(omega, dtype=float)
     peak = float(np.max(np.abs(w))) if w.size else 0.0
     if w.size < 20 or peak <= 0:
         return None
-    vals = np.unique(np.round(np.abs(w[w != 0]), 9))
-    if vals.size < 1 or vals.size > max(8, 0.25 * w.size):
+    vals = np.unique(np.abs(w[w != 0]))
+    if vals.size < 1:
         return None
+    # values that differ only by the file's rounding are one level
+    vals = vals[np.concatenate([[True], np.diff(vals) > 1e-5 * peak])]
     gaps = np.diff(np.concatenate([[0.0], vals]))
     q0 = float(np.min(gaps[gaps > 1e-4 * peak])) if np.any(gaps > 1e-4 * peak) else 0.0
     if q0 <= 0:
         return None
     for m in (1, 2, 3, 4):
         q = q0 / m
+        # refine the step on the low levels first (a gap of rounded values is off by the rounding,
+        # which grows with the level), then on all
+        for limit in (50.0, np.inf):
+            sel = np.abs(w) <= limit * q
+            k = np.round(w[sel] / q)
+            if np.dot(k, k) > 0:
+                q = float(np.dot(k, w[sel]) / np.dot(k, k))
         if lattice_fraction(w, q) < LATTICE_FRACTION:
             continue
         k = np.round(w / q)
-        on = np.abs(w / q - k) < LATTICE_TOL
-        q = float(np.dot(k[on], w[on]) / max(np.dot(k[on], k[on]), 1e-300))
         cpr = int(round(2 * math.pi / (q * sample_time)))
         if not CPR_RANGE[0] <= cpr <= CPR_RANGE[1]:
             return None
