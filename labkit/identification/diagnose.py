@@ -1,39 +1,55 @@
-"""Which physical effect is missing from the model? Try each, refit, and judge fairly.
+"""Which physical effects are missing from the model? Search sets of effects, refit, judge fairly.
 
-:func:`diagnose` fits the current model (by default the paper's base model) to
-a measurement, then for every candidate effect of the catalogue adds it,
-refits *all* parameters (the base ones and the effect's), and ranks the
-candidates by an information criterion that charges for the extra parameters.
+:func:`diagnose` fits the current model (by default the paper's base model) to a
+measurement, then searches **sets** of effects from the catalogue: each effect is
+added to a model, *all* parameters are refitted (the base ones and the effects'),
+and the addition is kept only if it passes the rule of
+:mod:`labkit.identification.rule`.
 
-The rule (documented here and printed by ``labkit diagnose``)
--------------------------------------------------------------
-For a model with ``k`` fitted parameters and residual sum of squares ``SSE``
-over ``N`` samples, the Bayesian information criterion with Gaussian errors is
-``BIC = N ln(SSE / N) + k ln(N)``. Output-error residuals are often
-correlated, which makes ``N`` overstate the evidence, so ``N`` is replaced by
-the effective sample size ``N_eff = N (1 - rho1) / (1 + rho1)`` (``rho1`` the
-lag-1 autocorrelation of the candidate's residuals, taken >= 0)::
+The rule (printed by ``labkit diagnose``; pure functions in :mod:`labkit.identification.rule`)
+-------------------------------------------------------------------------------------------
+For models with ``k`` fitted parameters and residual sums of squares ``SSE``::
 
-    dBIC = N_eff ln(SSE_candidate / SSE_baseline) + (k_candidate - k_baseline) ln(N_eff)
+    dBIC = N_eff ln(SSE_new / SSE_old) + (k_new - k_old) ln(N_eff),   N_eff = N (1 - rho1) / (1 + rho1)
 
-``N_eff`` is the same for all candidates of one diagnosis: that of the best
-fit's residuals (the closest to white). Candidates are ranked by ``dBIC`` (most
-negative first), except that a candidate with fewer parameters within 10 of the
-best takes first place: the evidence cannot separate them, so the simpler
-explanation wins (a constant ``load_torque``, for instance, is exactly an
-asymmetric Coulomb friction while the shaft turns). The verdict is the
-best candidate only if ``dBIC < -10`` ("very strong" evidence on the scale of
-Kass & Raftery, 1995) **and** it lowers the RMSE by at least
-:data:`MIN_IMPROVEMENT` (5 %: an improvement too small to see on a plot is not a
-diagnosis; the fixed ``L_a / R_a`` of the datasheet, for instance, can differ enough
-from the real one that a sub-millisecond ``delay`` lowers the RMSE by 1-3 % on data
-with no hidden effect); otherwise the verdict is ``none``. On data whose residuals are only
-noise, an extra parameter lowers ``SSE`` by a chi-square amount of about 1
-sample's worth, far from paying ``ln(N_eff)`` ~ 8 plus the margin of 10.
+(the BIC with the effective sample size of correlated output-error residuals;
+``rho1`` the lag-1 autocorrelation of the residuals of the round's best fit, the
+closest to white, one ``N_eff`` for all models of a round so that they are
+comparable). An addition is **accepted** only if ``dBIC < -10`` against the model it
+extends ("very strong" evidence, Kass & Raftery 1995) **and** it lowers that model's
+RMSE by at least 5 % (an improvement too small to see on a plot is not a diagnosis:
+a datasheet ``L_a / R_a`` a little off lets a sub-millisecond ``delay`` gain 1-3 % on
+data with no hidden effect). Models are ranked by dBIC against the baseline, except
+that a model with fewer parameters within 10 of the best ranks first (simpler
+first: a constant ``load_torque`` is exactly an asymmetric Coulomb friction while the
+shaft turns). On residuals that are only noise, an extra parameter lowers ``SSE`` by
+about one sample's worth, far from paying ``ln(N_eff)`` ~ 8 plus the margin of 10.
 
-After a verdict, :func:`diagnose` can be run again from ``result.extended``
-(the model with the found effect), so a second hidden effect is found in turn;
-:func:`diagnose_all` does that until the verdict is ``none``.
+The search (beam search over effect sets)
+-----------------------------------------
+Round 1 adds each candidate to the baseline (these are ``Diagnosis.candidates``,
+ranked by the rule). The accepted ones, ranked, form the beam (the best
+``beam_width`` = 3). Each later round adds every remaining candidate to every model
+of the beam, warm-started from that model's fit; a set reached from two models of
+the beam is fitted once (from the better-ranked one) and accepted if the addition
+passes against either. Rounds stop at ``max_effects`` = 4 effects or when no
+addition passes. The **best chain** is the best-ranked of all accepted models (and
+the baseline itself, which wins when no addition passes); ``verdict`` is its first
+effect, or ``"none"``. One-at-a-time greedy search (:func:`diagnose_all`) can take a
+first effect after which nothing passes, while another first step leads to a
+chain of several accepted effects; the beam keeps such first steps alive.
+
+When the run cannot decide
+--------------------------
+An effect of the best chain and another effect that can replace it (the rest of the
+chain kept, a model the search fitted) are **equivalent** when their predictions differ
+by less than the noise and ``N_eff |ln(SSE_a / SSE_b)| < 10``
+(:func:`labkit.identification.rule.equivalent`); ``Diagnosis.equivalents`` lists them,
+the text says so and what would separate them, and :func:`separating_input` designs
+an input that tells them apart.
+
+Torque-input runs (current-controlled drives) are searched over the mechanical
+effects only (:data:`MECHANICAL`).
 """
 
 from __future__ import annotations
@@ -41,34 +57,124 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
-from labkit.motor.effects import CATALOGUE, REGISTRY
-from labkit.errors import ParameterError
+from labkit.errors import DataFileError, ParameterError
+from labkit.identification import rule
 from labkit.identification.fit import Data, FitResult, Simulator, as_data, fit_model, fit_with_effect
+from labkit.identification.rule import BIC_THRESHOLD, MIN_IMPROVEMENT, OCCAM_MARGIN, RULE  # noqa: F401
+from labkit.motor.effects import CATALOGUE, REGISTRY
 from labkit.motor.model import MotorModel
 
-#: dBIC below which a candidate is a verdict.
-BIC_THRESHOLD = -10.0
-#: a candidate with fewer parameters whose dBIC is within this of the best one is ranked first.
-OCCAM_MARGIN = 10.0
-#: smallest relative RMSE reduction that counts as a diagnosis.
-MIN_IMPROVEMENT = 0.05
+#: The effects a torque-input run (no driver, no electrical part) is searched over.
+MECHANICAL = ("asymmetric_friction", "load_torque", "stiction", "position_ripple", "delay")
+#: Default beam width and largest number of effects in a chain.
+BEAM_WIDTH = 3
+MAX_EFFECTS = 4
 
-RULE = ("verdict = best candidate if dBIC = N_eff ln(SSE_c/SSE_0) + dk ln(N_eff) < -10 and its RMSE is "
-        ">= 5 % lower; else none (N_eff = N (1 - rho1)/(1 + rho1) of the best fit; a simpler candidate "
-        "within 10 of the best ranks first)")
+#: What would tell two often-confused effects apart (in words; ``separating_input`` designs the run).
+SEPARATE_HINTS = {
+    frozenset(("load_torque", "asymmetric_friction")):
+        "a load acts at standstill too (with u = 0 a load larger than the friction turns the shaft "
+        "backwards) and changes when the load is changed, a friction does not; a run with the load removed "
+        "or changed, or slow reversals through zero speed, separates them",
+    frozenset(("stiction", "deadzone")):
+        "stiction holds only a shaft at rest (a moving shaft slowed by a small voltage keeps turning), a "
+        "deadband cuts small voltages at any speed; lower the voltage slowly while the shaft turns",
+    frozenset(("delay", "current_limit")):
+        "a delay shifts every change by the same time, a current limit only slows large steps; use small "
+        "and large steps",
+    frozenset(("voltage_saturation", "current_limit")):
+        "saturation caps the speed at high voltage for good, a current limit only during accelerations; "
+        "hold a high voltage long enough to reach steady speed",
+}
 
+
+# ----------------------------------------------------------------------------- pluggable fitter
+
+@dataclass(frozen=True)
+class Fitter:
+    """How the search fits models; pass another one (e.g. a torque-input fitter) to :func:`diagnose`.
+
+    ``fit(data, model=None, *, starts=None, sim=None) -> FitResult`` fits a model (default: the base
+    model); ``add(data, base, name, *, sim=None) -> FitResult`` adds effect ``name`` to ``base.model`` and
+    refits everything; ``simulator(data)`` makes the ``sim`` object both accept (reused between fits).
+    """
+
+    fit: Callable = fit_model
+    add: Callable = fit_with_effect
+    simulator: Callable = Simulator
+
+
+DEFAULT_FITTER = Fitter()
+
+
+def is_torque_input(data) -> bool:
+    """True for a torque- or force-input run (a ``torque`` column, ``input = 'torque'``; see measurement.py)."""
+    attrs = getattr(data, "attrs", None)
+    if isinstance(attrs, dict) and attrs.get("input") == "torque":
+        return True
+    if getattr(data, "input", None) == "torque":
+        return True
+    return getattr(data, "torque", None) is not None
+
+
+def candidate_effects(data, candidates=None, present=()) -> list[str]:
+    """The effects to try: ``candidates`` (default: the catalogue; for torque-input runs
+    :data:`MECHANICAL`), minus those already in the model (``present``)."""
+    torque = is_torque_input(data)
+    names = list((MECHANICAL if torque else CATALOGUE) if candidates is None else candidates)
+    for n in names:
+        if n not in REGISTRY:
+            raise ParameterError(f"unknown effect {n!r}; known effects: {list(CATALOGUE)!r}.")
+        if torque and n not in MECHANICAL:
+            raise ParameterError(f"effect {n!r} acts on the driver or the voltage, but this run's input is a "
+                                 f"torque; use mechanical effects only: {list(MECHANICAL)!r}.")
+    return [n for n in dict.fromkeys(names) if n not in set(present)]
+
+
+def check_excitation(data: Data) -> None:
+    """Refuse a run that cannot be diagnosed: constant input (no excitation) or constant speed.
+
+    Raises :class:`~labkit.errors.DataFileError` with one line saying what to record instead.
+    """
+    src = getattr(data, "source", "data")
+    u = np.asarray(data.u, dtype=float)
+    w = np.asarray(data.omega, dtype=float)
+    what = "torque" if is_torque_input(data) else "voltage u"
+    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(w))):
+        raise DataFileError(f"{src}: the input or the speed has missing (NaN) or infinite values; "
+                            "remove those rows or record the run again.")
+    peak_w = float(np.max(np.abs(w))) if w.size else 0.0
+    span_u = float(np.ptp(u)) if u.size else 0.0
+    peak_u = float(np.max(np.abs(u))) if u.size else 0.0
+    tiny = 0.0 if what == "torque" else 0.01 * float(getattr(data, "v_supply", 12.0))
+    if span_u <= 1e-9 * max(1.0, peak_u) or peak_u <= tiny:
+        level = f"{float(u[0]) if u.size else 0.0:g}"
+        moving = (f" while the shaft moves (|omega| up to {peak_w:.3g} rad/s: something else drove it)"
+                  if peak_w > 0 else "")
+        raise DataFileError(f"{src}: no excitation: the {what} stays at {level!r}{moving}, so the run cannot "
+                            "show how the motor responds to its input; record a run whose input changes "
+                            "(steps, reversals, several levels).")
+    if w.size < 20 or np.unique(w).size < 3:
+        raise DataFileError(f"{src}: the speed is constant or takes fewer than 3 values "
+                            f"({np.unique(w)[:3].tolist()!r}) in {w.size} samples, so no model can be compared "
+                            "with it; check the speed/angle column and record a run in which the shaft "
+                            "speeds up and slows down.")
+
+
+# ----------------------------------------------------------------------------- results
 
 @dataclass
 class Candidate:
-    """One candidate effect, added to the baseline and refitted."""
+    """One effect added to a model and refitted; ``delta_bic`` and ``improvement`` against that model."""
 
     effect: str
     fit: FitResult
     delta_bic: float
-    improvement: float          # relative RMSE reduction against the baseline
+    improvement: float          # relative RMSE reduction against the model it extends
 
     @property
     def rmse(self) -> float:
@@ -86,10 +192,52 @@ class Candidate:
     def stderr(self) -> dict:
         return self.fit.stderr
 
+    @property
+    def k(self) -> int:
+        return self.fit.k
+
+    @property
+    def accepted(self) -> bool:
+        return rule.passes(self.delta_bic, self.improvement)
+
+
+def _num(v) -> float | None:
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def _clean(d: dict) -> dict:
+    return {k: _num(v) for k, v in d.items()}
+
 
 @dataclass
 class Diagnosis:
-    """The result of :func:`diagnose`."""
+    """The result of :func:`diagnose`.
+
+    Attributes
+    ----------
+    baseline : FitResult
+        The model the search starts from, fitted.
+    candidates : list of Candidate
+        Round 1: each effect added to the baseline, ranked by the rule (best first).
+    verdict : str
+        First effect of the best chain, or ``"none"``.
+    explanation : str
+        Why, in words (and which explanations the run cannot tell apart).
+    chain : list of Candidate
+        The best chain, in order; ``delta_bic``/``improvement`` of each step against the previous model.
+    equivalents : dict of str -> list of str
+        For an effect of the chain, the effects that can replace it with predictions within the noise and
+        a dBIC within 10 (the run cannot tell them apart).
+    tried : list of list of Candidate
+        For each step of the chain, every effect tried from the chain's previous model.
+    alternatives : dict of str -> dict of str -> FitResult
+        For an effect ``e`` of the chain, the fitted models with another effect in place of ``e``.
+    noise : float
+        Speed noise estimate [rad/s].
+    fits : int
+        Number of model fits the search made.
+    """
 
     baseline: FitResult
     candidates: list[Candidate]
@@ -98,6 +246,12 @@ class Diagnosis:
     seconds: float = 0.0
     rule: str = RULE
     data: Data | None = field(default=None, repr=False)
+    chain: list[Candidate] = field(default_factory=list)
+    equivalents: dict[str, list[str]] = field(default_factory=dict)
+    tried: list[list[Candidate]] = field(default_factory=list, repr=False)
+    alternatives: dict[str, dict[str, FitResult]] = field(default_factory=dict, repr=False)
+    noise: float = float("nan")
+    fits: int = 0
 
     @property
     def best(self) -> Candidate | None:
@@ -105,32 +259,31 @@ class Diagnosis:
 
     @property
     def extended(self) -> MotorModel:
-        """The model to start the next diagnosis from: baseline + verdict (fitted), or the baseline."""
-        if self.verdict == "none":
-            return self.baseline.model
-        return self.candidate(self.verdict).fit.model
+        """The model of the best chain (fitted), or the baseline's when the verdict is ``none``."""
+        return self.chain[-1].fit.model if self.chain else self.baseline.model
 
     def candidate(self, name: str) -> Candidate:
+        """The round-1 candidate ``name``."""
         for c in self.candidates:
             if c.effect == name:
                 return c
         raise ParameterError(f"{name!r} was not a candidate; candidates: {[c.effect for c in self.candidates]!r}.")
 
     def to_json(self) -> dict:
-        """The ``labkit diagnose --json`` object."""
-        def clean(d):
-            return {k: (float(v) if math.isfinite(v) else None) for k, v in d.items()}
-
+        """The ``labkit diagnose --json`` object (no NaN: non-finite numbers are ``None``)."""
         return {
-            "baseline": {"rmse": float(self.baseline.rmse), "fit_percent": float(self.baseline.fit_percent),
-                         "params": clean(self.baseline.params)},
-            "candidates": [{"effect": c.effect, "rmse": float(c.rmse), "fit_percent": float(c.fit_percent),
-                            "params": clean(c.params)} for c in self.candidates],
+            "baseline": {"rmse": _num(self.baseline.rmse), "fit_percent": _num(self.baseline.fit_percent),
+                         "params": _clean(self.baseline.params)},
+            "candidates": [{"effect": c.effect, "rmse": _num(c.rmse), "fit_percent": _num(c.fit_percent),
+                            "delta_bic": _num(c.delta_bic), "params": _clean(c.params)} for c in self.candidates],
             "verdict": self.verdict,
+            "chain": [{"effect": c.effect, "rmse": _num(c.rmse), "fit_percent": _num(c.fit_percent),
+                       "delta_bic": _num(c.delta_bic), "params": _clean(c.params)} for c in self.chain],
+            "equivalents": {k: list(v) for k, v in self.equivalents.items()},
         }
 
     def table(self):
-        """Ranked candidates as a DataFrame (effect, RMSE, fit %, dBIC, RMSE change)."""
+        """Ranked round-1 candidates as a DataFrame (effect, RMSE, fit %, dBIC, RMSE change)."""
         import pandas as pd
 
         rows = [{"effect": "(baseline: " + (", ".join(self.baseline.effects) or "base model") + ")",
@@ -141,8 +294,15 @@ class Diagnosis:
                          "rmse_change_%": -100 * c.improvement})
         return pd.DataFrame(rows)
 
+    def staircase(self) -> list[tuple[str, float]]:
+        """``(model label, RMSE [rad/s])`` along the chain, the baseline first (for the staircase plot)."""
+        steps = [("base" + "".join(f" + {e}" for e in self.baseline.effects), self.baseline.rmse)]
+        for c in self.chain:
+            steps.append((f"+ {c.effect}", c.rmse))
+        return steps
+
     def report(self) -> str:
-        """Human-readable ranked table, verdict and explanation."""
+        """Human-readable ranked table, the chain as a staircase of RMSE, verdict and explanation."""
         lines = [f"{'effect':22s} {'RMSE [rad/s]':>12s} {'fit %':>7s} {'dBIC':>10s} {'RMSE change':>12s}",
                  f"{'(baseline)':22s} {self.baseline.rmse:12.4g} {self.baseline.fit_percent:7.2f} {0.0:10.1f} "
                  f"{'':>12s}"]
@@ -150,100 +310,279 @@ class Diagnosis:
             lines.append(f"{c.effect:22s} {c.rmse:12.4g} {c.fit_percent:7.2f} {c.delta_bic:10.1f} "
                          f"{-100 * c.improvement:+11.1f}%")
         lines.append("")
+        lines.append("chain (RMSE staircase):" if self.chain else "chain: none (no addition passes the rule)")
+        if self.chain:
+            top = max(self.baseline.rmse, 1e-300)
+            for j, (label, r) in enumerate(self.staircase()):
+                bar = "#" * max(1, int(round(30 * r / top)))
+                step = "" if j == 0 else (f"  {-100 * self.chain[j - 1].improvement:+.1f} %, "
+                                          f"dBIC {self.chain[j - 1].delta_bic:+.0f}")
+                lines.append(f"  {label:26s} {r:10.4g} rad/s  {bar}{step}")
+        lines.append("")
         lines.append(f"verdict: {self.verdict}")
         lines.append(self.explanation)
-        if self.verdict != "none":
-            c = self.candidate(self.verdict)
-            cls = REGISTRY[self.verdict]
-            ps = []
-            fixed = set(getattr(cls, "fixed", ())) | set(getattr(cls, "choices", {}))
-            for p in cls.parameters:
-                v, s = c.params[p.name], c.stderr.get(p.name, 0.0)
-                tag = f" +/- {s:.2g}" if s > 0 else (" (set from the data)" if p.name in fixed else " (at a bound)")
-                ps.append(f"{p.name} = {v:.4g}{tag} {p.unit}")
-            lines.append("fitted: " + "; ".join(ps))
+        for c in self.chain:
+            lines.append(f"fitted {c.effect}: " + _fitted_params(c))
         lines.append(f"rule: {self.rule}")
         return "\n".join(lines)
 
 
-def _rank(cands: list[Candidate]) -> list[Candidate]:
-    """Sort by dBIC; a simpler candidate within :data:`OCCAM_MARGIN` of the best takes first place."""
-    cands = sorted(cands, key=lambda c: (c.delta_bic, c.rmse))
-    if len(cands) > 1:
-        lead = cands[0]
-        simpler = [c for c in cands[1:] if c.fit.k < lead.fit.k and c.delta_bic < lead.delta_bic + OCCAM_MARGIN]
-        if simpler:
-            first = min(simpler, key=lambda c: (c.fit.k, c.delta_bic))
-            cands.remove(first)
-            cands.insert(0, first)
-    return cands
+def _fitted_params(c: Candidate) -> str:
+    cls = REGISTRY[c.effect]
+    fixed = set(getattr(cls, "fixed", ())) | set(getattr(cls, "choices", {}))
+    ps = []
+    for p in cls.parameters:
+        v, s = c.params[p.name], c.stderr.get(p.name, 0.0)
+        tag = f" +/- {s:.2g}" if s > 0 else (" (set from the data)" if p.name in fixed else " (at a bound)")
+        ps.append(f"{p.name} = {v:.4g}{tag} {p.unit}")
+    return "; ".join(ps)
 
 
-def _delta_bic(base: FitResult, cand: FitResult, n_eff: float | None = None) -> float:
-    n_eff = cand.n_eff if n_eff is None else n_eff
-    ratio = max(cand.sse, 1e-300) / max(base.sse, 1e-300)
-    return float(n_eff * math.log(ratio) + (cand.k - base.k) * math.log(n_eff))
+# ----------------------------------------------------------------------------- the search
+
+@dataclass
+class _Node:
+    """A model of the search: the baseline plus ``effects`` (in the order added), fitted."""
+
+    effects: tuple[str, ...]
+    fit: FitResult
+    parent: "_Node | None" = None
+    step: Candidate | None = None      # the addition that made this node from ``parent``
+    delta_bic: float = 0.0             # against the baseline (ranking)
+    children: list[Candidate] = field(default_factory=list)
+
+    @property
+    def k(self) -> int:
+        return self.fit.k
+
+    @property
+    def rmse(self) -> float:
+        return self.fit.rmse
+
+    def path(self) -> list["_Node"]:
+        nodes, n = [], self
+        while n.parent is not None:
+            nodes.append(n)
+            n = n.parent
+        return nodes[::-1]
+
+
+class _Progress:
+    def __init__(self, callback, total: int) -> None:
+        self.callback, self.done, self.total = callback, 0, total
+
+    def tick(self, label: str) -> None:
+        self.done += 1
+        self.total = max(self.total, self.done)
+        if self.callback is not None:
+            self.callback(self.done, self.total, label)
+
+
+def _planned(n_names: int, width: int, depth: int) -> int:
+    """Upper bound on the number of fits of a search (for the progress counter)."""
+    return n_names + sum(width * max(0, n_names - d) for d in range(1, depth))
 
 
 def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline: FitResult | None = None,
-             sim: Simulator | None = None) -> Diagnosis:
-    """Find the effect missing from ``model`` (default: the paper's base model).
+             sim=None, max_effects: int = MAX_EFFECTS, beam_width: int = BEAM_WIDTH,
+             fitter: Fitter | None = None, progress: Callable[[int, int, str], None] | None = None) -> Diagnosis:
+    """Find the effects missing from ``model`` (default: the paper's base model) by a beam search.
 
     Parameters
     ----------
     data : path, DataFrame or :class:`labkit.identification.fit.Data`
-        The measurement (voltage input, speed output).
+        The measurement (voltage or torque input, speed/angle output).
     model : MotorModel, optional
-        The model to extend; its parameters are refitted first. After a verdict
-        pass ``result.extended`` to look for a second effect.
+        The model to extend; its parameters are refitted first.
     candidates : iterable of str, optional
-        Effect names to try (default: the whole catalogue, minus effects already
-        in ``model``).
+        Effect names to try (default: the catalogue, or :data:`MECHANICAL` for a torque-input run),
+        minus effects already in the model.
     baseline : FitResult, optional
         An already fitted baseline (skips the baseline fit).
+    sim : optional
+        A simulator of ``data`` made by ``fitter.simulator`` (reused between calls).
+    max_effects : int
+        Largest number of effects added in a chain (1 = one round, the old single verdict).
+    beam_width : int
+        Number of models kept and extended in each round.
+    fitter : Fitter, optional
+        The fitting functions (default: :func:`~labkit.identification.fit.fit_model` and
+        :func:`~labkit.identification.fit.fit_with_effect`).
+    progress : callable ``(done, total, label)``, optional
+        Called after every fit with the number of fits done, an upper bound on the total (the search
+        may stop earlier) and a label of the model just fitted.
 
     Returns
     -------
     Diagnosis
-        Baseline fit, candidates ranked by dBIC (best first), verdict and a
-        one-sentence explanation.
+        Baseline, round-1 candidates ranked by the rule, the best chain, verdict (its first effect or
+        ``"none"``), equivalents and an explanation.
+
+    Raises
+    ------
+    DataFileError
+        No excitation (constant input) or constant speed.
     """
+    if max_effects < 1 or beam_width < 1:
+        raise ParameterError(f"max_effects ({max_effects!r}) and beam_width ({beam_width!r}) must be >= 1.")
     t0 = time.perf_counter()
+    fitter = fitter or DEFAULT_FITTER
     data = as_data(data)
-    sim = sim or Simulator(data)
+    check_excitation(data)
+    sim = sim or fitter.simulator(data)
+    if baseline is not None:
+        present = tuple(baseline.effects)
+    else:
+        present = tuple(e.name for e in model.effects) if model is not None else ()
+    names = candidate_effects(data, candidates, present)
+    bar = _Progress(progress, 1 + _planned(len(names), beam_width, max_effects))
     if baseline is None:
-        if model is None:
-            baseline = fit_model(data, sim=sim)
-        else:
-            baseline = fit_model(data, model, starts=[model], sim=sim)
-    present = set(baseline.effects)
-    names = list(CATALOGUE if candidates is None else candidates)
-    for n in names:
-        if n not in REGISTRY:
-            raise ParameterError(f"unknown effect {n!r}; known effects: {list(CATALOGUE)!r}.")
-    names = [n for n in names if n not in present]
-    fits = [(name, fit_with_effect(data, baseline, name, sim=sim)) for name in names]
-    baseline = _polish(data, baseline, fits, sim)
-    # one effective sample size for every candidate, from the residuals closest to white (the best
-    # fit's), so that the candidates' dBIC are comparable with each other
-    n_eff = min((r for _, r in fits), key=lambda r: r.sse).n_eff if fits else baseline.n_eff
-    cands = [Candidate(name, r, _delta_bic(baseline, r, n_eff), 1.0 - r.rmse / baseline.rmse) for name, r in fits]
-    cands = _rank(cands)
-    verdict, explanation = _verdict(baseline, cands)
-    return Diagnosis(baseline, cands, verdict, explanation, time.perf_counter() - t0, data=data)
+        baseline = fitter.fit(data, sim=sim) if model is None else fitter.fit(data, model, starts=[model], sim=sim)
+        bar.tick("baseline")
+    root = _Node(tuple(baseline.effects), baseline)
+    # round 1: every candidate added to the baseline
+    first = [(name, fitter.add(data, baseline, name, sim=sim)) for name in _ticking(names, bar)]
+    polished = _polish(data, baseline, [f for _, f in first], sim, fitter)
+    if polished is not baseline:
+        baseline = polished
+        root = _Node(tuple(baseline.effects), baseline)
+    n_eff = _round_n_eff([f for _, f in first], baseline)
+    all_fits = {frozenset(root.effects + (name,)): f for name, f in first}
+    for name, f in first:
+        c = _step(name, f, baseline, n_eff)
+        root.children.append(c)
+    cands = rule.rank(root.children)
+    accepted: list[_Node] = []
+    beam = _admit([(root, c) for c in root.children], baseline, n_eff, beam_width, accepted)
+    seen = {frozenset(n.effects) for n in beam}
+    for _depth in range(2, max_effects + 1):
+        if not beam:
+            break
+        fits: dict[frozenset, tuple[FitResult, list[_Node]]] = {}
+        for parent in beam:
+            for name in names:
+                if name in parent.effects:
+                    continue
+                key = frozenset(parent.effects + (name,))
+                if key in seen:
+                    continue
+                if key in fits:
+                    fits[key][1].append(parent)       # fitted once, judged against every parent
+                    continue
+                fits[key] = (fitter.add(data, parent.fit, name, sim=sim), [parent])
+                bar.tick(" + ".join(parent.effects + (name,)))
+        if not fits:
+            break
+        n_eff = _round_n_eff([v[0] for v in fits.values()], baseline)
+        pairs = []
+        for key, (f, parents) in fits.items():
+            seen.add(key)
+            all_fits[key] = f
+            for parent in parents:
+                added = next(iter(key - set(parent.effects)))
+                c = _step(added, f, parent.fit, n_eff)
+                parent.children.append(c)
+                pairs.append((parent, c))
+        beam = _admit(pairs, baseline, n_eff, beam_width, accepted)
+    best, n_eff = _best_chain(root, accepted, baseline)
+    chain_nodes = best.path()
+    chain = [n.step for n in chain_nodes]
+    tried = [n.parent.children for n in chain_nodes] or [root.children]
+    noise = float(data.noise_std())
+    alternatives = _alternatives(best, all_fits)
+    equivalents = _equivalents(best, alternatives, n_eff, noise)
+    verdict = chain[0].effect if chain else "none"
+    explanation = _explain(baseline, cands, chain, equivalents, alternatives, noise)
+    return Diagnosis(baseline, cands, verdict, explanation, time.perf_counter() - t0, data=data, chain=chain,
+                     equivalents=equivalents, tried=tried, alternatives=alternatives, noise=noise, fits=bar.done)
 
 
-def _polish(data: Data, baseline: FitResult, fits: list, sim: Simulator) -> FitResult:
-    """Refit the baseline from the base parameters of the best candidate fit.
+def _ticking(names, bar: _Progress):
+    for name in names:
+        yield name
+        bar.tick(name)
+
+
+def _round_n_eff(fits: list[FitResult], baseline: FitResult) -> float:
+    """One effective sample size per round: that of the best fit's residuals (the closest to white)."""
+    return min(fits, key=lambda r: r.sse).n_eff if fits else baseline.n_eff
+
+
+def _step(name: str, f: FitResult, parent: FitResult, n_eff: float) -> Candidate:
+    return Candidate(name, f, rule.delta_bic(f.sse, parent.sse, f.k, parent.k, n_eff),
+                     rule.improvement(f.rmse, parent.rmse))
+
+
+def _admit(pairs, baseline: FitResult, n_eff: float, width: int, accepted: list[_Node]) -> list[_Node]:
+    """Nodes of the accepted additions (one per effect set: the first parent, in beam order, whose
+    addition passes), ranked by the rule against the baseline; the best ``width`` form the next beam."""
+    nodes: dict[frozenset, _Node] = {}
+    for parent, c in pairs:
+        key = frozenset(parent.effects + (c.effect,))
+        if key in nodes or not c.accepted:
+            continue
+        nodes[key] = _Node(parent.effects + (c.effect,), c.fit, parent, c,
+                           rule.delta_bic(c.fit.sse, baseline.sse, c.fit.k, baseline.k, n_eff))
+    ranked = rule.rank(list(nodes.values()))
+    accepted.extend(ranked)
+    return ranked[:width]
+
+
+def _best_chain(root: _Node, accepted: list[_Node], baseline: FitResult) -> tuple[_Node, float]:
+    """The best-ranked accepted model, all judged with one ``N_eff`` (the best fit's); the baseline
+    (dBIC 0) wins when nothing was accepted."""
+    if not accepted:
+        return root, baseline.n_eff
+    n_eff = min(accepted, key=lambda n: n.fit.sse).fit.n_eff
+    for n in accepted:
+        n.delta_bic = rule.delta_bic(n.fit.sse, baseline.sse, n.fit.k, baseline.k, n_eff)
+    root.delta_bic = 0.0
+    return rule.rank([root] + accepted)[0], n_eff
+
+
+def _alternatives(best: _Node, all_fits: dict) -> dict[str, dict[str, FitResult]]:
+    """For each effect ``e`` of the best chain, the fitted models in which another effect replaces ``e``
+    (the rest of the chain kept), among those the search fitted."""
+    have = frozenset(best.effects)
+    out: dict[str, dict[str, FitResult]] = {}
+    for c in (n.step for n in best.path()):
+        rest = have - {c.effect}
+        swaps = {next(iter(key - rest)): f for key, f in all_fits.items() if len(key) == len(have)
+                 and rest < key and c.effect not in key}
+        out[c.effect] = swaps
+    return out
+
+
+def _equivalents(best: _Node, alternatives: dict, n_eff: float, noise: float) -> dict[str, list[str]]:
+    """For each chain effect, the effects that can replace it with predictions within the noise and a fit
+    as good within the margin (:func:`labkit.identification.rule.equivalent`)."""
+    out: dict[str, list[str]] = {}
+    for effect, swaps in alternatives.items():
+        same = []
+        for name, f in sorted(swaps.items(), key=lambda kv: kv[1].sse):
+            if rule.equivalent(_rms_difference(best.fit, f), noise, best.fit.sse, f.sse, n_eff):
+                same.append(name)
+        if same:
+            out[effect] = same
+    return out
+
+
+def _rms_difference(a: FitResult, b: FitResult) -> float:
+    d = np.asarray(a.prediction["omega"]) - np.asarray(b.prediction["omega"])
+    return float(np.sqrt(np.mean(d * d)))
+
+
+def _polish(data: Data, baseline: FitResult, fits: list[FitResult], sim, fitter: Fitter) -> FitResult:
+    """Refit the baseline from the base parameters of the best round-1 fit.
 
     A candidate's refit can find a better point of the *base* parameters than the
     baseline's own search did; comparing against a baseline stuck in a worse
     point would credit the candidate with the difference. So the baseline gets
     the same chance, and the better of the two baseline fits is kept.
     """
-    if not fits:
+    if not fits or fitter.fit is not fit_model:
         return baseline
-    best = min((r for _, r in fits), key=lambda r: r.sse)
+    best = min(fits, key=lambda r: r.sse)
     if best.sse >= baseline.sse:
         return baseline
     present = set(baseline.effects)
@@ -253,26 +592,50 @@ def _polish(data: Data, baseline: FitResult, fits: list, sim: Simulator) -> FitR
     return again if again.sse < baseline.sse else baseline
 
 
-def _verdict(base: FitResult, cands: list[Candidate]) -> tuple[str, str]:
+def _explain(base: FitResult, cands: list[Candidate], chain: list[Candidate], equivalents: dict,
+             alternatives: dict, noise: float) -> str:
     if not cands:
-        return "none", "No candidate effects left to try."
-    best = cands[0]
-    ok = best.delta_bic < BIC_THRESHOLD and best.improvement >= MIN_IMPROVEMENT
-    if ok:
-        runner = cands[1] if len(cands) > 1 else None
-        tail = (f"; the runner-up, {runner.effect}, reaches only {runner.rmse:.3g} rad/s" if runner else "")
-        return best.effect, (
-            f"Adding {best.effect} ({REGISTRY[best.effect].summary}) lowers the RMSE from {base.rmse:.3g} to "
-            f"{best.rmse:.3g} rad/s ({100 * best.improvement:.0f} % less) and its information criterion by "
-            f"{-best.delta_bic:.0f}, well past the 10 its extra parameters must pay{tail}.")
-    return "none", (
-        f"No candidate pays for its extra parameters: the best, {best.effect}, changes the RMSE by "
-        f"{-100 * best.improvement:+.1f} % (dBIC {best.delta_bic:+.1f}, needs < -10 and >= 5 %), so the "
-        f"residuals ({base.rmse:.3g} rad/s) are best read as noise.")
+        return "No candidate effects left to try."
+    if not chain:
+        best = cands[0]
+        return (f"No candidate pays for its extra parameters: the best, {best.effect}, changes the RMSE by "
+                f"{-100 * best.improvement:+.1f} % (dBIC {best.delta_bic:+.1f}, needs < -10 and >= 5 %), so the "
+                f"residuals ({base.rmse:.3g} rad/s) are best read as noise.")
+    first = chain[0]
+    words = [f"Adding {first.effect} ({REGISTRY[first.effect].summary}) lowers the RMSE from {base.rmse:.3g} to "
+             f"{first.rmse:.3g} rad/s ({100 * first.improvement:.0f} % less) and its information criterion by "
+             f"{-first.delta_bic:.0f}, well past the 10 its extra parameters must pay"]
+    for c in chain[1:]:
+        words.append(f"then {c.effect} lowers it to {c.rmse:.3g} rad/s ({100 * c.improvement:.0f} % less, "
+                     f"dBIC {c.delta_bic:+.0f})")
+    text = "; ".join(words) + "."
+    final = chain[-1].fit
+    for c in chain:
+        if c.effect in equivalents:
+            text += " " + _tie_words(c.effect, final, equivalents[c.effect], alternatives[c.effect], noise)
+    if first.effect not in equivalents:
+        runner = next((o for o in cands if o.effect != first.effect), None)
+        if runner is not None and runner.rmse > first.rmse:
+            text += f" The runner-up, {runner.effect}, reaches only {runner.rmse:.3g} rad/s."
+    return text
+
+
+def _tie_words(effect: str, final: FitResult, others: list[str], swaps: dict, noise: float) -> str:
+    parts = []
+    for name in others:
+        f = swaps[name]
+        hint = SEPARATE_HINTS.get(frozenset((effect, name)), "a run with other levels, steps and reversals")
+        parts.append(f"{effect} and {name} explain this run equally well (the two models' predictions differ "
+                     f"by {_rms_difference(final, f):.2g} rad/s RMS, below the noise of {noise:.2g} rad/s; RMSE "
+                     f"{final.rmse:.3g} and {f.rmse:.3g} rad/s): the data cannot decide between them, and "
+                     f"{effect} is named because the rule ranks it first. What would separate them: {hint} "
+                     f"(`labkit diagnose FILE --separate {effect},{name} --out plan.csv` designs that run).")
+    return " ".join(parts)
 
 
 def diagnose_all(data, model: MotorModel | None = None, *, max_effects: int = 3, candidates=None) -> list[Diagnosis]:
-    """Repeat :func:`diagnose` from each extended model until the verdict is ``none``.
+    """One-at-a-time greedy search: :func:`diagnose` with one round, repeated from each extended model
+    until the verdict is ``none`` (the alternative the beam search of :func:`diagnose` improves on).
 
     Returns the list of diagnoses, one per round; the last has verdict ``none``
     unless ``max_effects`` rounds all found something.
@@ -282,12 +645,12 @@ def diagnose_all(data, model: MotorModel | None = None, *, max_effects: int = 3,
     rounds = []
     baseline = None
     for _ in range(max_effects):
-        d = diagnose(data, model, candidates=candidates, baseline=baseline, sim=sim)
+        d = diagnose(data, model, candidates=candidates, baseline=baseline, sim=sim, max_effects=1)
         rounds.append(d)
         if d.verdict == "none":
             break
         model = d.extended
-        baseline = d.candidate(d.verdict).fit
+        baseline = d.chain[0].fit
     return rounds
 
 
@@ -299,128 +662,60 @@ def residual_whiteness(fit: FitResult) -> dict:
     return {"lag1": float(r[1]), "outside_99": int(np.sum(np.abs(r[1:]) > b)), "bound": float(b)}
 
 
-# ----------------------------------------------------------------------------- notebook helpers
+# ----------------------------------------------------------------------------- separating two explanations
 
-def effect_explorer(data, baseline: FitResult | None = None, *, effects=CATALOGUE, figsize=(11, 8.5)):
-    """A checkbox per effect: ticking refits the model and updates overlay, residuals and RMSE bars.
+def separating_input(source, a: str, b: str, *, duration_s: float | None = None, limit: float | None = None,
+                     sim=None):
+    """Design an input ``(t, u)`` under which the fitted models "with ``a``" and "with ``b``" differ most.
 
-    Returns a :class:`labkit.live.LiveFigure`. Ticked effects are added to the
-    base model together and everything is refitted (base parameters and the
-    effects'); fits are cached per set of effects, so unticking is instant. The
-    bar chart keeps the RMSE of every model version tried so far.
+    Parameters
+    ----------
+    source : Diagnosis, or data (path, DataFrame, Data)
+        A diagnosis (the two models are taken from the step of its search where both were tried), or a
+        measurement (the base model is fitted and each effect added to it).
+    a, b : str
+        The two effect names.
+    duration_s : float, optional
+        Length of the designed run [s] (default: that of the measurement, within 2-10 s).
+    limit : float, optional
+        Largest input magnitude [V] (torque input: [N m]); default the supply voltage (torque input:
+        the largest torque of the run).
 
-    ``metrics``: ``model`` (name), ``rmse`` [rad/s], ``fit_percent``,
-    ``rmse_base`` [rad/s], ``rmse_change_%`` (against the base model).
+    Returns
+    -------
+    labkit.identification.separate.Plan
+        ``t`` [s], ``u``, the predicted speeds of both models, their RMS difference [rad/s], the
+        noise [rad/s], the ratio of the two, and which input of the family won.
     """
-    import ipywidgets as W
-    from matplotlib.figure import Figure
+    from labkit.identification.separate import design
 
-    from labkit.live import LiveFigure
-    from labkit.identification.residuals import Comparison, autocorrelation
-
-    data = as_data(data)
-    sim = Simulator(data)
-    baseline = baseline or fit_model(data, sim=sim)
-    cache: dict[tuple, FitResult] = {(): baseline}
-    history: dict[str, float] = {"base": baseline.rmse}
-
-    def fitted(names: tuple) -> FitResult:
-        if names not in cache:
-            prev = fitted(names[:-1])
-            cache[names] = fit_with_effect(data, prev, names[-1], sim=sim)
-        return cache[names]
-
-    fig = Figure(figsize=figsize, layout="constrained")
-    gs = fig.add_gridspec(3, 3)
-    ax_over = fig.add_subplot(gs[0, :2])
-    ax_bar = fig.add_subplot(gs[0, 2])
-    ax_t, ax_w, ax_u = (fig.add_subplot(gs[1, j]) for j in range(3))
-    ax_th, ax_a, ax_ac = (fig.add_subplot(gs[2, j]) for j in range(3))
-    t, y = data.t, data.omega
-    ax_over.plot(t, y, lw=0.6, color="0.55", label="measured")
-    (l_model,) = ax_over.plot(t, baseline.prediction["omega"], lw=1.0, color="C0", label="model")
-    (l_base,) = ax_over.plot(t, baseline.prediction["omega"], lw=0.8, ls=":", color="C3", label="base model")
-    ax_over.set(xlabel="t [s]", ylabel="omega [rad/s]", title="measured vs simulated speed")
-    ax_over.legend(loc="upper right", fontsize="small")
-    comp = Comparison(t, data.u, y, baseline.prediction["omega"], data.theta)
-    acc = comp.acceleration
-    panels = {}
-    for ax, x, label in ((ax_t, t, "t [s]"), (ax_w, y, "measured omega [rad/s]"), (ax_u, data.u, "u [V]"),
-                         (ax_a, acc, "domega/dt [rad/s^2]")):
-        (panels[label],) = ax.plot(x, baseline.residuals, ".", ms=1.2, alpha=0.5)
-        ax.axhline(0, color="k", lw=0.5)
-        ax.set(xlabel=label, ylabel="residual [rad/s]")
-    if data.theta is not None:
-        (l_th,) = ax_th.plot(np.mod(data.theta, 2 * math.pi), baseline.residuals, ".", ms=1.2, alpha=0.5)
-        ax_th.set(xlabel="shaft angle mod 2 pi [rad]", ylabel="residual [rad/s]")
+    for name in (a, b):
+        if name not in REGISTRY:
+            raise ParameterError(f"--separate: unknown effect {name!r}; use names from {list(CATALOGUE)!r}.")
+    if a == b:
+        raise ParameterError(f"--separate needs two different effects, got {a!r} twice.")
+    if isinstance(source, Diagnosis):
+        data = source.data
+        fa, fb = _pair_fits(source, a, b)
     else:
-        l_th = None
-        ax_th.text(0.5, 0.5, "no angle recorded", ha="center", transform=ax_th.transAxes)
-    ax_th.axhline(0, color="k", lw=0.5)
-    lags, r, bound = autocorrelation(baseline.residuals, 25)
-    (l_ac,) = ax_ac.plot(lags, r, "o-", ms=3)
-    ax_ac.axhspan(-bound, bound, color="C1", alpha=0.25, label="99 % band (white noise)")
-    ax_ac.axhline(0, color="k", lw=0.5)
-    ax_ac.set(xlabel="lag [samples]", ylabel="autocorrelation", ylim=(-1.05, 1.05))
-    ax_ac.legend(loc="upper right", fontsize="small")
-
-    controls = {name: W.Checkbox(value=False, description=name, indent=False) for name in effects}
-
-    def update(values: dict) -> dict:
-        names = tuple(n for n in effects if values.get(n))
-        fit = fitted(names)
-        label = "base" + "".join(f" + {n}" for n in names)
-        history[label] = fit.rmse
-        e = fit.residuals
-        l_model.set_ydata(fit.prediction["omega"])
-        l_model.set_label(f"{label} (fit {fit.fit_percent:.1f} %)")
-        ax_over.legend(loc="upper right", fontsize="small")
-        for line in panels.values():
-            line.set_ydata(e)
-        if l_th is not None:
-            l_th.set_ydata(e)
-        lim = 1.1 * max(float(np.max(np.abs(e))), 1e-6)
-        for ax in (ax_t, ax_w, ax_u, ax_a, ax_th):
-            ax.set_ylim(-lim, lim)
-        _, rr, _ = autocorrelation(e, 25)
-        l_ac.set_ydata(rr)
-        ax_bar.cla()
-        labels = list(history)
-        short = [lb.replace("base + ", "+").replace(" + ", "\n+") for lb in labels]
-        colors = ["C0" if lb == label else "0.7" for lb in labels]
-        ax_bar.bar(range(len(labels)), [history[lb] for lb in labels], color=colors)
-        ax_bar.set_xticks(range(len(labels)), short, fontsize="x-small", rotation=0)
-        ax_bar.set(ylabel="RMSE [rad/s]", title="RMSE per model version")
-        return {"model": label, "rmse": fit.rmse, "fit_percent": fit.fit_percent, "rmse_base": baseline.rmse,
-                "rmse_change_%": 100.0 * (fit.rmse / baseline.rmse - 1.0)}
-
-    lf = LiveFigure(controls, update, fig)
-    lf.fits = cache
-    lf.history = history
-    return lf
+        data = as_data(source)
+        check_excitation(data)
+        sim = sim or Simulator(data)
+        base = fit_model(data, sim=sim)
+        fa, fb = (fit_with_effect(data, base, n, sim=sim) for n in (a, b))
+    return design(data, fa, fb, a, b, duration_s=duration_s, limit=limit,
+                  torque=is_torque_input(data))
 
 
-def reveal(answer, data, diagnosis: Diagnosis | None = None) -> Diagnosis | None:
-    """Show the tool's diagnosis, but only once the student has committed to an answer.
-
-    ``answer`` is the student's effect name (or ``"none"``). With the ``...``
-    placeholder nothing is revealed (a cross is printed) and ``None`` returned.
-    Otherwise the ranked table and verdict are printed, with whether the
-    student's answer agrees with the tool (the tool can be wrong too: the
-    instructor's key decides).
-    """
-    if answer is Ellipsis or answer is None:
-        print("✗ No answer yet: set MY_ANSWER to the effect you think is hidden (or 'none'), then run this "
-              "cell again to see what labkit diagnose says.")
-        return None
-    if not isinstance(answer, str) or (answer not in CATALOGUE and answer != "none"):
-        print(f"✗ {answer!r} is not an effect name; use one of {list(CATALOGUE)!r} or 'none'.")
-        return None
-    d = diagnosis or diagnose(data)
-    print(d.report())
-    if answer == d.verdict:
-        print(f"\n✓ You and labkit diagnose agree: {answer}.")
-    else:
-        print(f"\n✗ Your answer is {answer!r}, labkit diagnose says {d.verdict!r}. Look again at the residual "
-              "plots of both models; your instructor's key decides.")
-    return d
+def _pair_fits(d: Diagnosis, a: str, b: str) -> tuple[FitResult, FitResult]:
+    """The fits of the models "with ``a``" and "with ``b``": the best chain and its swap when one of them
+    is in the chain, else the two round-1 candidates."""
+    for x, y, flip in ((a, b, False), (b, a, True)):
+        swaps = d.alternatives.get(x, {})
+        if y in swaps:
+            pair = (d.chain[-1].fit, swaps[y])
+            return pair[::-1] if flip else pair
+    fits = {c.effect: c.fit for c in d.candidates}
+    if a in fits and b in fits:
+        return fits[a], fits[b]
+    raise ParameterError(f"{a!r} and {b!r} were not both tried in this diagnosis; tried: {list(fits)!r}.")

@@ -1,0 +1,116 @@
+"""The verdict rule of ``labkit diagnose``, as pure functions (numbers in, decisions out).
+
+Kept apart from the fitting so that every part of the rule is pinned by unit tests
+(``tests/test_rule.py``) and mutation testing can run over this file alone.
+
+The rule
+--------
+For a model with ``k`` fitted parameters and residual sum of squares ``SSE``, the
+Bayesian information criterion with Gaussian errors is ``BIC = N ln(SSE/N) + k ln N``
+(Schwarz, 1978). Output-error residuals are correlated, so ``N`` is replaced by the
+effective sample size ``N_eff = N (1 - rho1) / (1 + rho1)``
+(:func:`labkit.identification.residuals.effective_samples`). Adding effects to a model
+changes it by::
+
+    dBIC = N_eff ln(SSE_new / SSE_old) + (k_new - k_old) ln(N_eff)        (delta_bic)
+
+The second term is the parameter penalty: every extra parameter must buy at least
+``ln N_eff`` (about 8 for 3,000 samples) of fit. An addition is **accepted** only if
+
+* ``dBIC < -10`` (:data:`BIC_THRESHOLD`, "very strong" evidence on the scale of
+  Kass & Raftery, 1995), **and**
+* it lowers the RMSE by at least 5 % (:data:`MIN_IMPROVEMENT`): an improvement too
+  small to see on a plot is not a diagnosis (a fixed datasheet ``L_a/R_a`` a little off
+  lets a sub-millisecond delay gain 1-3 % on data with no hidden effect)    (passes)
+
+Models are **ranked** by dBIC (most negative first), except that a model with fewer
+parameters whose dBIC is within 10 (:data:`OCCAM_MARGIN`) of the best takes first
+place: the evidence cannot separate them, so the simpler explanation wins   (rank)
+
+Two explanations are **equivalent** (the run cannot decide between them) when their
+predictions differ by less than the noise (RMS of the difference below the noise's
+standard deviation) and the fit alone, ``N_eff |ln(SSE_a / SSE_b)|``, differs by less than
+:data:`OCCAM_MARGIN`   (equivalent)
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol, Sequence, TypeVar
+
+#: dBIC below which an addition counts as evidence (Kass & Raftery 1995: "very strong" beyond 10).
+BIC_THRESHOLD = -10.0
+#: a model with fewer parameters whose dBIC is within this of the best one ranks first.
+OCCAM_MARGIN = 10.0
+#: smallest relative RMSE reduction that counts as a diagnosis (5 %).
+MIN_IMPROVEMENT = 0.05
+
+RULE = ("an effect is added when dBIC = N_eff ln(SSE_new/SSE_old) + dk ln(N_eff) < -10 and the RMSE falls "
+        ">= 5 %; models are ranked by dBIC, a simpler one within 10 of the best first (N_eff = N (1 - rho1)/"
+        "(1 + rho1)); the verdict is the first effect of the best chain of accepted additions, else none")
+
+
+class Scored(Protocol):
+    """Anything the rule can rank: a number of parameters ``k``, a ``delta_bic`` and an ``rmse``."""
+
+    k: int
+    delta_bic: float
+    rmse: float
+
+
+T = TypeVar("T", bound=Scored)
+
+
+def delta_bic(sse_new: float, sse_old: float, k_new: int, k_old: int, n_eff: float) -> float:
+    """``N_eff ln(SSE_new / SSE_old) + (k_new - k_old) ln(N_eff)``: negative when the new model is better.
+
+    Parameters
+    ----------
+    sse_new, sse_old : float
+        Residual sums of squares [(rad/s)^2] of the new and the old model (same data).
+    k_new, k_old : int
+        Numbers of fitted parameters.
+    n_eff : float
+        Effective number of independent residuals (>= 2).
+    """
+    ratio = max(sse_new, 1e-300) / max(sse_old, 1e-300)
+    return float(n_eff * math.log(ratio) + (k_new - k_old) * math.log(n_eff))
+
+
+def improvement(rmse_new: float, rmse_old: float) -> float:
+    """Relative RMSE reduction ``1 - RMSE_new / RMSE_old`` (0.3 = 30 % lower); 0 when ``RMSE_old`` is 0."""
+    if not rmse_old > 0:
+        return 0.0
+    return 1.0 - rmse_new / rmse_old
+
+
+def passes(dbic: float, gain: float) -> bool:
+    """True when an addition is accepted: ``dbic < BIC_THRESHOLD`` and ``gain >= MIN_IMPROVEMENT``."""
+    return dbic < BIC_THRESHOLD and gain >= MIN_IMPROVEMENT
+
+
+def rank(items: Sequence[T]) -> list[T]:
+    """Items sorted by ``delta_bic`` (then ``rmse``); the simplest item within :data:`OCCAM_MARGIN` of the
+    best that has fewer parameters than the best takes first place."""
+    ordered = sorted(items, key=lambda c: (c.delta_bic, c.rmse))
+    if len(ordered) > 1:
+        lead = ordered[0]
+        simpler = [c for c in ordered[1:] if c.k < lead.k and c.delta_bic < lead.delta_bic + OCCAM_MARGIN]
+        if simpler:
+            first = min(simpler, key=lambda c: (c.k, c.delta_bic))
+            ordered.remove(first)
+            ordered.insert(0, first)
+    return ordered
+
+
+def equivalent(difference_rms: float, noise_std: float, sse_a: float, sse_b: float, n_eff: float) -> bool:
+    """True when two explanations cannot be told apart by the run.
+
+    ``difference_rms`` [rad/s] is the RMS of the difference of their predictions and
+    ``noise_std`` [rad/s] the measurement noise: the predictions must agree within the
+    noise, and the evidence of the fit alone, ``|N_eff ln(SSE_a / SSE_b)|`` (dBIC without
+    the parameter penalty), must be below :data:`OCCAM_MARGIN`. Which of the two is named
+    is then left to :func:`rank` (the simpler one first).
+    """
+    evidence = abs(n_eff * math.log(max(sse_a, 1e-300) / max(sse_b, 1e-300)))
+    return difference_rms < noise_std and evidence < OCCAM_MARGIN
