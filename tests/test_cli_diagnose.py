@@ -1,6 +1,7 @@
 """``labkit diagnose`` and ``labkit mystery`` from the command line."""
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -43,41 +44,173 @@ def test_diagnose_json_is_one_object_of_the_documented_shape(mystery_file, capsy
     out = capsys.readouterr().out
     assert out.count("\n") == 1
     j = json.loads(out)
-    assert set(j) == {"baseline", "candidates", "verdict"}
+    assert set(j) == {"baseline", "candidates", "verdict", "chain", "equivalents"}
     assert set(j["baseline"]) == {"rmse", "fit_percent", "params"}
-    assert [c["effect"] for c in j["candidates"]] and len(j["candidates"]) == 10
+    assert set(j["baseline"]["params"]) == {"Ks", "J", "B", "Tc"}
+    assert len(j["candidates"]) == 10
     assert sorted(c["effect"] for c in j["candidates"]) == sorted(CATALOGUE)
     for c in j["candidates"]:
-        assert set(c) == {"effect", "rmse", "fit_percent", "params"}
+        assert set(c) == {"effect", "rmse", "fit_percent", "delta_bic", "params"}
     rmses = [c["rmse"] for c in j["candidates"]]
-    assert j["candidates"][0]["effect"] == "load_torque" and rmses[0] == min(rmses)
+    # load_torque and asymmetric_friction fit equally well here (within 1e-4 rad/s): the simpler one is first
+    assert [c["effect"] for c in j["candidates"][:2]] == ["load_torque", "asymmetric_friction"]
+    assert rmses[0] == pytest.approx(min(rmses), abs=1e-4)
     assert j["verdict"] == "load_torque"
     assert j["candidates"][0]["rmse"] < 0.5 * j["baseline"]["rmse"]
+    # one effect is hidden: the chain is that effect alone, with the round-1 fit
+    assert [c["effect"] for c in j["chain"]] == ["load_torque"]
+    assert set(j["chain"][0]) == {"effect", "rmse", "fit_percent", "delta_bic", "params"}
+    assert j["chain"][0]["rmse"] == j["candidates"][0]["rmse"]
+    assert j["chain"][0]["delta_bic"] == j["candidates"][0]["delta_bic"] < -10
+    assert j["chain"][0]["params"]["T_load"] < 0
+    # while the shaft turns, a constant load is an asymmetric Coulomb friction: the run cannot decide
+    assert j["equivalents"] == {"load_torque": ["asymmetric_friction"]}
 
 
-def test_diagnose_prints_a_ranked_table_and_a_verdict_with_a_reason(mystery_file, capsys):
+def test_diagnose_prints_a_ranked_table_a_staircase_and_a_verdict_with_a_reason(mystery_file, capsys):
     assert main(["diagnose", str(mystery_file), "--candidates", "load_torque,delay,stiction"]) == 0
     out = capsys.readouterr().out
     lines = out.splitlines()
     table = [ln.split()[0] for ln in lines[2:6]]
-    assert table == ["(baseline)", "load_torque", "delay", "stiction"] or table[:2] == ["(baseline)", "load_torque"]
+    assert table == ["(baseline)", "load_torque", "delay", "stiction"]
+    stairs = lines[lines.index("chain (RMSE staircase):") + 1:][:2]
+    # the staircase: the baseline's RMSE, then the chain's, as in the table
+    assert [ln.split()[:3] for ln in stairs] == [["base", lines[2].split()[1], "rad/s"],
+                                                 ["+", "load_torque", lines[3].split()[1]]]
     assert "verdict: load_torque" in out
     assert "lowers the RMSE from" in out and "rule:" in out and "T_load =" in out
+    # asymmetric_friction was not a candidate: delay is a runner-up that really is worse
+    assert "The runner-up, delay, reaches only" in out
+
+
+def test_a_tie_is_said_in_words_not_as_a_runner_up(mystery_file, capsys):
+    assert main(["diagnose", str(mystery_file), "--candidates", "load_torque,asymmetric_friction,delay"]) == 0
+    out = capsys.readouterr().out
+    assert "load_torque and asymmetric_friction explain this run equally well" in out
+    assert "What would separate them: a load acts at standstill too" in out
+    assert "--separate load_torque,asymmetric_friction" in out
+    assert "reaches only" not in out
 
 
 def test_second_round_with_the_found_effect_finds_nothing_more(mystery_file, capsys):
     assert main(["diagnose", str(mystery_file), "--with", "load_torque", "--json",
                  "--candidates", "delay,stiction,asymmetric_friction"]) == 0
     j = json.loads(capsys.readouterr().out)
-    assert "T_load" in j["baseline"]["params"]
-    assert j["verdict"] == "none"
+    assert set(j["baseline"]["params"]) == {"Ks", "J", "B", "Tc", "T_load"}
+    assert j["verdict"] == "none" and j["chain"] == [] and j["equivalents"] == {}
+    assert [c["effect"] for c in j["candidates"]] and {c["effect"] for c in j["candidates"]} == {
+        "delay", "stiction", "asymmetric_friction"}
+
+
+def test_with_takes_a_comma_list(mystery_file, capsys):
+    assert main(["diagnose", str(mystery_file), "--with", "load_torque,delay", "--json",
+                 "--candidates", "stiction"]) == 0
+    j = json.loads(capsys.readouterr().out)
+    assert {"T_load", "t_delay"} <= set(j["baseline"]["params"])
+    assert [c["effect"] for c in j["candidates"]] == ["stiction"]
+
+
+def test_separate_designs_a_run_and_writes_it_safely(mystery_file, tmp_path, capsys):
+    plan = tmp_path / "plan.csv"
+    assert main(["diagnose", str(mystery_file), "--separate", "deadzone,stiction", "--out", str(plan)]) == 0
+    out = capsys.readouterr().out
+    assert "deadzone and stiction predict speeds" in out and "x the noise" in out and f"wrote {plan}" in out
+    lines = plan.read_text().splitlines()
+    assert lines[0] == "t,u" and len(lines) == 1002          # 10 s at the file's 10 ms
+    u = [float(ln.split(",")[1]) for ln in lines[1:]]
+    assert max(abs(v) for v in u) <= 12.0 and len(set(u)) > 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.csv"]      # no temporary file left
+    before = plan.read_bytes()
+    # an existing plan is never replaced without --force
+    r = subprocess.run(LABKIT + ["diagnose", str(mystery_file), "--separate", "deadzone,stiction", "--out",
+                                 str(plan)], capture_output=True, text=True)
+    assert r.returncode == 2 and plan.read_bytes() == before
+    assert r.stderr.strip() == (f"labkit diagnose: error: --out {str(plan)!r} already exists; choose another "
+                                "name or add --force to replace it.")
+    plan.write_text("old\n")
+    assert main(["diagnose", str(mystery_file), "--separate", "deadzone,stiction", "--out", str(plan),
+                 "--force"]) == 0
+    assert plan.read_text().splitlines() == lines
+
+
+def test_ctrl_c_says_what_was_interrupted_and_that_nothing_was_written(mystery_file, monkeypatch, capsys):
+    import labkit.identification.diagnose as diag
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(diag, "diagnose", interrupted)
+    assert main(["diagnose", str(mystery_file)]) == 130
+    cap = capsys.readouterr()
+    assert cap.out == ""
+    assert cap.err == f"labkit diagnose: interrupted while diagnosing {mystery_file}; nothing written\n"
+
+
+def _run(tmp_path, name, rows):
+    f = tmp_path / name
+    f.write_text("t,u,omega\n" + "".join(f"{0.01 * k:.2f},{u:g},{w:g}\n" for k, (u, w) in enumerate(rows)))
+    return subprocess.run(LABKIT + ["diagnose", str(f), "--json"], capture_output=True, text=True, cwd=tmp_path)
+
+
+@pytest.mark.parametrize("name, rows, message", [
+    ("still-input.csv", [(0.0, 5 + 3 * math.sin(0.05 * k)) for k in range(400)],
+     "no excitation: the voltage u stays at 0.0 V while the shaft moves (|omega| up to 8 rad/s"),
+    ("constant-input.csv", [(6.0, 5 + 3 * math.sin(0.05 * k)) for k in range(400)],
+     "no excitation: the voltage u stays at 6.0 V while the shaft moves"),
+    ("constant-speed.csv", [(6.0 if k % 100 < 50 else 3.0, 4.2) for k in range(400)],
+     "the speed is constant or takes fewer than 3 values ([4.2])"),
+    ("two-speeds.csv", [(6.0 if k % 100 < 50 else 3.0, 4.0 if k % 2 else 0.0) for k in range(400)],
+     "the speed is constant or takes fewer than 3 values ([0.0, 4.0])"),
+])
+def test_runs_that_cannot_be_diagnosed_get_one_clear_line(tmp_path, name, rows, message):
+    r = _run(tmp_path, name, rows)
+    assert r.returncode == 2 and r.stdout == ""
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"labkit diagnose: error: {tmp_path / name}: ")
+    assert message in lines[0], lines[0]
+    assert "Traceback" not in r.stderr and "ZeroDivision" not in r.stderr
+
+
+def test_progress_counter_waits_5_s_then_updates_one_line_on_a_terminal():
+    import io
+
+    from labkit.cli.diagnose import Counter
+
+    now = [0.0]
+
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+    tty = Tty()
+    c = Counter(tty, clock=lambda: now[0])
+    c(1, 50, "stiction")
+    assert tty.getvalue() == ""                  # fast runs print nothing
+    now[0] = 6.0
+    c(7, 50, "delay")
+    c(8, 50, "load_torque")
+    assert tty.getvalue().count("\r") == 2 and "\n" not in tty.getvalue()
+    assert "labkit diagnose: fit 8/50 (6 s) load_torque" in tty.getvalue()
+    # not a terminal (a log file): whole lines, at most one every 10 s
+    log = io.StringIO()
+    now[0] = 0.0
+    c = Counter(log, clock=lambda: now[0])
+    for k, t in enumerate((1.0, 5.5, 9.0, 15.0, 16.0, 26.0)):
+        now[0] = t
+        c(k + 1, 40, "x")
+    assert log.getvalue().splitlines() == ["labkit diagnose: fit 2/40 (6 s) x", "labkit diagnose: fit 5/40 (16 s) x",
+                                           "labkit diagnose: fit 6/40 (26 s) x"]
 
 
 @pytest.mark.parametrize("args, message", [
     (["diagnose", "nope.csv"], "does not exist"),
     (["diagnose", "{bad}"], "line 3, column 'omega'"),
     (["diagnose", "{bad}", "--candidates", "wobble"], "--candidates: unknown effect(s) ['wobble']"),
-    (["diagnose", "{bad}", "--with", "wobble"], "--with 'wobble' is not an effect"),
+    (["diagnose", "{bad}", "--with", "wobble"], "--with: unknown effect(s) ['wobble']"),
+    (["diagnose", "{bad}", "--with", "delay,wobble"], "--with: unknown effect(s) ['wobble']"),
+    (["diagnose", "{bad}", "--separate", "delay"], "--separate 'delay': give exactly two effects"),
+    (["diagnose", "{bad}", "--out", "{tmp}/p.csv"], "add --separate"),
+    (["diagnose", "{bad}", "--separate", "delay,stiction", "--out", "{tmp}/no/p.csv"], "does not exist"),
     (["mystery", "--effect", "wobble", "--out", "{tmp}/x.csv"], "--effect 'wobble' is not known"),
     (["mystery", "--out", "{tmp}/no/such/dir/x.csv"], "does not exist; create it first"),
 ])

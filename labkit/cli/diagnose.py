@@ -1,63 +1,179 @@
-"""``labkit diagnose FILE.csv``: which physical effect is missing from the motor model?"""
+"""``labkit diagnose FILE.csv``: which physical effects are missing from the motor model?"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import tempfile
+import time
+from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "diagnose",
-        help="fit the motor model to a measurement and find the missing physical effect",
-        description="Fit the paper's motor model (Eqs. 1-5) to a measurement CSV, add each effect of the "
-                    "catalogue in turn, refit, and rank them by an information criterion that charges for "
-                    "extra parameters. The verdict is an effect only when the improvement is significant.",
+        help="fit the motor model to a measurement and find the missing physical effects",
+        description="Fit the paper's motor model (Eqs. 1-5) to a measurement CSV and search sets of effects "
+                    "of the catalogue (a beam search, width 3, up to 4 effects): each effect is added, "
+                    "everything refitted, and the addition kept only when an information criterion that "
+                    "charges for extra parameters falls by more than 10 and the RMSE by at least 5 %. "
+                    "The verdict is the first effect of the best chain, or none.",
     )
-    p.add_argument("file", help="measurement CSV (t, u, omega and/or theta/counts; see labkit.identification.measurement)")
+    p.add_argument("file", help="measurement CSV (t, u or torque, omega and/or theta/counts; see "
+                                "labkit.identification.measurement)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
-    p.add_argument("--with", dest="with_effects", action="append", default=[], metavar="EFFECT",
-                   help="start from the base model plus this effect (repeat for several): the second round "
-                        "after a first verdict")
+    p.add_argument("--with", dest="with_effects", action="append", default=[], metavar="A[,B...]",
+                   help="start from the base model plus these effects (comma list, or repeat)")
     p.add_argument("--candidates", default=None, metavar="A,B,...",
-                   help="comma-separated effects to try (default: all ten)")
+                   help="comma-separated effects to try (default: all ten; five mechanical ones for a "
+                        "torque-input run)")
+    p.add_argument("--max-effects", type=int, default=4, metavar="N",
+                   help="largest number of effects in a chain (default 4; 1 = a single round)")
+    p.add_argument("--separate", default=None, metavar="A,B",
+                   help="design an input (t, u) under which the models with A and with B differ most; "
+                        "prints the predicted difference (write it with --out)")
+    p.add_argument("--out", default=None, metavar="PLAN.csv", help="with --separate: write the designed input")
+    p.add_argument("--force", action="store_true", help="with --out: replace an existing file")
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from labkit.identification.diagnose import diagnose
-    from labkit.motor.effects import CATALOGUE
+def _names(text: str, option: str) -> list[str]:
     from labkit.errors import ParameterError
-    from labkit.identification.fit import Data, Simulator, fit_model, fit_with_effect
+    from labkit.motor.effects import CATALOGUE
+
+    names = [c.strip() for c in text.split(",") if c.strip()]
+    bad = [c for c in names if c not in CATALOGUE]
+    if bad or not names:
+        raise ParameterError(f"{option}: unknown effect(s) {bad or [text]!r}; use names from {list(CATALOGUE)!r}.")
+    return names
+
+
+def _check_out(args) -> Path | None:
+    from labkit.errors import ParameterError
+
+    if args.out is None:
+        if args.force:
+            raise ParameterError("--force only makes sense with --out PLAN.csv.")
+        return None
+    if args.separate is None:
+        raise ParameterError(f"--out {args.out!r} writes the input designed by --separate A,B; add --separate.")
+    out = Path(args.out)
+    if not out.parent.is_dir():
+        raise ParameterError(f"--out {args.out!r}: folder {str(out.parent)!r} does not exist; create it first.")
+    if out.exists() and not args.force:
+        raise ParameterError(f"--out {args.out!r} already exists; choose another name or add --force to "
+                             "replace it.")
+    if out.exists() and not out.is_file():
+        raise ParameterError(f"--out {args.out!r} is not a regular file; choose a file name.")
+    return out
+
+
+def write_plan(frame, out: Path) -> None:
+    """Write the ``t, u`` table through a temporary file in the same folder, renamed into place."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
+            frame.to_csv(f, index=False, float_format="%.6g")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+class Counter:
+    """``progress(done, total, label)`` for the CLI: silent for the first ``after_s`` seconds, then one
+    updating line on a terminal (or a line at most every ``every_s`` seconds otherwise), on stderr."""
+
+    def __init__(self, stream=None, clock=time.monotonic, after_s: float = 5.0, every_s: float = 10.0) -> None:
+        self.stream = stream or sys.stderr
+        self.clock = clock
+        self.t0 = clock()
+        self.after_s, self.every_s = after_s, every_s
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.last = None
+        self.shown = False
+
+    def __call__(self, done: int, total: int, label: str) -> None:
+        now = self.clock()
+        if now - self.t0 < self.after_s:
+            return
+        if not self.tty and self.last is not None and now - self.last < self.every_s:
+            return
+        self.last = now
+        text = f"labkit diagnose: fit {done}/{total} ({now - self.t0:.0f} s) {label}"
+        if self.tty:
+            self.stream.write("\r" + text[:100].ljust(100))
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+        self.shown = True
+
+    def close(self) -> None:
+        if self.tty and self.shown:
+            self.stream.write("\r" + " " * 100 + "\r")
+            self.stream.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    counter = Counter()
+    try:
+        return _run(args, counter)
+    except KeyboardInterrupt:
+        counter.close()
+        print(f"labkit diagnose: interrupted while diagnosing {args.file}; nothing written", file=sys.stderr)
+        return 130
+    finally:
+        counter.close()
+
+
+def _run(args: argparse.Namespace, counter: Counter) -> int:
+    from labkit.errors import ParameterError
+    from labkit.identification.diagnose import diagnose, separating_input
+    from labkit.identification.fit import Simulator, as_data, fit_model, fit_with_effect
     from labkit.identification.measurement import load_measurement
 
-    for name in args.with_effects:
-        if name not in CATALOGUE:
-            raise ParameterError(f"--with {name!r} is not an effect; use one of {list(CATALOGUE)!r}.")
-    candidates = None
-    if args.candidates:
-        candidates = [c.strip() for c in args.candidates.split(",") if c.strip()]
-        bad = [c for c in candidates if c not in CATALOGUE]
-        if bad:
-            raise ParameterError(f"--candidates: unknown effect(s) {bad!r}; use names from {list(CATALOGUE)!r}.")
+    with_effects = [n for text in args.with_effects for n in _names(text, "--with")]
+    candidates = _names(args.candidates, "--candidates") if args.candidates else None
+    pair = _names(args.separate, "--separate") if args.separate else None
+    if pair is not None and len(pair) != 2:
+        raise ParameterError(f"--separate {args.separate!r}: give exactly two effects, e.g. "
+                             "--separate load_torque,asymmetric_friction.")
+    if not 1 <= args.max_effects <= 6:
+        raise ParameterError(f"--max-effects {args.max_effects!r}: use 1 to 6.")
+    out = _check_out(args)
     df = load_measurement(args.file)
-    data = Data.from_frame(df)
+    data = as_data(df)
     baseline = None
-    if args.with_effects:
-        # the extended model, built the way diagnose builds it: each effect added and refitted in turn
-        sim = Simulator(data)
+    sim = Simulator(data)
+    if with_effects:
+        # the extended model, built the way the search builds it: each effect added and refitted in turn
         baseline = fit_model(data, sim=sim)
-        for name in args.with_effects:
+        for name in with_effects:
             baseline = fit_with_effect(data, baseline, name, sim=sim)
-    result = diagnose(data, candidates=candidates, baseline=baseline)
+    if pair is not None:
+        cands = list(dict.fromkeys(pair + (candidates or [])))
+        result = diagnose(data, candidates=cands, baseline=baseline, sim=sim, max_effects=1, progress=counter)
+        plan = separating_input(result, pair[0], pair[1])
+        counter.close()
+        if out is not None:
+            write_plan(plan.to_frame(), out)
+        print(plan.summary())
+        if out is not None:
+            print(f"wrote {out} ({plan.t.size} samples of t [s], u); record it and run labkit diagnose on it")
+        return 0
+    result = diagnose(data, candidates=candidates, baseline=baseline, sim=sim, max_effects=args.max_effects,
+                      progress=counter)
+    counter.close()
     if args.json:
-        json.dump(result.to_json(), sys.stdout)
-        sys.stdout.write("\n")
+        sys.stdout.write(json.dumps(result.to_json(), allow_nan=False) + "\n")
     else:
-        print(f"{args.file}: {data.n} samples every {data.sample_time * 1e3:.0f} ms; "
-              f"model: base" + "".join(f" + {n}" for n in args.with_effects))
+        print(f"{args.file}: {data.n} samples every {data.sample_time * 1e3:.3g} ms; "
+              f"model: base" + "".join(f" + {n}" for n in with_effects))
         print(result.report())
-        print(f"({result.seconds:.1f} s)")
+        print(f"({result.seconds:.1f} s, {result.fits} fits)")
     return 0
-

@@ -152,10 +152,11 @@ def check_excitation(data: Data) -> None:
     peak_u = float(np.max(np.abs(u))) if u.size else 0.0
     tiny = 0.0 if what == "torque" else 0.01 * float(getattr(data, "v_supply", 12.0))
     if span_u <= 1e-9 * max(1.0, peak_u) or peak_u <= tiny:
-        level = f"{float(u[0]) if u.size else 0.0:g}"
+        level = float(u[0]) if u.size else 0.0
+        unit = "N m" if what == "torque" else "V"
         moving = (f" while the shaft moves (|omega| up to {peak_w:.3g} rad/s: something else drove it)"
                   if peak_w > 0 else "")
-        raise DataFileError(f"{src}: no excitation: the {what} stays at {level!r}{moving}, so the run cannot "
+        raise DataFileError(f"{src}: no excitation: the {what} stays at {level!r} {unit}{moving}, so the run cannot "
                             "show how the motor responds to its input; record a run whose input changes "
                             "(steps, reversals, several levels).")
     if w.size < 20 or np.unique(w).size < 3:
@@ -719,3 +720,130 @@ def _pair_fits(d: Diagnosis, a: str, b: str) -> tuple[FitResult, FitResult]:
     if a in fits and b in fits:
         return fits[a], fits[b]
     raise ParameterError(f"{a!r} and {b!r} were not both tried in this diagnosis; tried: {list(fits)!r}.")
+
+
+# ----------------------------------------------------------------------------- notebook helpers
+
+def effect_explorer(data, baseline: FitResult | None = None, *, effects=CATALOGUE, figsize=(11, 8.5)):
+    """A checkbox per effect: ticking refits the model and updates overlay, residuals and RMSE bars.
+
+    Returns a :class:`labkit.live.LiveFigure`. Ticked effects are added to the
+    base model together and everything is refitted (base parameters and the
+    effects'); fits are cached per set of effects, so unticking is instant. The
+    bar chart keeps the RMSE of every model version tried so far.
+
+    ``metrics``: ``model`` (name), ``rmse`` [rad/s], ``fit_percent``,
+    ``rmse_base`` [rad/s], ``rmse_change_%`` (against the base model).
+    """
+    import ipywidgets as W
+    from matplotlib.figure import Figure
+
+    from labkit.live import LiveFigure
+    from labkit.identification.residuals import Comparison, autocorrelation
+
+    data = as_data(data)
+    sim = Simulator(data)
+    baseline = baseline or fit_model(data, sim=sim)
+    cache: dict[tuple, FitResult] = {(): baseline}
+    history: dict[str, float] = {"base": baseline.rmse}
+
+    def fitted(names: tuple) -> FitResult:
+        if names not in cache:
+            prev = fitted(names[:-1])
+            cache[names] = fit_with_effect(data, prev, names[-1], sim=sim)
+        return cache[names]
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    gs = fig.add_gridspec(3, 3)
+    ax_over = fig.add_subplot(gs[0, :2])
+    ax_bar = fig.add_subplot(gs[0, 2])
+    ax_t, ax_w, ax_u = (fig.add_subplot(gs[1, j]) for j in range(3))
+    ax_th, ax_a, ax_ac = (fig.add_subplot(gs[2, j]) for j in range(3))
+    t, y = data.t, data.omega
+    ax_over.plot(t, y, lw=0.6, color="0.55", label="measured")
+    (l_model,) = ax_over.plot(t, baseline.prediction["omega"], lw=1.0, color="C0", label="model")
+    (l_base,) = ax_over.plot(t, baseline.prediction["omega"], lw=0.8, ls=":", color="C3", label="base model")
+    ax_over.set(xlabel="t [s]", ylabel="omega [rad/s]", title="measured vs simulated speed")
+    ax_over.legend(loc="upper right", fontsize="small")
+    comp = Comparison(t, data.u, y, baseline.prediction["omega"], data.theta)
+    acc = comp.acceleration
+    panels = {}
+    for ax, x, label in ((ax_t, t, "t [s]"), (ax_w, y, "measured omega [rad/s]"), (ax_u, data.u, "u [V]"),
+                         (ax_a, acc, "domega/dt [rad/s^2]")):
+        (panels[label],) = ax.plot(x, baseline.residuals, ".", ms=1.2, alpha=0.5)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set(xlabel=label, ylabel="residual [rad/s]")
+    if data.theta is not None:
+        (l_th,) = ax_th.plot(np.mod(data.theta, 2 * math.pi), baseline.residuals, ".", ms=1.2, alpha=0.5)
+        ax_th.set(xlabel="shaft angle mod 2 pi [rad]", ylabel="residual [rad/s]")
+    else:
+        l_th = None
+        ax_th.text(0.5, 0.5, "no angle recorded", ha="center", transform=ax_th.transAxes)
+    ax_th.axhline(0, color="k", lw=0.5)
+    lags, r, bound = autocorrelation(baseline.residuals, 25)
+    (l_ac,) = ax_ac.plot(lags, r, "o-", ms=3)
+    ax_ac.axhspan(-bound, bound, color="C1", alpha=0.25, label="99 % band (white noise)")
+    ax_ac.axhline(0, color="k", lw=0.5)
+    ax_ac.set(xlabel="lag [samples]", ylabel="autocorrelation", ylim=(-1.05, 1.05))
+    ax_ac.legend(loc="upper right", fontsize="small")
+
+    controls = {name: W.Checkbox(value=False, description=name, indent=False) for name in effects}
+
+    def update(values: dict) -> dict:
+        names = tuple(n for n in effects if values.get(n))
+        fit = fitted(names)
+        label = "base" + "".join(f" + {n}" for n in names)
+        history[label] = fit.rmse
+        e = fit.residuals
+        l_model.set_ydata(fit.prediction["omega"])
+        l_model.set_label(f"{label} (fit {fit.fit_percent:.1f} %)")
+        ax_over.legend(loc="upper right", fontsize="small")
+        for line in panels.values():
+            line.set_ydata(e)
+        if l_th is not None:
+            l_th.set_ydata(e)
+        lim = 1.1 * max(float(np.max(np.abs(e))), 1e-6)
+        for ax in (ax_t, ax_w, ax_u, ax_a, ax_th):
+            ax.set_ylim(-lim, lim)
+        _, rr, _ = autocorrelation(e, 25)
+        l_ac.set_ydata(rr)
+        ax_bar.cla()
+        labels = list(history)
+        short = [lb.replace("base + ", "+").replace(" + ", "\n+") for lb in labels]
+        colors = ["C0" if lb == label else "0.7" for lb in labels]
+        ax_bar.bar(range(len(labels)), [history[lb] for lb in labels], color=colors)
+        ax_bar.set_xticks(range(len(labels)), short, fontsize="x-small", rotation=0)
+        ax_bar.set(ylabel="RMSE [rad/s]", title="RMSE per model version")
+        return {"model": label, "rmse": fit.rmse, "fit_percent": fit.fit_percent, "rmse_base": baseline.rmse,
+                "rmse_change_%": 100.0 * (fit.rmse / baseline.rmse - 1.0)}
+
+    lf = LiveFigure(controls, update, fig)
+    lf.fits = cache
+    lf.history = history
+    return lf
+
+
+def reveal(answer, data, diagnosis: Diagnosis | None = None) -> Diagnosis | None:
+    """Show the tool's diagnosis, but only once the student has committed to an answer.
+
+    ``answer`` is the student's effect name (or ``"none"``). With the ``...``
+    placeholder nothing is revealed (a cross is printed) and ``None`` returned.
+    Otherwise the ranked table and verdict are printed, with whether the
+    student's answer agrees with the tool (the tool can be wrong too: the
+    instructor's key decides).
+    """
+    if answer is Ellipsis or answer is None:
+        print("✗ No answer yet: set MY_ANSWER to the effect you think is hidden (or 'none'), then run this "
+              "cell again to see what labkit diagnose says.")
+        return None
+    if not isinstance(answer, str) or (answer not in CATALOGUE and answer != "none"):
+        print(f"✗ {answer!r} is not an effect name; use one of {list(CATALOGUE)!r} or 'none'.")
+        return None
+    d = diagnosis or diagnose(data)
+    print(d.report())
+    if answer == d.verdict:
+        print(f"\n✓ You and labkit diagnose agree: {answer}.")
+    else:
+        print(f"\n✗ Your answer is {answer!r}, labkit diagnose says {d.verdict!r}. Look again at the residual "
+              "plots of both models; your instructor's key decides.")
+    return d

@@ -51,7 +51,7 @@ class Plan:
                    "cannot decide: no input of the family separates the two fitted models; change the "
                    "setup instead (another load, a current measurement)")
         return (f"designed run ({self.description}, {self.t[-1] - self.t[0]:.3g} s): {self.a} and {self.b} "
-                f"predict speeds {self.difference_rms:.3g} rad/s RMS apart, {self.ratio:.1f} x the noise "
+                f"predict speeds {self.difference_rms:.3g} rad/s RMS apart, {self.ratio:.2g} x the noise "
                 f"({self.noise_std:.2g} rad/s): it {verdict}.")
 
 
