@@ -6,6 +6,7 @@ the success rates.
 """
 
 import io
+import json
 import math
 from contextlib import redirect_stdout
 
@@ -25,10 +26,12 @@ SEEDS = (31, 32)
 def test_hidden_effect_is_ranked_first_and_halves_the_rmse(effect, seed):
     df, key = make_mystery(effect, seed)
     data = Data.from_frame(df)
-    d = diagnose(data)
+    # seed 31: the whole search (no second effect may be added); seed 32: one round
+    d = diagnose(data, max_effects=4 if seed == 31 else 1)
     ranking = [c.effect for c in d.candidates]
     assert ranking[0] == effect, d.report()
     assert d.verdict == effect
+    assert [c.effect for c in d.chain] == [effect], d.report()
     best = d.candidate(effect)
     # RMSE of the speed as the sensor reports it. For encoder_quantization that is counts per
     # sample times 2 pi / (cpr Ts): the model's own counter (fitted on the counts) must tick with
@@ -53,7 +56,7 @@ def test_data_without_a_hidden_effect_gets_none(seed):
 
 
 @pytest.mark.parametrize("pair, seed", [(("delay", "load_torque"), 41), (("deadzone", "position_ripple"), 42)])
-def test_two_hidden_effects_are_found_one_after_the_other(pair, seed):
+def test_greedy_rounds_find_two_hidden_effects_one_after_the_other(pair, seed):
     df, key = make_mystery(",".join(pair), seed)
     rounds = diagnose_all(Data.from_frame(df), max_effects=3)
     verdicts = [r.verdict for r in rounds]
@@ -69,15 +72,79 @@ def test_json_has_exactly_the_documented_shape():
     df, _ = make_mystery("deadzone", 35, n_samples=1500)
     d = diagnose(Data.from_frame(df), candidates=["deadzone", "load_torque", "delay"])
     j = d.to_json()
-    assert set(j) == {"baseline", "candidates", "verdict"}
+    assert set(j) == {"baseline", "candidates", "verdict", "chain", "equivalents"}
     assert set(j["baseline"]) == {"rmse", "fit_percent", "params"}
     assert set(j["baseline"]["params"]) == {"Ks", "J", "B", "Tc"}
     assert [c["effect"] for c in j["candidates"]][0] == "deadzone"
     for c in j["candidates"]:
-        assert set(c) == {"effect", "rmse", "fit_percent", "params"}
+        assert set(c) == {"effect", "rmse", "fit_percent", "delta_bic", "params"}
         assert all(isinstance(v, float) for v in c["params"].values())
     assert j["candidates"][0]["params"]["u_dead"] > 0
     assert j["verdict"] == "deadzone"
+    assert [c["effect"] for c in j["chain"]] == ["deadzone"] and j["equivalents"] == {}
+    assert j["chain"][0] == j["candidates"][0]
+    # never NaN in the JSON: a non-finite number becomes null
+    d.baseline.params["B"] = float("nan")
+    j = d.to_json()
+    assert j["baseline"]["params"]["B"] is None
+    assert "NaN" not in json.dumps(j, allow_nan=False)
+
+
+@pytest.mark.parametrize("pair, seed", [(("delay", "load_torque"), 41), (("deadzone", "position_ripple"), 42),
+                                        (("asymmetric_friction", "delay"), 31)])
+def test_the_search_finds_both_hidden_effects_as_one_chain(pair, seed):
+    df, key = make_mystery(",".join(pair), seed, n_samples=3000)
+    calls = []
+    d = diagnose(Data.from_frame(df), progress=lambda done, total, label: calls.append((done, total, label)))
+    assert {c.effect for c in d.chain} == set(pair), d.report()
+    assert d.verdict == d.chain[0].effect
+    # a staircase: every step accepted by the rule, the RMSE falling at each
+    rmses = [r for _, r in d.staircase()]
+    assert all(b < 0.95 * a for a, b in zip(rmses, rmses[1:])), rmses
+    assert all(c.delta_bic < -10 for c in d.chain)
+    assert d.chain[-1].rmse == pytest.approx(key["noise"]["omega_std"], rel=0.2)
+    # progress: one call per fit, counting up, never past its total
+    assert [c[0] for c in calls] == list(range(1, d.fits + 1))
+    assert all(done <= total for done, total, _ in calls)
+    assert d.fits == len(calls) > 10
+
+
+def test_torque_input_runs_are_searched_over_the_mechanical_effects_only():
+    import pandas as pd
+
+    from labkit.errors import ParameterError
+    from labkit.identification.diagnose import MECHANICAL, candidate_effects, is_torque_input
+
+    frame = pd.DataFrame({"t": [0.0, 0.001], "torque": [0.1, 0.2], "theta": [0.0, 0.0]})
+    frame.attrs["input"] = "torque"
+    assert is_torque_input(frame) and not is_torque_input(Data(np.zeros(2), np.zeros(2), np.zeros(2)))
+    assert candidate_effects(frame) == list(MECHANICAL)
+    assert candidate_effects(frame, present=("delay",)) == [e for e in MECHANICAL if e != "delay"]
+    assert len(candidate_effects(Data(np.zeros(2), np.zeros(2), np.zeros(2)))) == 10
+    with pytest.raises(ParameterError, match="'deadzone' acts on the driver or the voltage"):
+        candidate_effects(frame, ["stiction", "deadzone"])
+
+
+def test_separating_input_finds_the_input_that_tells_two_fits_apart():
+    from labkit.identification.diagnose import separating_input
+
+    df, _ = make_mystery("deadzone", 35, n_samples=1500)
+    d = diagnose(Data.from_frame(df), candidates=["deadzone", "stiction"], max_effects=1)
+    plan = separating_input(d, "deadzone", "stiction")
+    assert plan.a == "deadzone" and plan.b == "stiction"
+    assert plan.t[1] - plan.t[0] == pytest.approx(0.01) and np.max(np.abs(plan.u)) <= 12.0
+    assert plan.difference_rms == pytest.approx(np.sqrt(np.mean((plan.omega_a - plan.omega_b) ** 2)))
+    # it is the best of its family, and better than the run that was recorded
+    from labkit.identification.separate import _predict, family
+
+    fa, fb = d.candidate("deadzone").fit, d.candidate("stiction").fit
+    others = [np.sqrt(np.mean((_predict(fa, d.data, t, u) - _predict(fb, d.data, t, u)) ** 2))
+              for _, t, u in family(10.0, 0.01, 12.0)]
+    assert plan.difference_rms == pytest.approx(max(others))
+    recorded = np.sqrt(np.mean((fa.prediction["omega"] - fb.prediction["omega"]) ** 2))
+    assert plan.difference_rms > 1.5 * recorded
+    assert plan.ratio == pytest.approx(plan.difference_rms / d.noise)
+    assert f"{plan.ratio:.2g} x the noise" in plan.summary()
 
 
 @pytest.fixture(scope="module")

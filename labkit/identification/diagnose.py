@@ -663,6 +663,20 @@ def residual_whiteness(fit: FitResult) -> dict:
     return {"lag1": float(r[1]), "outside_99": int(np.sum(np.abs(r[1:]) > b)), "bound": float(b)}
 
 
+def plot_chain(ax, diagnosis: Diagnosis) -> None:
+    """The RMSE staircase of the best chain on ``ax``: one bar per model version, each step labelled with
+    its RMSE change and dBIC (notebook 07)."""
+    steps = diagnosis.staircase()
+    x = np.arange(len(steps))
+    ax.bar(x, [r for _, r in steps], color=["0.6"] + ["C0"] * (len(steps) - 1))
+    ax.step(x, [r for _, r in steps], where="mid", color="C3", lw=1.2)
+    ax.set_xticks(x, [label.replace(" + ", "\n+ ") for label, _ in steps], fontsize="small")
+    for j, c in enumerate(diagnosis.chain, start=1):
+        ax.annotate(f"{-100 * c.improvement:+.0f} %\ndBIC {c.delta_bic:+.0f}", (j, c.rmse), ha="center",
+                    va="bottom", fontsize="x-small")
+    ax.set(ylabel="RMSE [rad/s]", title="error along the chain (verdict: " + diagnosis.verdict + ")")
+
+
 # ----------------------------------------------------------------------------- separating two explanations
 
 def separating_input(source, a: str, b: str, *, duration_s: float | None = None, limit: float | None = None,
