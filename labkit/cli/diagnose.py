@@ -133,8 +133,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace, counter: Counter) -> int:
     from labkit.errors import ParameterError
-    from labkit.identification.diagnose import diagnose, separating_input
-    from labkit.identification.fit import Simulator, as_data, fit_model, fit_with_effect
+    from labkit.identification.diagnose import diagnose, fitter_for, separating_input
     from labkit.identification.measurement import load_measurement
 
     with_effects = [n for text in args.with_effects for n in _names(text, "--with")]
@@ -147,17 +146,19 @@ def _run(args: argparse.Namespace, counter: Counter) -> int:
         raise ParameterError(f"--max-effects {args.max_effects!r}: use 1 to 6.")
     out = _check_out(args)
     df = load_measurement(args.file)
-    data = as_data(df)
+    fitter = fitter_for(df)             # voltage input: output error; torque input: inverse dynamics
+    data = fitter.prepare(df)
     baseline = None
-    sim = Simulator(data)
+    sim = fitter.simulator(data)
     if with_effects:
         # the extended model, built the way the search builds it: each effect added and refitted in turn
-        baseline = fit_model(data, sim=sim)
+        baseline = fitter.fit(data, sim=sim)
         for name in with_effects:
-            baseline = fit_with_effect(data, baseline, name, sim=sim)
+            baseline = fitter.add(data, baseline, name, sim=sim)
     if pair is not None:
         cands = list(dict.fromkeys(pair + (candidates or [])))
-        result = diagnose(data, candidates=cands, baseline=baseline, sim=sim, max_effects=1, progress=counter)
+        result = diagnose(data, candidates=cands, baseline=baseline, sim=sim, max_effects=1, progress=counter,
+                          fitter=fitter)
         plan = separating_input(result, pair[0], pair[1])
         counter.close()
         if out is not None:
@@ -167,7 +168,7 @@ def _run(args: argparse.Namespace, counter: Counter) -> int:
             print(f"wrote {out} ({plan.t.size} samples of t [s], u); record it and run labkit diagnose on it")
         return 0
     result = diagnose(data, candidates=candidates, baseline=baseline, sim=sim, max_effects=args.max_effects,
-                      progress=counter)
+                      progress=counter, fitter=fitter)
     counter.close()
     if args.json:
         sys.stdout.write(json.dumps(result.to_json(), allow_nan=False) + "\n")

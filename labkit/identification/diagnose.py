@@ -55,6 +55,7 @@ effects only (:data:`MECHANICAL`).
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -98,17 +99,43 @@ SEPARATE_HINTS = {
 class Fitter:
     """How the search fits models; pass another one (e.g. a torque-input fitter) to :func:`diagnose`.
 
+    ``prepare(data)`` turns a DataFrame (or path) into what the other functions take;
     ``fit(data, model=None, *, starts=None, sim=None) -> FitResult`` fits a model (default: the base
     model); ``add(data, base, name, *, sim=None) -> FitResult`` adds effect ``name`` to ``base.model`` and
     refits everything; ``simulator(data)`` makes the ``sim`` object both accept (reused between fits).
+    A fit result needs ``effects``, ``sse``, ``k``, ``n_eff``, ``rmse``, ``fit_percent``, ``params``,
+    ``stderr`` and ``prediction[output]``, the predicted output (``unit``) compared with the data.
     """
 
     fit: Callable = fit_model
     add: Callable = fit_with_effect
     simulator: Callable = Simulator
+    prepare: Callable = as_data
+    output: str = "omega"
+    unit: str = "rad/s"
 
 
 DEFAULT_FITTER = Fitter()
+
+
+def torque_fitter() -> Fitter:
+    """The fitter of torque- or force-input runs: inverse dynamics (IDIM-LS) of
+    ``labkit.identification.idim``, the mechanical model only."""
+    try:
+        from labkit.identification import idim
+    except ImportError:
+        raise DataFileError("this run's input is a torque (current-controlled drive), and this labkit has no "
+                            "torque-input fitter (labkit.identification.idim); update labkit, or record the run "
+                            "with a voltage command 'u' [V].") from None
+
+    return Fitter(fit=lambda data, model=None, **kw: idim.fit_torque_model(data),
+                  add=lambda data, base, name, **kw: idim.fit_torque_with_effect(data, base, name),
+                  simulator=lambda data: None, prepare=idim.as_torque_data, output="tau_hat", unit="N m")
+
+
+def fitter_for(data) -> Fitter:
+    """:func:`torque_fitter` for a torque-input run, else the default (voltage-input, output-error) fitter."""
+    return torque_fitter() if is_torque_input(data) else DEFAULT_FITTER
 
 
 def is_torque_input(data) -> bool:
@@ -116,7 +143,12 @@ def is_torque_input(data) -> bool:
     attrs = getattr(data, "attrs", None)
     if isinstance(attrs, dict) and attrs.get("input") == "torque":
         return True
+    columns = getattr(data, "columns", ())
+    if "torque" in columns or "force" in columns:
+        return True
     if getattr(data, "input", None) == "torque":
+        return True
+    if hasattr(data, "tau") and not hasattr(data, "u"):
         return True
     return getattr(data, "torque", None) is not None
 
@@ -141,9 +173,10 @@ def check_excitation(data: Data) -> None:
     Raises :class:`~labkit.errors.DataFileError` with one line saying what to record instead.
     """
     src = getattr(data, "source", "data")
-    u = np.asarray(data.u, dtype=float)
-    w = np.asarray(data.omega, dtype=float)
-    what = "torque" if is_torque_input(data) else "voltage u"
+    torque = is_torque_input(data)
+    u = np.asarray(data.tau if torque and not hasattr(data, "u") else data.u, dtype=float)
+    w = np.asarray(data.omega if hasattr(data, "omega") else np.gradient(data.theta, data.t), dtype=float)
+    what = "torque" if torque else "voltage u"
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(w))):
         raise DataFileError(f"{src}: the input or the speed has missing (NaN) or infinite values; "
                             "remove those rows or record the run again.")
@@ -238,6 +271,8 @@ class Diagnosis:
         Speed noise estimate [rad/s].
     fits : int
         Number of model fits the search made.
+    unit : str
+        Unit of the RMSE: ``rad/s`` (speed), ``N m`` or ``N`` (torque-input runs: the torque residual).
     """
 
     baseline: FitResult
@@ -253,6 +288,7 @@ class Diagnosis:
     alternatives: dict[str, dict[str, FitResult]] = field(default_factory=dict, repr=False)
     noise: float = float("nan")
     fits: int = 0
+    unit: str = "rad/s"
 
     @property
     def best(self) -> Candidate | None:
@@ -304,7 +340,7 @@ class Diagnosis:
 
     def report(self) -> str:
         """Human-readable ranked table, the chain as a staircase of RMSE, verdict and explanation."""
-        lines = [f"{'effect':22s} {'RMSE [rad/s]':>12s} {'fit %':>7s} {'dBIC':>10s} {'RMSE change':>12s}",
+        lines = [f"{'effect':22s} {'RMSE [' + self.unit + ']':>12s} {'fit %':>7s} {'dBIC':>10s} {'RMSE change':>12s}",
                  f"{'(baseline)':22s} {self.baseline.rmse:12.4g} {self.baseline.fit_percent:7.2f} {0.0:10.1f} "
                  f"{'':>12s}"]
         for c in self.candidates:
@@ -318,7 +354,7 @@ class Diagnosis:
                 bar = "#" * max(1, int(round(30 * r / top)))
                 step = "" if j == 0 else (f"  {-100 * self.chain[j - 1].improvement:+.1f} %, "
                                           f"dBIC {self.chain[j - 1].delta_bic:+.0f}")
-                lines.append(f"  {label:26s} {r:10.4g} rad/s  {bar}{step}")
+                lines.append(f"  {label:26s} {r:10.4g} {self.unit}  {bar}{step}")
         lines.append("")
         lines.append(f"verdict: {self.verdict}")
         lines.append(self.explanation)
@@ -333,6 +369,8 @@ def _fitted_params(c: Candidate) -> str:
     fixed = set(getattr(cls, "fixed", ())) | set(getattr(cls, "choices", {}))
     ps = []
     for p in cls.parameters:
+        if p.name not in c.params:      # a fitter with its own parameterisation (torque input)
+            continue
         v, s = c.params[p.name], c.stderr.get(p.name, 0.0)
         tag = f" +/- {s:.2g}" if s > 0 else (" (set from the data)" if p.name in fixed else " (at a bound)")
         ps.append(f"{p.name} = {v:.4g}{tag} {p.unit}")
@@ -427,8 +465,12 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
     if max_effects < 1 or beam_width < 1:
         raise ParameterError(f"max_effects ({max_effects!r}) and beam_width ({beam_width!r}) must be >= 1.")
     t0 = time.perf_counter()
-    fitter = fitter or DEFAULT_FITTER
-    data = as_data(data)
+    if isinstance(data, (str, os.PathLike)):
+        from labkit.identification.measurement import load_measurement
+
+        data = load_measurement(data)
+    fitter = fitter or fitter_for(data)
+    data = fitter.prepare(data)
     check_excitation(data)
     sim = sim or fitter.simulator(data)
     if baseline is not None:
@@ -489,13 +531,14 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
     chain_nodes = best.path()
     chain = [n.step for n in chain_nodes]
     tried = [n.parent.children for n in chain_nodes] or [root.children]
-    noise = float(data.noise_std())
+    noise = float(data.noise_std()) if hasattr(data, "noise_std") else float(best.fit.rmse)
     alternatives = _alternatives(best, all_fits)
-    equivalents = _equivalents(best, alternatives, n_eff, noise)
+    equivalents = _equivalents(best, alternatives, n_eff, noise, fitter.output)
     verdict = chain[0].effect if chain else "none"
-    explanation = _explain(baseline, cands, chain, equivalents, alternatives, noise)
+    explanation = _explain(baseline, cands, chain, equivalents, alternatives, noise, fitter)
     return Diagnosis(baseline, cands, verdict, explanation, time.perf_counter() - t0, data=data, chain=chain,
-                     equivalents=equivalents, tried=tried, alternatives=alternatives, noise=noise, fits=bar.done)
+                     equivalents=equivalents, tried=tried, alternatives=alternatives, noise=noise, fits=bar.done,
+                     unit=fitter.unit)
 
 
 def _ticking(names, bar: _Progress):
@@ -554,22 +597,23 @@ def _alternatives(best: _Node, all_fits: dict) -> dict[str, dict[str, FitResult]
     return out
 
 
-def _equivalents(best: _Node, alternatives: dict, n_eff: float, noise: float) -> dict[str, list[str]]:
+def _equivalents(best: _Node, alternatives: dict, n_eff: float, noise: float,
+                 output: str = "omega") -> dict[str, list[str]]:
     """For each chain effect, the effects that can replace it with predictions within the noise and a fit
     as good within the margin (:func:`labkit.identification.rule.equivalent`)."""
     out: dict[str, list[str]] = {}
     for effect, swaps in alternatives.items():
         same = []
         for name, f in sorted(swaps.items(), key=lambda kv: kv[1].sse):
-            if rule.equivalent(_rms_difference(best.fit, f), noise, best.fit.sse, f.sse, n_eff):
+            if rule.equivalent(_rms_difference(best.fit, f, output), noise, best.fit.sse, f.sse, n_eff):
                 same.append(name)
         if same:
             out[effect] = same
     return out
 
 
-def _rms_difference(a: FitResult, b: FitResult) -> float:
-    d = np.asarray(a.prediction["omega"]) - np.asarray(b.prediction["omega"])
+def _rms_difference(a: FitResult, b: FitResult, output: str = "omega") -> float:
+    d = np.asarray(a.prediction[output]) - np.asarray(b.prediction[output])
     return float(np.sqrt(np.mean(d * d)))
 
 
@@ -594,41 +638,45 @@ def _polish(data: Data, baseline: FitResult, fits: list[FitResult], sim, fitter:
 
 
 def _explain(base: FitResult, cands: list[Candidate], chain: list[Candidate], equivalents: dict,
-             alternatives: dict, noise: float) -> str:
+             alternatives: dict, noise: float, fitter: Fitter = DEFAULT_FITTER) -> str:
+    u = fitter.unit
     if not cands:
         return "No candidate effects left to try."
     if not chain:
         best = cands[0]
         return (f"No candidate pays for its extra parameters: the best, {best.effect}, changes the RMSE by "
                 f"{-100 * best.improvement:+.1f} % (dBIC {best.delta_bic:+.1f}, needs < -10 and >= 5 %), so the "
-                f"residuals ({base.rmse:.3g} rad/s) are best read as noise.")
+                f"residuals ({base.rmse:.3g} {u}) are best read as noise.")
     first = chain[0]
     words = [f"Adding {first.effect} ({REGISTRY[first.effect].summary}) lowers the RMSE from {base.rmse:.3g} to "
-             f"{first.rmse:.3g} rad/s ({100 * first.improvement:.0f} % less) and its information criterion by "
+             f"{first.rmse:.3g} {u} ({100 * first.improvement:.0f} % less) and its information criterion by "
              f"{-first.delta_bic:.0f}, well past the 10 its extra parameters must pay"]
     for c in chain[1:]:
-        words.append(f"then {c.effect} lowers it to {c.rmse:.3g} rad/s ({100 * c.improvement:.0f} % less, "
+        words.append(f"then {c.effect} lowers it to {c.rmse:.3g} {u} ({100 * c.improvement:.0f} % less, "
                      f"dBIC {c.delta_bic:+.0f})")
     text = "; ".join(words) + "."
     final = chain[-1].fit
     for c in chain:
         if c.effect in equivalents:
-            text += " " + _tie_words(c.effect, final, equivalents[c.effect], alternatives[c.effect], noise)
+            text += " " + _tie_words(c.effect, final, equivalents[c.effect], alternatives[c.effect], noise,
+                                     fitter)
     if first.effect not in equivalents:
         runner = next((o for o in cands if o.effect != first.effect), None)
         if runner is not None and runner.rmse > first.rmse:
-            text += f" The runner-up, {runner.effect}, reaches only {runner.rmse:.3g} rad/s."
+            text += f" The runner-up, {runner.effect}, reaches only {runner.rmse:.3g} {u}."
     return text
 
 
-def _tie_words(effect: str, final: FitResult, others: list[str], swaps: dict, noise: float) -> str:
+def _tie_words(effect: str, final: FitResult, others: list[str], swaps: dict, noise: float,
+               fitter: Fitter = DEFAULT_FITTER) -> str:
     parts = []
     for name in others:
         f = swaps[name]
         hint = SEPARATE_HINTS.get(frozenset((effect, name)), "a run with other levels, steps and reversals")
         parts.append(f"{effect} and {name} explain this run equally well (the two models' predictions differ "
-                     f"by {_rms_difference(final, f):.2g} rad/s RMS, below the noise of {noise:.2g} rad/s; RMSE "
-                     f"{final.rmse:.3g} and {f.rmse:.3g} rad/s): the data cannot decide between them, and "
+                     f"by {_rms_difference(final, f, fitter.output):.2g} {fitter.unit} RMS, below the noise of "
+                     f"{noise:.2g} {fitter.unit}; RMSE {final.rmse:.3g} and {f.rmse:.3g} {fitter.unit}): the data "
+                     "cannot decide between them, and "
                      f"{effect} is named because the rule ranks it first. What would separate them: {hint} "
                      f"(`labkit diagnose FILE --separate {effect},{name} --out plan.csv` designs that run).")
     return " ".join(parts)
@@ -711,6 +759,9 @@ def separating_input(source, a: str, b: str, *, duration_s: float | None = None,
         raise ParameterError(f"--separate needs two different effects, got {a!r} twice.")
     if isinstance(source, Diagnosis):
         data = source.data
+        if is_torque_input(data):
+            raise ParameterError("--separate designs a voltage input by simulating the two models; this run is "
+                                 "torque-input (fitted by inverse dynamics, no simulation): not supported.")
         fa, fb = _pair_fits(source, a, b)
     else:
         data = as_data(source)
