@@ -1,6 +1,10 @@
 """Benchmark of the effect-set search of ``labkit diagnose`` on a corpus with known truth.
 
-Run: ``.venv/bin/python benchmarks/bench_search.py CORPUS_DIR [--greedy] [--only PATTERN] [--out rows.json]``
+Run: ``.venv/bin/python benchmarks/bench_search.py [CORPUS_DIR] [--greedy] [--only PATTERN] [--out rows.json]
+[--timing]``
+
+Without a corpus (or with ``--timing``) it times one round of candidates, the beam search and the
+greedy rounds on generated 3,000-sample runs (budget on 2 cores: 10 s and 30 s).
 
 ``CORPUS_DIR`` holds measurement CSVs and a ``truth.json`` mapping each file name to an entry
 with ``effects`` (the true set, ``[]`` for none), ``layout``, ``sample_time`` and ``motor``
@@ -52,6 +56,29 @@ def run_greedy(path: Path) -> tuple[set, float]:
     return {r.verdict for r in rounds} - {"none"}, time.perf_counter() - w0
 
 
+def timing(seeds=(1, 2, 3)) -> None:
+    """Wall and CPU time of one round and of the whole search on 3,000-sample runs (budget: 10 s, 30 s)."""
+    from labkit.identification.diagnose import diagnose, diagnose_all
+    from labkit.identification.fit import Data
+    from labkit.identification.mystery import make_mystery
+
+    df, _ = make_mystery("delay", 0, n_samples=600)
+    diagnose(Data.from_frame(df), max_effects=1)            # warm-up (numba compile cache)
+    print(f"{'run (3000 samples)':34s} {'one round':>16s} {'beam search':>22s} {'greedy rounds':>22s}")
+    for effect in ("none", "delay", "asymmetric_friction,delay"):
+        for seed in seeds:
+            data = Data.from_frame(make_mystery(effect, seed, n_samples=3000)[0])
+            cols = []
+            for f in (lambda d=data: diagnose(d, max_effects=1), lambda d=data: diagnose(d),
+                      lambda d=data: diagnose_all(d)):
+                w, c = time.perf_counter(), time.process_time()
+                r = f()
+                found = [x.effect for x in r.chain] if hasattr(r, "chain") else [x.verdict for x in r][:-1]
+                cols.append(f"{time.perf_counter() - w:5.1f} s ({time.process_time() - c:5.1f} cpu) "
+                            f"{'+'.join(found) or 'none'}")
+            print(f"{effect + ' seed ' + str(seed):34s} " + " | ".join(cols), flush=True)
+
+
 def table(title: str, groups: dict) -> None:
     print(f"\n{title}")
     for key in sorted(groups):
@@ -65,11 +92,16 @@ def table(title: str, groups: dict) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("corpus")
+    ap.add_argument("corpus", nargs="?", default=None)
+    ap.add_argument("--timing", action="store_true", help="time one round and the search on 3,000 samples")
     ap.add_argument("--greedy", action="store_true", help="also run the greedy one-at-a-time search")
     ap.add_argument("--only", default="", help="only files whose name contains this")
     ap.add_argument("--out", default=None, help="write the per-file rows as JSON here")
     args = ap.parse_args(argv)
+    if args.timing or args.corpus is None:
+        timing()
+        if args.corpus is None:
+            return 0
     root = Path(args.corpus)
     truth = json.loads((root / "truth.json").read_text())
     rows = []

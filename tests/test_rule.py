@@ -174,3 +174,14 @@ def test_nothing_passes_gives_none_and_an_empty_chain():
     assert d.verdict == "none" and d.chain == [] and d.equivalents == {}
     assert "No candidate pays" in d.explanation
     assert d.to_json()["chain"] == [] and d.to_json()["verdict"] == "none"
+
+
+def test_a_chain_must_pass_the_rule_against_every_smaller_model_it_contains():
+    # 'b' then 'a' is accepted step by step ('a' after 'b': -37 % RMSE), but 'a' alone already fits within
+    # 2.5 % of 'a' + 'b': 'b' is superfluous and the verdict is 'a' alone
+    table = {S(""): (3000.0, 4), S("a"): (1000.0, 5), S("b"): (2500.0, 5), S("c"): (3000.0, 5),
+             S("ab"): (950.0, 6)}
+    assert rule.passes(rule.delta_bic(950, 2500, 6, 5, 3000), rule.improvement(math.sqrt(0.95 / 3), math.sqrt(2.5 / 3)))
+    assert not rule.passes(rule.delta_bic(950, 1000, 6, 5, 3000), rule.improvement(math.sqrt(0.95), 1.0))
+    d = search(table)
+    assert names(d.chain) == "a" and d.verdict == NAMES["a"]

@@ -34,7 +34,10 @@ of the beam, warm-started from that model's fit; a set reached from two models o
 the beam is fitted once (from the better-ranked one) and accepted if the addition
 passes against either. Rounds stop at ``max_effects`` = 4 effects or when no
 addition passes. The **best chain** is the best-ranked of all accepted models (and
-the baseline itself, which wins when no addition passes); ``verdict`` is its first
+the baseline itself, which wins when no addition passes) that also passes the rule
+against every smaller model of its own effects the search fitted: an effect that
+helps only by the 2 % another path's fit left over is not kept (so a chain is never
+"base + A + B + C" when "base + B" alone fits within 5 %). ``verdict`` is its first
 effect, or ``"none"``. One-at-a-time greedy search (:func:`diagnose_all`) can take a
 first effect after which nothing passes, while another first step leads to a
 chain of several accepted effects; the beam keeps such first steps alive.
@@ -491,6 +494,7 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
         root = _Node(tuple(baseline.effects), baseline)
     n_eff = _round_n_eff([f for _, f in first], baseline)
     all_fits = {frozenset(root.effects + (name,)): f for name, f in first}
+    all_fits[frozenset(root.effects)] = baseline
     for name, f in first:
         c = _step(name, f, baseline, n_eff)
         root.children.append(c)
@@ -527,7 +531,7 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
                 parent.children.append(c)
                 pairs.append((parent, c))
         beam = _admit(pairs, baseline, n_eff, beam_width, accepted)
-    best, n_eff = _best_chain(root, accepted, baseline)
+    best, n_eff = _best_chain(root, accepted, baseline, all_fits)
     chain_nodes = best.path()
     chain = [n.step for n in chain_nodes]
     tried = [n.parent.children for n in chain_nodes] or [root.children]
@@ -572,16 +576,22 @@ def _admit(pairs, baseline: FitResult, n_eff: float, width: int, accepted: list[
     return ranked[:width]
 
 
-def _best_chain(root: _Node, accepted: list[_Node], baseline: FitResult) -> tuple[_Node, float]:
-    """The best-ranked accepted model, all judged with one ``N_eff`` (the best fit's); the baseline
-    (dBIC 0) wins when nothing was accepted."""
+def _best_chain(root: _Node, accepted: list[_Node], baseline: FitResult, all_fits: dict) -> tuple[_Node, float]:
+    """The best-ranked accepted model that also passes the rule against every smaller model of its own
+    effects the search fitted (so no effect of the chain is superfluous given the others), all judged with
+    one ``N_eff`` (the best fit's); the baseline (dBIC 0) wins when no model qualifies."""
     if not accepted:
         return root, baseline.n_eff
     n_eff = min(accepted, key=lambda n: n.fit.sse).fit.n_eff
     for n in accepted:
         n.delta_bic = rule.delta_bic(n.fit.sse, baseline.sse, n.fit.k, baseline.k, n_eff)
     root.delta_bic = 0.0
-    return rule.rank([root] + accepted)[0], n_eff
+    for n in rule.rank([root] + accepted):
+        mine = frozenset(n.effects)
+        if all(rule.passes(rule.delta_bic(n.fit.sse, f.sse, n.fit.k, f.k, n_eff), rule.improvement(n.fit.rmse, f.rmse))
+               for key, f in all_fits.items() if key < mine):
+            return n, n_eff
+    return root, n_eff
 
 
 def _alternatives(best: _Node, all_fits: dict) -> dict[str, dict[str, FitResult]]:
