@@ -60,7 +60,7 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -158,15 +158,20 @@ def is_torque_input(data) -> bool:
 
 def candidate_effects(data, candidates=None, present=()) -> list[str]:
     """The effects to try: ``candidates`` (default: the catalogue; for torque-input runs
-    :data:`MECHANICAL`), minus those already in the model (``present``)."""
+    :data:`MECHANICAL`, without ``position_ripple`` on a linear axis), minus those already in the model
+    (``present``)."""
     torque = is_torque_input(data)
-    names = list((MECHANICAL if torque else CATALOGUE) if candidates is None else candidates)
+    attrs = getattr(data, "attrs", None)
+    linear = getattr(data, "axis", None) == "linear" or (isinstance(attrs, dict) and attrs.get("axis") == "linear")
+    allowed = tuple(n for n in MECHANICAL if not (linear and n == "position_ripple"))
+    names = list((allowed if torque else CATALOGUE) if candidates is None else candidates)
     for n in names:
         if n not in REGISTRY:
             raise ParameterError(f"unknown effect {n!r}; known effects: {list(CATALOGUE)!r}.")
-        if torque and n not in MECHANICAL:
-            raise ParameterError(f"effect {n!r} acts on the driver or the voltage, but this run's input is a "
-                                 f"torque; use mechanical effects only: {list(MECHANICAL)!r}.")
+        if torque and n not in allowed:
+            why = ("needs a rotary axis (periods per turn)" if n == "position_ripple" else
+                   "acts on the driver or the voltage, but this run's input is a torque")
+            raise ParameterError(f"effect {n!r} {why}; use mechanical effects only: {list(allowed)!r}.")
     return [n for n in dict.fromkeys(names) if n not in set(present)]
 
 
@@ -539,6 +544,8 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
     alternatives = _alternatives(best, all_fits)
     equivalents = _equivalents(best, alternatives, n_eff, noise, fitter.output)
     verdict = chain[0].effect if chain else "none"
+    # the unit of the compared output: the fit's own when it says (N on a linear axis), else the fitter's
+    fitter = replace(fitter, unit=getattr(baseline, "units", {}).get("rmse", fitter.unit))
     explanation = _explain(baseline, cands, chain, equivalents, alternatives, noise, fitter)
     return Diagnosis(baseline, cands, verdict, explanation, time.perf_counter() - t0, data=data, chain=chain,
                      equivalents=equivalents, tried=tried, alternatives=alternatives, noise=noise, fits=bar.done,

@@ -47,7 +47,8 @@ MIN_IMPROVEMENT = 0.05
 
 RULE = ("an effect is added when dBIC = N_eff ln(SSE_new/SSE_old) + dk ln(N_eff) < -10 and the RMSE falls "
         ">= 5 %; models are ranked by dBIC, a simpler one within 10 of the best first (N_eff = N (1 - rho1)/"
-        "(1 + rho1)); the verdict is the first effect of the best chain of accepted additions, else none")
+        "(1 + rho1)); the verdict is the first effect of the best chain of accepted additions that also passes "
+        "against each smaller model of its effects, else none")
 
 
 class Scored(Protocol):
