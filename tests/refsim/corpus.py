@@ -106,7 +106,7 @@ def small_specs() -> list[Spec]:
     return out
 
 
-def test_specs() -> list[Spec]:
+def ci_specs() -> list[Spec]:
     """14 files for the CI test: each class once (layouts rotate, 10/50 ms alternate), a second
     no-effect file, one two-effect file and the linear axis."""
     small = small_specs()
@@ -209,7 +209,7 @@ def main(argv=None) -> int:
     g.add_argument("--test", action="store_true", help="the 14 files of the CI test")
     ap.add_argument("--jobs", type=int, default=1)
     a = ap.parse_args(argv)
-    specs = small_specs() if a.small else test_specs() if a.test else main_specs()
+    specs = small_specs() if a.small else ci_specs() if a.test else main_specs()
     t0 = time.perf_counter()
 
     def progress(k, n, e):

@@ -175,8 +175,8 @@ class Trajectory:
 
 
 def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarray, t_samples: np.ndarray,
-             dist: Disturbance | None = None, rtol: float = 1e-7, max_step: float = 0.004,
-             method: str = "Radau") -> Trajectory:
+             dist: Disturbance | None = None, rtol: float = 1e-7, max_step: float = 0.01,
+             method: str = "LSODA") -> Trajectory:
     """Integrate the true motor for a zero-order-hold command.
 
     Parameters
@@ -186,6 +186,11 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
         (the last value to the end); 0 V before ``t_cmd[0]``.
     t_samples : times at which the true state is returned [s].
     dist : disturbance torque (default none).
+    rtol, max_step : solver tolerance and largest step [s] (events are found by sign changes
+        between steps; 10 ms is well below the 67 ms period of the fastest disturbance).
+    method : ``solve_ivp`` method. LSODA (stiff/non-stiff switching, fast); a piece on which it
+        returns a non-finite state (it does, rarely, while a stuck shaft's current decays to
+        zero) is redone with Radau.
     """
     dist = dist or Disturbance.zero()
     t_samples = np.asarray(t_samples, dtype=float)
@@ -209,6 +214,9 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
     tc_neg = motor.tc if eff.tc_neg is None else eff.tc_neg
     brk_pos = tc_pos if eff.ts is None else max(eff.ts, tc_pos)
     brk_neg = tc_neg if eff.ts is None else max(eff.ts, tc_neg)
+    # breakaway is "torque beyond the band by more than eps_t": a torque sitting exactly on the
+    # band (e.g. 0 with no friction) must not trigger an event at every step
+    eps_t = 1e-12 + 1e-9 * max(brk_pos, brk_neg)
     imax = eff.imax
     thermal = eff.rth is not None and eff.rth > 0
     rth, cth = (eff.rth, eff.cth) if thermal else (1.0, 1.0)
@@ -267,11 +275,11 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
                 kinds.append("stop")
             else:
                 def brk_p(tt, yy):
-                    return drive_torque(tt, yy) - brk_pos
+                    return drive_torque(tt, yy) - brk_pos - eps_t
                 brk_p.terminal, brk_p.direction = True, 1
 
                 def brk_n(tt, yy):
-                    return drive_torque(tt, yy) + brk_neg
+                    return drive_torque(tt, yy) + brk_neg + eps_t
                 brk_n.terminal, brk_n.direction = True, -1
                 evs += [brk_p, brk_n]
                 kinds += ["break+", "break-"]
@@ -295,6 +303,10 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
                     kinds.append("free")
             sol = solve_ivp(rhs, (t, tz), y, method=method, events=evs, dense_output=True, rtol=rtol,
                             atol=atol, max_step=max_step)
+            if sol.status >= 0 and not (np.isfinite(sol.y).all()
+                                        and all(np.isfinite(ye).all() for ye in sol.y_events)):
+                sol = solve_ivp(rhs, (t, tz), y, method="Radau", events=evs, dense_output=True, rtol=rtol,
+                                atol=atol, max_step=max_step)
             if sol.status < 0:
                 raise RuntimeError(f"reference integration failed at t={t}: {sol.message}")
             t_new = float(sol.t[-1])

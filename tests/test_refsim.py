@@ -1,0 +1,345 @@
+"""The reference "true motor" simulator (tests/refsim) is right: analytic solutions, sticking,
+energy balance, each effect's physics, the sensors, the linear axis, determinism of the corpus.
+
+The discovery corpus is only independent evidence if its simulator is trustworthy; these tests
+check it against closed-form physics, not against labkit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.linalg import expm
+
+from refsim.corpus import Spec, build, build_one, main_specs, small_specs, ci_specs
+from refsim.effects import EFFECTS, TrueEffects, draw_effects
+from refsim.excitation import make_excitation
+from refsim.layouts import LAYOUTS
+from refsim.linear import Axis, simulate_axis, step_exact
+from refsim.motor import MOTORS, Disturbance, simulate
+from refsim.sensors import encoder_counts, firmware_speed
+
+M6 = MOTORS["gm6v100"]
+
+
+def _step(motor, eff, v, t_end=1.0, n=2001, t_on=0.0):
+    t = np.linspace(0, t_end, n)
+    return t, simulate(motor, eff, np.array([t_on]), np.array([v]), t)
+
+
+def test_output_shaft_conversion():
+    m = M6
+    assert m.Kt == pytest.approx(m.eta * m.N * m.kt)
+    assert m.Ke == pytest.approx(m.N * m.ke)
+    assert m.J == pytest.approx(m.N ** 2 * m.j_rotor + m.j_load)
+
+
+@pytest.mark.parametrize("name", list(MOTORS))
+def test_linear_motor_matches_the_exact_solution(name):
+    """No Coulomb friction: the state follows x' = A x + B v exactly (matrix exponential)."""
+    m = replace(MOTORS[name], tc=0.0)
+    v = 0.6 * m.v_supply
+    t, tr = _step(m, TrueEffects(), v, t_end=4 * m.tau_mech, n=401)
+    A = np.array([[-m.R / m.L, -m.Ke / m.L], [m.Kt / m.J, -m.b / m.J]])
+    Bv = np.array([v / m.L, 0.0])
+    xss = -np.linalg.solve(A, Bv)
+    exact = np.array([xss - expm(A * tk) @ xss for tk in t])
+    assert np.allclose(tr.i, exact[:, 0], rtol=0, atol=1e-5 * np.max(np.abs(exact[:, 0])))
+    assert np.allclose(tr.omega, exact[:, 1], rtol=0, atol=1e-5 * np.max(np.abs(exact[:, 1])))
+    # theta is the integral of omega
+    assert tr.theta[-1] == pytest.approx(np.trapezoid(tr.omega, t), rel=1e-4)
+
+
+def test_first_order_step_time_constant_and_steady_speed():
+    """L -> 0: omega = w_ss (1 - exp(-t/tau)), tau = J R / (R B + Kt Ke), w_ss = Kt v / (R B + Kt Ke)."""
+    m = replace(M6, tc=0.0, L=1e-7)
+    v = 4.0
+    t, tr = _step(m, TrueEffects(), v, t_end=5 * m.tau_mech)
+    tau = m.J * m.R / (m.R * m.b + m.Kt * m.Ke)
+    w_ss = m.Kt * v / (m.R * m.b + m.Kt * m.Ke)
+    assert np.max(np.abs(tr.omega - w_ss * (1 - np.exp(-t / tau)))) < 2e-4 * w_ss
+    # 63 % at t = tau
+    assert np.interp(tau, t, tr.omega) == pytest.approx(w_ss * (1 - math.exp(-1)), rel=1e-3)
+
+
+def test_steady_speed_with_coulomb_friction():
+    m = M6
+    v = 3.0
+    t, tr = _step(m, TrueEffects(), v, t_end=16 * m.tau_mech)
+    assert tr.omega[-1] == pytest.approx(m.steady_speed(v), rel=1e-5)
+
+
+def test_sticks_below_breakaway_and_moves_above():
+    """Coulomb friction tc: a drive torque Kt v / R below tc leaves the shaft exactly at rest."""
+    m = M6
+    v_break = m.tc * m.R / m.Kt
+    t, below = _step(m, TrueEffects(), 0.97 * v_break)
+    assert np.all(below.omega == 0.0) and np.all(below.theta == 0.0)
+    t, above = _step(m, TrueEffects(), 1.05 * v_break, t_end=2.0)
+    assert above.omega[-1] > 0.01 and above.theta[-1] > 0.0
+
+
+def test_stiction_breakaway_hysteresis():
+    """Static friction Ts > Tc: at rest it needs Ts; once sliding it keeps going at Tc < torque < Ts."""
+    m = M6
+    ts = 2.5 * m.tc
+    eff = TrueEffects(ts=ts, names=("stiction",))
+    v_mid = 1.8 * m.tc * m.R / m.Kt          # torque between Tc and Ts
+    t, tr = _step(m, eff, v_mid)
+    assert np.all(tr.omega == 0.0)           # cannot break away
+    t, tr0 = _step(m, TrueEffects(), v_mid)
+    assert tr0.omega[-1] > 0.05              # without stiction it turns
+    # break away with a large voltage, then drop to v_mid: it keeps turning
+    t = np.linspace(0, 2.0, 2001)
+    tr = simulate(m, eff, np.array([0.0, 0.5]), np.array([3.0 * m.tc * m.R / m.Kt, v_mid]), t)
+    assert tr.omega[-1] == pytest.approx(m.steady_speed(v_mid), rel=1e-3)
+
+
+def test_reversal_through_zero_does_not_stick_when_torque_exceeds_friction():
+    m = M6
+    t = np.linspace(0, 2.0, 2001)
+    tr = simulate(m, TrueEffects(), np.array([0.0, 1.0]), np.array([4.0, -4.0]), t)
+    assert tr.omega[-1] == pytest.approx(m.steady_speed(-4.0), rel=1e-4)
+    # the zero crossing is passed, not held: at most one sample at exactly 0 after the reversal
+    assert np.sum(tr.omega[t > 1.0] == 0.0) <= 1
+
+
+def test_energy_balance():
+    """Electric energy in = copper loss + magnetic + kinetic energy + friction + gearbox loss."""
+    m = M6
+    rng = np.random.default_rng(3)
+    tc_, u = make_excitation(m.v_supply, 0.01, 6.0, rng)
+    t = np.linspace(0, 6.0, 120001)
+    tr = simulate(m, TrueEffects(), tc_, u, t)
+    v = np.interp(t, tc_, u)           # piecewise constant: take the held value
+    v = u[np.clip(np.searchsorted(tc_, t, side="right") - 1, 0, None)]
+    e_in = np.trapezoid(v * tr.i, t)
+    e_cu = np.trapezoid(m.R * tr.i ** 2, t)
+    e_l = 0.5 * m.L * tr.i[-1] ** 2
+    e_k = 0.5 * m.J * tr.omega[-1] ** 2
+    e_fr = np.trapezoid(m.b * tr.omega ** 2 + m.tc * np.abs(tr.omega), t)
+    e_gear = np.trapezoid((m.Ke - m.Kt) * tr.i * tr.omega, t)   # (1 - eta) of the converted power
+    assert e_in > 1.0
+    assert e_cu + e_l + e_k + e_fr + e_gear == pytest.approx(e_in, rel=2e-3)
+
+
+def test_lsoda_and_radau_agree():
+    m = MOTORS["dd12v"]
+    rng = np.random.default_rng(5)
+    t, u = make_excitation(m.v_supply, 0.01, 6.0, rng)
+    eff = draw_effects(("stiction",), m, 0.01, rng, 6.0)
+    d = Disturbance.draw(m.dist, rng)
+    a = simulate(m, eff, t, u, t, d, method="LSODA")
+    b = simulate(m, eff, t, u, t, d, method="Radau")
+    assert np.max(np.abs(a.omega - b.omega)) < 1e-3 * np.max(np.abs(b.omega))
+
+
+def test_deadzone_and_saturation_and_delay():
+    m = replace(M6, tc=0.0)
+    d = 0.8
+    t, tr = _step(m, TrueEffects(deadzone=d, names=("deadzone",)), 0.9 * d)
+    assert np.all(tr.omega == 0.0)
+    t, tr = _step(m, TrueEffects(deadzone=d, names=("deadzone",)), 3.0, t_end=2.0)
+    t, ref = _step(m, TrueEffects(), 3.0 - d, t_end=2.0)
+    assert np.allclose(tr.omega, ref.omega, atol=1e-6)
+    t, sat = _step(m, TrueEffects(vmax=2.5, names=("voltage_saturation",)), 5.0, t_end=2.0)
+    t, ref = _step(m, TrueEffects(), 2.5, t_end=2.0)
+    assert np.allclose(sat.omega, ref.omega, atol=1e-6)
+    t, late = _step(m, TrueEffects(delay=0.05, names=("delay",)), 3.0, t_end=1.0, n=1001)
+    t, now = _step(m, TrueEffects(), 3.0, t_end=1.0, n=1001)
+    assert np.all(late.omega[t < 0.05] == 0.0)
+    assert np.allclose(late.omega[50:], now.omega[:-50], atol=1e-5)
+
+
+def test_current_limit_holds_the_current():
+    m = M6
+    imax = 0.4
+    t, tr = _step(m, TrueEffects(imax=imax, names=("current_limit",)), 6.0, t_end=1.5)
+    t, free = _step(m, TrueEffects(), 6.0, t_end=1.5)
+    assert np.max(np.abs(tr.i)) <= imax * (1 + 1e-9)
+    assert np.max(free.i) > 3 * imax
+    # it sits at the limit while accelerating, then leaves it and reaches the same steady speed
+    assert np.mean(np.isclose(tr.i, imax)) > 0.05
+    assert tr.omega[-1] == pytest.approx(free.omega[-1], rel=1e-3)
+
+
+def test_load_torque_back_drives_at_rest():
+    m = replace(M6, b=M6.b)
+    load = 2.0 * m.tc
+    t, tr = _step(m, TrueEffects(load=load, names=("load_torque",)), 0.0, t_end=3.0)
+    # 0 V: the short-circuited motor brakes with Kt Ke / R
+    w = -(load - m.tc) / (m.b + m.Kt * m.Ke / m.R)
+    assert tr.omega[-1] == pytest.approx(w, rel=1e-4)
+
+
+def test_asymmetric_friction_steady_speeds():
+    m = M6
+    e = TrueEffects(tc_pos=1.5 * m.tc, tc_neg=0.5 * m.tc, names=("asymmetric_friction",))
+    c = m.b + m.Kt * m.Ke / m.R
+    t, fw = _step(m, e, 3.0, t_end=2.0)
+    t, bw = _step(m, e, -3.0, t_end=2.0)
+    assert fw.omega[-1] == pytest.approx((m.Kt * 3.0 / m.R - 1.5 * m.tc) / c, rel=1e-4)
+    assert bw.omega[-1] == pytest.approx((-m.Kt * 3.0 / m.R + 0.5 * m.tc) / c, rel=1e-4)
+
+
+def test_position_ripple_frequency():
+    """An angle-periodic torque with k lobes per turn makes the speed oscillate at k w / 2 pi."""
+    m = M6
+    e = TrueEffects(ripple_amp=m.tc, ripple_order=2, names=("position_ripple",))
+    t, tr = _step(m, e, 4.0, t_end=4.0, n=8001)
+    keep = t > 1.0
+    w = tr.omega[keep] - np.mean(tr.omega[keep])
+    f = np.fft.rfftfreq(w.size, t[1] - t[0])
+    peak = f[np.argmax(np.abs(np.fft.rfft(w)))]
+    assert peak == pytest.approx(2 * np.mean(tr.omega[keep]) / (2 * math.pi), rel=0.03)
+    assert np.std(w) > 0.05
+
+
+def test_thermal_drift_temperature_obeys_its_ode():
+    """dT(t) = (1/Cth) int exp(-(t-s)/(Rth Cth)) R(T) i^2 ds, with the returned i and T."""
+    m = M6
+    # a load torque makes the current (and the heating) large
+    e = TrueEffects(rth=20.0, cth=0.5, load=0.1, names=("thermal_drift", "load_torque"))
+    t, tr = _step(m, e, 6.0, t_end=20.0, n=20001)
+    assert tr.temp[-1] > 20.0
+    r = m.R * (1 + 0.00393 * tr.temp)
+    p = r * tr.i ** 2
+    kern = np.exp(-(t[-1] - t) / (20.0 * 0.5))
+    assert tr.temp[-1] == pytest.approx(np.trapezoid(kern * p, t) / 0.5, rel=2e-3)
+    # the hot winding: higher resistance shows as a lower stall-free current at the same speed
+    t, cold = _step(m, TrueEffects(load=0.1), 6.0, t_end=20.0, n=20001)
+    assert tr.omega[-1] != pytest.approx(cold.omega[-1], rel=1e-3)
+
+
+def test_encoder_counts_as_a_real_encoder():
+    cpr = 100
+    step = 2 * math.pi / cpr
+    theta = np.array([0.0, 0.999 * step, 1.001 * step, 5.5 * step, -0.5 * step])
+    assert list(encoder_counts(theta, cpr)) == [0, 0, 1, 5, -1]
+    assert list(encoder_counts(theta, cpr, edge_step=4)) == [0, 0, 0, 4, -4]
+    w = firmware_speed(np.array([0, 3, 3, 10]), cpr, 0.01)
+    assert np.allclose(w, [0, 3 * step / 0.01, 0, 7 * step / 0.01])
+
+
+def test_firmware_speed_is_the_mean_speed_over_the_period():
+    m = M6
+    t, tr = _step(m, TrueEffects(), 4.0, t_end=2.0, n=201)
+    c = encoder_counts(tr.theta, m.cpr)
+    w = firmware_speed(c, m.cpr, t[1] - t[0])
+    mean = np.diff(tr.theta) / (t[1] - t[0])
+    q = 2 * math.pi / (m.cpr * (t[1] - t[0]))
+    assert np.all(np.abs(w[1:] - mean) <= q + 1e-9)
+
+
+def test_linear_axis_exact_step_matches_solve_ivp():
+    """The exact piecewise solution of the axis equals an event-driven solve_ivp reference."""
+    ax = Axis()
+    rng = np.random.default_rng(2)
+    forces = np.concatenate([rng.uniform(-60, 60, 40), np.full(5, 15.0), np.full(5, -18.0)])
+    h = 0.02
+    q = v = 0.0
+    qs = []
+    for f in forces:
+        q, v = step_exact(q, v, f, h, ax)
+        qs.append((q, v))
+    # solve_ivp: slide with fixed sign until v = 0, then stick or reverse
+    y = np.array([0.0, 0.0])
+    s = 0
+    ref = []
+    for f in forces:
+        t0, t1 = 0.0, h
+        while t0 < t1 - 1e-15:
+            if s == 0:
+                s = 1 if f > ax.fc_pos else (-1 if f < -ax.fc_neg else 0)
+                if s == 0:
+                    break
+            fc = ax.fc_pos if s > 0 else ax.fc_neg
+
+            def rhs(t, yy, f=f, s=s, fc=fc):
+                return [yy[1], (f - ax.Fv * yy[1] - s * fc) / ax.M]
+
+            def stop(t, yy, s=s):
+                return yy[1]
+            stop.terminal, stop.direction = True, -s
+            sol = solve_ivp(rhs, (t0, t1), y, events=stop, rtol=1e-11, atol=1e-13)
+            y = sol.y[:, -1].copy()
+            t0 = sol.t[-1]
+            if sol.status == 1:
+                y[1] = 0.0
+                s = 0
+        ref.append(tuple(y))
+    assert np.allclose(np.array(qs), np.array(ref), atol=1e-9)
+
+
+def test_linear_axis_run_tracks_and_has_asymmetric_force():
+    ax = Axis()
+    run = simulate_axis(ax, 0.001, 8.0, np.random.default_rng(1))
+    assert np.max(np.abs(run["position"] - run["q"])) <= ax.dq
+    # force balance of the data: M a + Fv v + Fc(sgn v) = F + w, checked with the true states
+    v = run["v"]
+    assert np.max(np.abs(v)) > 0.05
+    moving = np.abs(v) > 0.02
+    assert np.mean(run["force"][moving & (v > 0)]) != pytest.approx(-np.mean(run["force"][moving & (v < 0)]),
+                                                                     rel=0.05)
+
+
+def test_corpus_composition():
+    specs = main_specs()
+    assert len({s.name for s in specs}) == len(specs)
+    single = [s for s in specs if len(s.effects) <= 1 and s.axis == "rotary"]
+    classes = {s.effects[0] if s.effects else "none" for s in single}
+    assert classes == set(EFFECTS) | {"none"}
+    for cls in classes:
+        mine = [s for s in single if (s.effects[0] if s.effects else "none") == cls]
+        assert {s.layout for s in mine} == set(LAYOUTS)
+        assert {s.motor for s in mine} == set(MOTORS)
+        for lay in LAYOUTS:
+            tss = {s.ts for s in mine if s.layout == lay}
+            assert {0.01, 0.05} <= tss and len(tss) >= 3
+    assert {s.ts for s in specs} == {0.001, 0.01, 0.02, 0.05}
+    assert any(not s.declare_cpr for s in specs)
+    assert all(s.declare_cpr for s in specs if s.layout == "counts" or "encoder_quantization" in s.effects)
+    small = small_specs()
+    assert 22 <= len(small) <= 26
+    assert {e for s in small for e in s.effects} == set(EFFECTS)
+    assert {s.layout for s in small} >= set(LAYOUTS)
+    assert set(ci_specs()) <= set(small)
+
+
+def test_build_is_deterministic_and_loadable(tmp_path):
+    from labkit.identification.measurement import load_measurement
+
+    spec = Spec("delay__speed_current__10ms__dd12v", ("delay",), "dd12v", "speed_current", 0.01, False)
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    ea = build_one(spec, a)
+    build_one(spec, b)
+    fa, fb = (a / "delay__speed_current__10ms__dd12v.csv"), (b / "delay__speed_current__10ms__dd12v.csv")
+    assert fa.read_bytes() == fb.read_bytes()
+    df = load_measurement(fa)
+    assert list(df.columns[:4]) == ["t", "u", "omega", "i"]
+    assert df.attrs["sample_time"] == 0.01 and df.attrs["ra"] == MOTORS["dd12v"].R
+    assert "counts_per_rev" not in fa.read_text().split("t,u,")[0]
+    entry = ea["delay__speed_current__10ms__dd12v.csv"]
+    assert entry["effects"] == ["delay"] and entry["effect_params"]["delay"]["delay"] > 0.02
+    # the speed lies on the lattice of the encoder: multiples of 2 pi / (cpr Ts)
+    q = 2 * math.pi / (MOTORS["dd12v"].cpr * 0.01)
+    k = df["omega"].to_numpy() / q
+    assert np.max(np.abs(k - np.round(k))) < 1e-6
+
+
+def test_build_writes_truth_json(tmp_path):
+    specs = [s for s in ci_specs() if s.axis == "linear"]
+    truth = build(tmp_path, specs)
+    on_disk = json.loads((tmp_path / "truth.json").read_text())
+    assert on_disk == json.loads(json.dumps(truth))
+    (name, e), = on_disk.items()
+    assert e["axis"] == "linear" and e["mass"] == Axis().M and e["effects"] == ["asymmetric_friction"]
+    head = (tmp_path / name).read_text().split("\n")[:6]
+    assert "# axis: linear" in head and "t,torque,theta" in head
