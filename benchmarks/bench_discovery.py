@@ -15,7 +15,9 @@ minus ``none`` (the current engine); it is right only when it equals the true se
 Printed: right/wrong per true effect class, per layout, per sample time, per motor; false
 positives on the no-effect files; errors (files the engine refused, with the first line of the
 message); time per file. The same run scores the trivial alternative "always answer none",
-so the engine's accuracy is reported as a ratio to that chance level.
+so the engine's accuracy is reported as a ratio to that chance level; with ``--mystery K`` it
+also scores K files per effect made by labkit's own ``make_mystery`` (labkit's kernel and
+effects), and reports the accuracy on independent data as a ratio to that on labkit's own data.
 """
 
 from __future__ import annotations
@@ -93,6 +95,24 @@ def score_one(args) -> dict:
     return row
 
 
+def score_mystery(k: int) -> list:
+    """Diagnose ``make_mystery(effect, seed)`` for every catalogue effect and none, ``k`` seeds each."""
+    from labkit.identification.diagnose import diagnose
+    from labkit.identification.fit import Data
+    from labkit.identification.mystery import make_mystery
+    from refsim.effects import EFFECTS
+
+    rows = []
+    for eff in ("none",) + EFFECTS:
+        for seed in range(900, 900 + k):
+            df, _key = make_mystery(eff, seed)
+            got = effect_set(diagnose(Data.from_frame(df)).to_json())
+            truth = set() if eff == "none" else {eff}
+            rows.append({"file": f"{eff}-{seed}", "got": sorted(got), "right": got == truth})
+            print(f"  mystery {eff}-{seed}: {'ok ' if got == truth else 'BAD'}", file=sys.stderr)
+    return rows
+
+
 def _label(truth: list) -> str:
     return "+".join(truth) if truth else "none"
 
@@ -161,6 +181,8 @@ def main(argv=None) -> int:
     ap.add_argument("--limit", type=int, default=None, help="only the first N files")
     ap.add_argument("--only", default=None, help="only files whose name contains this")
     ap.add_argument("--json-out", default=None, help="write the per-file rows as JSON here")
+    ap.add_argument("--mystery", type=int, default=0, metavar="K",
+                    help="also score K labkit-made mystery files per effect (and none), for the ratio")
     a = ap.parse_args(argv)
     if a.corpus is None:
         from refsim.corpus import build, small_specs
@@ -190,6 +212,16 @@ def main(argv=None) -> int:
             rows.append(r)
             print(f"  {r['file']}: {'ok ' if r['right'] else 'BAD'} {r['seconds']:.1f} s", file=sys.stderr)
     print(report(rows, truth))
+    if a.mystery:
+        own = score_mystery(a.mystery)
+        ok = sum(r["right"] for r in own)
+        right = sum(r["right"] for r in rows)
+        print(f"labkit's own mystery files (make_mystery, {a.mystery} seed(s) per class): {ok}/{len(own)} right"
+              f" = {100 * ok / len(own):.0f} %; independent / own = "
+              f"{(right / len(rows)) / max(ok / len(own), 1e-9):.2f}")
+        for r in own:
+            if not r["right"]:
+                print(f"    mystery {r['file']}: got {_label(r['got'] or [])}")
     if a.json_out:
         Path(a.json_out).write_text(json.dumps(rows, indent=1))
     return 0

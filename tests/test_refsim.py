@@ -116,7 +116,6 @@ def test_energy_balance():
     tc_, u = make_excitation(m.v_supply, 0.01, 6.0, rng)
     t = np.linspace(0, 6.0, 120001)
     tr = simulate(m, TrueEffects(), tc_, u, t)
-    v = np.interp(t, tc_, u)           # piecewise constant: take the held value
     v = u[np.clip(np.searchsorted(tc_, t, side="right") - 1, 0, None)]
     e_in = np.trapezoid(v * tr.i, t)
     e_cu = np.trapezoid(m.R * tr.i ** 2, t)
