@@ -331,6 +331,12 @@ def test_build_is_deterministic_and_loadable(tmp_path):
     q = 2 * math.pi / (MOTORS["dd12v"].cpr * 0.01)
     k = df["omega"].to_numpy() / q
     assert np.max(np.abs(k - np.round(k))) < 1e-6
+    # a counts file declares its resolution, and the loader's angle is the true angle
+    spec = Spec("none__counts__50ms__gm6v100", (), "gm6v100", "counts", 0.05, True)
+    build_one(spec, a)
+    df = load_measurement(a / "none__counts__50ms__gm6v100.csv")
+    assert df.attrs["counts_per_rev"] == MOTORS["gm6v100"].cpr
+    assert np.abs(df["theta"]).max() > 10.0
 
 
 def test_build_writes_truth_json(tmp_path):

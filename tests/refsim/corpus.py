@@ -135,6 +135,7 @@ def build_one(spec: Spec, outdir: Path) -> dict:
         pilot = simulate(motor, replace(eff, rth=None), t, u, t, dist)
         eff = with_thermal(eff, float(np.mean(motor.R * pilot.i ** 2)), THERMAL_TARGET)
     traj = simulate(motor, eff, t, u, t, dist)
+    change = _effect_change(motor, eff, t, u, dist, traj, spec.ts) if spec.effects else 0.0
     cols = {"t": t, "u": u}
     cols.update(measure(traj, motor, eff.edge_step, spec.ts, spec.layout, rng))
     meta = {"sample_time": spec.ts, "v_supply": motor.v_supply, "Ra": motor.R, "La": motor.L,
@@ -149,10 +150,26 @@ def build_one(spec: Spec, outdir: Path) -> dict:
         "counts_per_rev": motor.cpr, "counts_per_rev_declared": spec.declare_cpr,
         "effective_counts_per_rev": motor.cpr // eff.edge_step,
         "effect_params": eff.as_dict(), "motor_params": motor.output_shaft(),
+        "effect_rms_change": change,
         "max_temperature_rise": float(np.max(traj.temp)), "mode_switches": traj.events,
         "seconds": time.perf_counter() - t0,
     }
     return {fname: entry}
+
+
+def _effect_change(motor, eff, t, u, dist, traj, ts) -> float:
+    """How much the effects change the run: RMS of (speed with - speed without the effects) over
+    the RMS speed, same input and disturbance. The true speed for the physical effects; the
+    firmware speed for encoder_quantization (a sensor effect, invisible in the true speed)."""
+    from .sensors import encoder_counts, firmware_speed
+    from .effects import TrueEffects
+
+    if eff.names == ("encoder_quantization",):
+        w = firmware_speed(encoder_counts(traj.theta, motor.cpr, 0.0, eff.edge_step), motor.cpr, ts)
+        w0 = firmware_speed(encoder_counts(traj.theta, motor.cpr, 0.0, 1), motor.cpr, ts)
+    else:
+        w, w0 = traj.omega, simulate(motor, TrueEffects(), t, u, t, dist).omega
+    return float(np.sqrt(np.mean((w - w0) ** 2)) / np.sqrt(np.mean(w0 ** 2)))
 
 
 def _build_linear(spec: Spec, outdir: Path, rng, t0) -> dict:

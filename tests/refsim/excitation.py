@@ -1,19 +1,24 @@
-"""Realistic voltage excitation: a rest, a step, staircases up and down, reversals, a rest in the
-middle, a PRBS-like section and a final rest, quantised to 8-bit PWM and held per sample."""
+"""Realistic voltage excitation: rests, a slow ramp from rest, a step, staircases up and down, a
+small level from rest, reversals, a slow reversal ramp, a PRBS-like section and a final rest,
+quantised to 8-bit PWM and held per sample."""
 
 from __future__ import annotations
 
 import numpy as np
 
-#: (level as a fraction of the supply, hold as a fraction of the run) before jitter
+#: (level as a fraction of the supply, hold as a fraction of the run) before jitter; a pair
+#: of levels ``(a, b)`` is a slow ramp from a to b (a friction test: breakaway, slow reversal)
 _PLAN = [
-    (0.0, 0.025), (0.5, 0.06),                                   # rest, then a step
-    (0.12, 0.03), (0.25, 0.03), (0.4, 0.03), (0.55, 0.03), (0.7, 0.03), (0.85, 0.04),  # staircase up
-    (0.6, 0.03), (0.35, 0.03), (0.18, 0.03), (0.08, 0.03),      # staircase down to near the dead band
-    (0.0, 0.06),                                                 # a rest period
-    (-0.5, 0.04), (0.5, 0.04), (-0.6, 0.04),                     # reversals
-    (-0.15, 0.03), (-0.3, 0.03), (-0.7, 0.03), (-0.1, 0.03),     # negative staircase
-    (0.0, 0.04),                                                 # rest
+    (0.0, 0.025), ((0.0, 0.3), 0.06), (0.0, 0.02),              # rest, slow ramp from rest, rest
+    (0.5, 0.05),                                                 # a step
+    (0.12, 0.025), (0.25, 0.025), (0.4, 0.025), (0.55, 0.025), (0.7, 0.025), (0.85, 0.035),  # up
+    (0.6, 0.025), (0.35, 0.025), (0.18, 0.025), (0.08, 0.025),  # staircase down to near the dead band
+    (0.0, 0.04),                                                 # a rest period
+    (0.1, 0.03), (0.0, 0.015),                                   # a small level from rest
+    (-0.5, 0.035), (0.5, 0.035), (-0.6, 0.035),                  # reversals
+    ((-0.3, 0.3), 0.06),                                         # a slow reversal ramp
+    (-0.15, 0.025), (-0.3, 0.025), (-0.7, 0.025), (-0.1, 0.025),  # negative staircase
+    (0.0, 0.035),                                                # rest
 ]
 _PRBS_SHARE = 0.22
 _TAIL = 0.035
@@ -44,7 +49,10 @@ def make_excitation(v_supply: float, ts: float, duration: float, rng: np.random.
     for level, hold in _PLAN:
         m = max(1, int(round(hold * scale * duration / ts)))
         jitter = 1.0 + 0.1 * rng.uniform(-1, 1)
-        u[k:k + m] = level * jitter * v_supply
+        if isinstance(level, tuple):
+            u[k:k + m] = np.linspace(level[0], level[1], m) * jitter * v_supply
+        else:
+            u[k:k + m] = level * jitter * v_supply
         k += m
     # PRBS-like: random sign and amplitude, random holds of 1-4 base holds
     end_prbs = n - max(1, int(round(_TAIL * duration / ts)))
