@@ -138,8 +138,9 @@ def report(rows: list, truth: dict) -> str:
     none_rows = [r for r in rows if not truth[r["file"]]["effects"]]
     chance = len(none_rows)
     lines.append(f"files: {n}; right effect set: {right}/{n} = {100 * right / max(n, 1):.0f} %")
-    lines.append(f"alternative 'always none' in the same run: {chance}/{n} = {100 * chance / max(n, 1):.0f} %"
-                 f"; engine / always-none = {right / chance:.2f}" if chance else "")
+    if chance:
+        lines.append(f"alternative 'always none' in the same run: {chance}/{n} = {100 * chance / n:.0f} %"
+                     f"; engine / always-none = {right / chance:.2f}")
     fp = [r for r in none_rows if r["got"]]
     lines.append(f"false positives on no-effect files: {len(fp)}/{len(none_rows)}"
                  + "".join(f"\n    {r['file']}: {r['got']}" for r in fp))
