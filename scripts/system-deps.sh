@@ -1,9 +1,11 @@
 #!/usr/bin/env bash
-# Installs the Debian packages the firmware build and the simulated Arduino need,
+# Installs the Debian packages the firmware build, the simulated Arduino and the
+# browser tests need,
 # only when one is missing. Needs root (lab machines and CI run as root); otherwise
 # prints the command to run.
 set -euo pipefail
 pkgs=(gcc-avr avr-libc arduino-core-avr arduino-mk simavr libsimavr-dev libelf-dev pkg-config)
+pkgs+=(chromium)   # the browser tests (tests/browser/) drive it headless through Playwright
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -21,6 +21,7 @@ import numpy as np
 from labkit.control.closedloop import simulate_closed_loop, steps
 from labkit.control.controller import ANTI_WINDUP_MODES
 from labkit.identification.identify import fit_fopdt, step_632, step_test
+from labkit.lessons.sliders import lesson_slider
 from labkit.live import LiveFigure, new_figure
 from labkit.motor.model import as_model
 from labkit.motor.params import lab_motor
@@ -127,8 +128,8 @@ def imc_widget(K: float, tau: float, td: float = 0.0, *, model=None, setpoint=No
     sp = steps((0.0, 5.0), (1.0, 15.0)) if setpoint is None else setpoint
     t0 = tau if tau_cl is None else tau_cl
     controls = {
-        "tau_cl": W.FloatSlider(value=round(t0, 3), min=0.02, max=0.6, step=0.001, readout_format=".3f",
-                                description="tau_cl [s]"),
+        # not rounded, and on a grid through it: the first numbers are those of the lesson's tau_cl
+        "tau_cl": lesson_slider(t0, 0.02, 0.6, 0.001, readout_format=".4f", description="tau_cl [s]"),
         "Ts": W.SelectionSlider(options=list(SAMPLE_TIMES), value=0.05, description="Ts [s]"),
     }
     fig, (ax, axu) = new_figure(2, 1, figsize=(8, 5), sharex=True)
@@ -200,9 +201,11 @@ def windup_widget(scenario: dict | None = None, *, mode: str = "none") -> LiveFi
     (t_a, r_a), (t_b, r_b) = sc["points"][0], sc["points"][-1]
     controls = {
         "mode": W.ToggleButtons(options=list(ANTI_WINDUP_MODES), value=mode, description="anti-windup"),
-        "step": W.FloatSlider(value=float(r_b), min=2.0, max=20.0, step=0.5, description="step to [rad/s]"),
-        "Tt_over_Ti": W.FloatSlider(value=1.0, min=0.1, max=3.0, step=0.1, description="Tt / Ti"),
+        "step": lesson_slider(r_b, 2.0, 20.0, 0.5, description="step to [rad/s]"),
+        "Tt_over_Ti": lesson_slider(1.0, 0.1, 3.0, 0.1, description="Tt / Ti"),
     }
+    for w in controls.values():      # the default 80 px cut "step to [rad/s]" to "step to [r..."
+        w.style.description_width = "initial"
     fig, (ax, axu, axi) = new_figure(3, 1, figsize=(8, 6.5), sharex=True)
     lines = {
         "setpoint": ax.step([], [], where="post", color="k", lw=1, label="setpoint")[0],

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-import ipywidgets as W
 
 from labkit.identification.experiments import tau_63
+from labkit.lessons.sliders import lesson_slider
 from labkit.live import LiveFigure, new_figure
 from labkit.motor.params import MotorParams, lab_motor
 from labkit.motor.sim import simulate_arrays
@@ -22,22 +22,23 @@ def model_explorer(params: MotorParams | None = None, duration: float = 1.5) -> 
     voltage ``Tc Ra / Ks`` [V] below which the shaft does not turn.
     """
     p0 = params or lab_motor()
+    # lesson_slider: the grid passes through the lesson's value, so the browser keeps it (J would
+    # otherwise snap from 5.88e-3 to 5.75e-3 when drawn and the explorer open on another motor)
     controls = {
-        "U": W.FloatSlider(value=12.0, min=0.0, max=12.0, step=0.1, description="U [V]"),
-        "Ra": W.FloatSlider(value=p0.Ra, min=1.0, max=15.0, step=0.1, description="Ra [ohm]"),
-        "Ks": W.FloatSlider(value=p0.Ks, min=0.1, max=1.0, step=0.01, description="Ks [V s/rad]"),
-        "J": W.FloatLogSlider(value=p0.J, base=10, min=-4.5, max=-1.5, step=0.02, description="J [kg m²]",
-                              readout_format=".2e"),
-        "B": W.FloatLogSlider(value=max(p0.B, 1e-5), base=10, min=-5, max=-2, step=0.05,
-                              description="B [N m s]", readout_format=".2e"),
-        "Tc": W.FloatSlider(value=p0.Tc, min=0.0, max=0.2, step=0.002, description="Tc [N m]",
-                            readout_format=".3f"),
+        "U": lesson_slider(12.0, 0.0, 12.0, 0.1, description="U [V]"),
+        "Ra": lesson_slider(p0.Ra, 1.0, 15.0, 0.1, description="Ra [ohm]"),
+        "Ks": lesson_slider(p0.Ks, 0.1, 1.0, 0.01, description="Ks [V s/rad]"),
+        "J": lesson_slider(p0.J, -4.5, -1.5, 0.02, log=True, description="J [kg m²]", readout_format=".2e"),
+        "B": lesson_slider(max(p0.B, 1e-5), -5, -2, 0.05, log=True, description="B [N m s]",
+                           readout_format=".2e"),
+        "Tc": lesson_slider(p0.Tc, 0.0, 0.2, 0.002, description="Tc [N m]", readout_format=".3f"),
     }
     for w in controls.values():
         w.style = {"description_width": "90px"}
         w.continuous_update = True
     fig, (ax_t, ax_s) = new_figure(1, 2, figsize=(10, 4))
     ref = simulate_arrays(p0, 12.0, duration=duration)
+    i_ref_max = float(np.max(ref["i"]))
     volts = np.linspace(0.0, 12.0, 49)
     ax_t.plot(ref["t"], ref["omega"], "--", color="0.6", label="start values")
     ax_s.plot(volts, [p0.steady_speed(v) for v in volts], "--", color="0.6", label="start values")
@@ -49,7 +50,9 @@ def model_explorer(params: MotorParams | None = None, duration: float = 1.5) -> 
     ax_t.set(xlabel="t [s]", ylabel="ω [rad/s]", title="Step response (paper Fig. 2a)")
     ax_i.set_ylabel("i [A]", color="tab:red")
     ax_s.set(xlabel="U [V]", ylabel="steady ω [rad/s]", title="Steady state (paper Fig. 2b)")
-    ax_t.legend(loc="lower right")
+    # one legend for both axes, drawn on the current's (upper) axes so no curve crosses it; centre
+    # right is free: the speed has risen to the top, the current has decayed to the bottom
+    ax_i.legend(handles=[*ax_t.lines, line_i], loc="center right", framealpha=1.0)
     ax_s.legend(loc="upper left")
 
     def update(v: dict) -> dict:
@@ -63,7 +66,9 @@ def model_explorer(params: MotorParams | None = None, duration: float = 1.5) -> 
         top = max(1.0, float(np.max(out["omega"])), float(np.max(ref["omega"])))
         ax_t.set_xlim(0, duration)
         ax_t.set_ylim(0, 1.1 * top)
-        ax_i.set_ylim(min(0.0, float(np.min(out["i"]))), 1.1 * max(0.1, float(np.max(out["i"]))))
+        # the current axis never shrinks below the start values' 12 V current (like the speed axis):
+        # a lower U then shows a lower current instead of the same curve on a rescaled axis
+        ax_i.set_ylim(min(0.0, float(np.min(out["i"]))), 1.1 * max(0.1, float(np.max(out["i"])), i_ref_max))
         ax_s.set_xlim(0, 12)
         ax_s.set_ylim(0, 1.1 * max(1.0, float(ss.max()), float(np.max(ref["omega"]))))
         moving = out["omega"][-1] > 0
