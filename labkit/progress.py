@@ -15,13 +15,15 @@ stay silent, so the same code can report on every call. ``total=None`` means
 "not known in advance": a counter without a bar.
 
 In a notebook (an IPython kernel) the display is an ``ipywidgets.IntProgress``
-with a label beside it; elsewhere it is one line on ``stderr`` rewritten in place
+with a label beside it (shown with ``display``: pass one to put it in a widget of
+your own, since output from a widget's callback has no cell to go to); elsewhere it is one line on ``stderr`` rewritten in place
 with ``\\r`` (``label  12/40 [#####......] 30 %  4 s``), ended by a newline when
 the work is done. The clock is injectable, so tests need no sleeps.
 """
 
 from __future__ import annotations
 
+import html
 import sys
 import time
 from typing import Callable, TextIO
@@ -142,9 +144,9 @@ class Progress:
         import ipywidgets as W
 
         if self.widget is None:
-            self._bar = W.IntProgress(min=0, max=1, value=0, layout=W.Layout(width="220px"))
-            self._label = W.Label()
-            self.widget = W.HBox([self._bar, self._label])
+            self._bar = W.IntProgress(min=0, max=1, value=0, layout=W.Layout(width="180px"))
+            self._label = W.HTML()          # wraps at spaces in a narrow column (a Label would cut it)
+            self.widget = W.HBox([self._bar, self._label], layout=W.Layout(flex_flow="row wrap"))
             show = self._display
             if show is None:
                 from IPython.display import display as show
@@ -155,7 +157,7 @@ class Progress:
             self._bar.bar_style = "success" if done >= total else ""
         else:
             self._bar.max, self._bar.value = 1, 0
-        self._label.value = self.text(done, total, label, elapsed)
+        self._label.value = html.escape(self.text(done, total, label, elapsed))
 
     def _reset(self) -> None:
         self._start = None

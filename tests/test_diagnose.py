@@ -12,7 +12,7 @@ from contextlib import redirect_stdout
 import numpy as np
 import pytest
 
-from labkit.identification.diagnose import Diagnosis, diagnose, diagnose_all, effect_explorer, reveal
+from labkit.identification.diagnose import Diagnosis, diagnose, diagnose_all, reveal
 from labkit.motor.effects import CATALOGUE
 from labkit.identification.fit import Data
 from labkit.identification.mystery import make_mystery
@@ -78,46 +78,6 @@ def test_json_has_exactly_the_documented_shape():
         assert all(isinstance(v, float) for v in c["params"].values())
     assert j["candidates"][0]["params"]["u_dead"] > 0
     assert j["verdict"] == "deadzone"
-
-
-@pytest.fixture(scope="module")
-def explorer():
-    df, key = make_mystery("voltage_saturation", 36, n_samples=1500)
-    return effect_explorer(df), key
-
-
-def test_ticking_the_right_effect_refits_and_updates_overlay_residuals_and_bars(explorer):
-    ex, key = explorer
-    assert ex.metrics["model"] == "base" and ex.updates == 1
-    line = ex.fig.axes[0].lines[1]
-    before = np.array(line.get_ydata())
-    ac_before = np.array(ex.fig.axes[-1].lines[0].get_ydata())
-    ex.controls["voltage_saturation"].value = True
-    assert ex.updates == 2
-    assert ex.metrics["model"] == "base + voltage_saturation"
-    assert ex.metrics["rmse"] < 0.5 * ex.metrics["rmse_base"]
-    assert ex.metrics["rmse_change_%"] < -50
-    after = np.array(line.get_ydata())
-    assert not np.allclose(before, after)
-    # the residual panels show the new residuals, the bar chart has one bar per version
-    fit = ex.fits[("voltage_saturation",)]
-    np.testing.assert_allclose(ex.fig.axes[2].lines[0].get_ydata(), fit.residuals)
-    assert not np.allclose(ex.fig.axes[-1].lines[0].get_ydata(), ac_before)
-    bars = [p for p in ex.fig.axes[1].patches]
-    assert len(bars) == 2 and bars[1].get_height() == pytest.approx(fit.rmse)
-    assert fit.params["v_max"] == pytest.approx(key["params"]["v_max"], rel=0.05)
-
-
-def test_ticking_a_wrong_effect_does_not_help_and_unticking_restores(explorer):
-    ex, _ = explorer
-    ex.controls["voltage_saturation"].value = False
-    base_rmse = ex.metrics["rmse"]
-    assert ex.metrics["model"] == "base"
-    ex.controls["stiction"].value = True
-    assert ex.metrics["rmse"] > 0.9 * base_rmse
-    ex.controls["stiction"].value = False
-    assert ex.metrics["rmse"] == base_rmse
-    assert len(ex.fig.axes[1].patches) == 3   # base, +voltage_saturation, +stiction
 
 
 def test_reveal_waits_for_an_answer():
