@@ -66,6 +66,10 @@ class Lab:
         with urllib.request.urlopen(self.url(f"api/{path}"), timeout=5) as r:
             return json.loads(r.read())
 
+    def delete(self, path: str) -> None:
+        req = urllib.request.Request(self.url(f"api/{path}"), method="DELETE")
+        urllib.request.urlopen(req, timeout=10).close()
+
     def start(self, timeout: float = 60.0) -> None:
         shutil.copytree(ROOT / "notebooks", self.notebooks,
                         ignore=shutil.ignore_patterns("runs", ".ipynb_checkpoints"))
@@ -85,7 +89,9 @@ class Lab:
                "--ServerApp.ip=127.0.0.1", f"--ServerApp.token={self.token}", f"--notebook-dir={self.notebooks}",
                f"--LabApp.user_settings_dir={settings}", f"--LabApp.workspaces_dir={self.home / 'workspaces'}",
                "--LabApp.news_url=None", "--LabApp.check_for_updates_class=jupyterlab.NeverCheckForUpdate",
-               "--ServerApp.port_retries=0"]
+               "--ServerApp.port_retries=0",
+               # window.jupyterapp: lessons are opened and closed with its commands, in one page load
+               "--LabApp.expose_app_in_browser=True"]
         if os.getuid() == 0:
             cmd.append("--allow-root")
         self.proc = subprocess.Popen(cmd, env=env, stdout=self.log.open("w"), stderr=subprocess.STDOUT)
@@ -182,9 +188,13 @@ def browser_context(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def page(browser_context):
+def page(browser_context, lab):
+    """JupyterLab loaded once in the page (a fresh workspace)."""
     p = browser_context.pages[0] if browser_context.pages else browser_context.new_page()
-    p.set_default_timeout(60_000)
+    p.set_default_timeout(20_000)
+    p.goto(lab.url("lab") + "&reset")
+    p.wait_for_function("() => window.jupyterapp && window.jupyterapp.shell", timeout=90_000)
+    p.evaluate("() => window.jupyterapp.restored")
     return p
 
 
