@@ -139,7 +139,8 @@ def effect_explorer(data, baseline: FitResult | None = None, *, effects=CATALOGU
         ax.xaxis.label.set_size("small")
         ax.yaxis.label.set_size("small")
 
-    controls = {name: W.Checkbox(value=False, description=name, indent=False) for name in effects}
+    controls = {name: W.Checkbox(value=False, description=name, indent=False, layout=W.Layout(width="190px"))
+                for name in effects}        # (ipywidgets' default 300 px would reach under the figure)
 
     def update(values: dict) -> dict:
         names = tuple(n for n in effects if values.get(n))

@@ -8,8 +8,8 @@
 * :class:`Kernel`: asks a notebook's kernel for values directly (jupyter_client on the
   kernel's connection file), so the browser's outputs are left alone.
 
-Screenshots of failures go to ``$LABKIT_BROWSER_SHOTS`` (default: a temporary folder);
-the folder is printed at the start of the run.
+Screenshots of failures go to ``$LABKIT_BROWSER_SHOTS`` (default: a new temporary folder);
+the folder is printed at the start of the run and each screenshot's path with its failure.
 """
 
 from __future__ import annotations
@@ -196,19 +196,3 @@ def page(browser_context, lab):
     p.wait_for_function("() => window.jupyterapp && window.jupyterapp.shell", timeout=90_000)
     p.evaluate("() => window.jupyterapp.restored")
     return p
-
-
-@pytest.hookimpl(hookwrapper=True)
-def pytest_runtest_makereport(item, call):
-    outcome = yield
-    rep = outcome.get_result()
-    if rep.when == "call" and rep.failed and "page" in item.fixturenames:
-        page = item.funcargs["page"]
-        shots = item.funcargs.get("shots_dir") or Path(tempfile.gettempdir())
-        path = Path(shots) / f"{item.name.replace('/', '_')}.png"
-        try:
-            page.screenshot(path=str(path), full_page=False)
-            rep.sections.append(("screenshot", f"failure screenshot: {path}"))
-            print(f"\nfailure screenshot: {path}", file=sys.stderr)
-        except Exception as err:  # noqa: BLE001 - the page may be gone; the failure itself matters
-            rep.sections.append(("screenshot", f"no screenshot ({err})"))

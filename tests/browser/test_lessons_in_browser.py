@@ -13,6 +13,7 @@ The notebooks run on a temporary copy (see conftest.py); the committed ones stay
 from __future__ import annotations
 
 import re
+import sys
 import time
 from pathlib import Path
 
@@ -287,6 +288,11 @@ def test_lesson_runs_clean_and_its_widgets_follow_the_page(name, lab, page, shot
         assert lesson.unrun() == 0, "Run All stopped before the last cell"
         if name in WIDGETS:
             WIDGETS[name](lesson)
+    except BaseException:
+        shot = shots_dir / f"{name.removesuffix('.ipynb')}-failure.png"
+        page.screenshot(path=str(shot))
+        print(f"\nfailure screenshot: {shot}", file=sys.stderr)
+        raise
     finally:
         lesson.close()
 
