@@ -28,6 +28,8 @@ import sys
 import time
 from typing import Callable, TextIO
 
+from labkit.live import _in_kernel
+
 #: seconds of work before anything is shown.
 DELAY_S = 2.0
 #: smallest interval between two terminal redraws [s] (the notebook widget is cheap to update).
@@ -166,11 +168,3 @@ class Progress:
         self.widget = None
         self._line_len = 0
 
-
-def _in_kernel() -> bool:
-    try:
-        from IPython import get_ipython
-    except ImportError:  # pragma: no cover
-        return False
-    ip = get_ipython()
-    return ip is not None and getattr(ip, "kernel", None) is not None
