@@ -6,7 +6,7 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 export MPLBACKEND := Agg
 
-.PHONY: lab test firmware system-deps venv dev lab-deps bench clean
+.PHONY: lab test firmware system-deps venv dev lab-deps bench clean update hub hub-deps
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -31,15 +31,37 @@ system-deps:
 firmware: system-deps
 	$(MAKE) -C firmware
 
-test: dev firmware
+test: dev firmware hub-deps
 	$(BIN)/ruff check labkit tests benchmarks
 	$(BIN)/python -m pytest -q -p no:cacheprovider tests --nbval-lax notebooks
 
 # JupyterLab refuses to run as root unless told; lab PCs and this CI run as root.
 ROOT_FLAG := $(if $(filter 0,$(shell id -u)),--allow-root,)
 
-lab: lab-deps firmware
-	MPLBACKEND=module://matplotlib_inline.backend_inline $(BIN)/jupyter lab --notebook-dir=notebooks $(ROOT_FLAG) $(LAB_ARGS)
+# the student works in a copy (WORK, ignored by git) of notebooks/: the committed lessons stay clean
+WORK ?= work
+lab: lab-deps firmware update
+	MPLBACKEND=module://matplotlib_inline.backend_inline $(BIN)/jupyter lab --notebook-dir=$(WORK) $(ROOT_FLAG) $(LAB_ARGS)
+
+# create the working copy, or bring new lesson versions in (a lesson you changed gets its new version next to it)
+update: dev
+	$(BIN)/labkit lessons update --course notebooks --work $(WORK)
+
+# a class on one JupyterHub (deploy/hub/README.md): make hub CLASS=class.csv [HUB_ARGS=--create-users]
+# The students' environment is its own venv from a world-readable Python (students must run it).
+HUB_PY   ?= /usr/bin/python3
+HUB_VENV := deploy/hub/venv
+$(HUB_VENV)/.installed: pyproject.toml
+	$(HUB_PY) -m venv $(HUB_VENV)
+	$(HUB_VENV)/bin/pip install -q -e '.[hub]'
+	chmod -R a+rX $(HUB_VENV)
+	touch $@
+deploy/hub/node_modules/.bin/configurable-http-proxy: deploy/hub/package.json
+	npm install --prefix deploy/hub --no-audit --no-fund --loglevel=error
+	touch $@
+hub-deps: $(HUB_VENV)/.installed deploy/hub/node_modules/.bin/configurable-http-proxy
+hub: hub-deps
+	$(HUB_VENV)/bin/python deploy/hub/run_hub.py --class $(CLASS) $(HUB_ARGS)
 
 bench: dev
 	$(BIN)/python benchmarks/run_all.py

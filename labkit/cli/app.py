@@ -26,6 +26,8 @@ COMMAND_MODULES = [
     "labkit.cli.run",
     "labkit.cli.diagnose",
     "labkit.cli.mystery",
+    "labkit.cli.lessons",
+    "labkit.cli.handout",
 ]
 
 
