@@ -140,12 +140,12 @@ def _is_plain_file(p: Path) -> bool:
 def _updated_name(rel: str, today: _dt.date, taken) -> str:
     """``03-step-test (updated 2026-12-16).ipynb``; `` 2``, `` 3`` ... if that name is taken."""
     p = Path(rel)
-    base = f"{p.stem} (updated {today.isoformat()})"
-    name, k = base, 1
-    while taken(p.with_name(name + p.suffix).as_posix()):
+    k = 1
+    while True:
+        name = p.with_name(f"{p.stem} (updated {today.isoformat()}{f' {k}' if k > 1 else ''}){p.suffix}").as_posix()
+        if not taken(name):
+            return name
         k += 1
-        name = f"{base} {k}"
-    return p.with_name(name + p.suffix).as_posix()
 
 
 def sync(course_dir: str | os.PathLike, work_dir: str | os.PathLike, *,
