@@ -7,6 +7,7 @@ import csv
 import json
 import os
 import pwd
+import shutil
 import stat
 import subprocess
 import tempfile
@@ -116,8 +117,11 @@ def test_collect_copies_exactly_the_named_files_and_grade_reads_them(tmp_path):
     assert sorted(p.relative_to(subs).as_posix() for p in subs.rglob("*") if p.is_file()) == [
         "s01/results.json", "s01/runs/step-03.csv", "s02/results.json", "s02/runs/step-03.csv"]
     notes = {s.student_id: " | ".join(s.notes) for s in rep.students}
-    assert "link" in notes["s02"] and "leaves the submission folder" in notes["s02"]
-    assert "not a regular file" in notes["s02"] and "limit" in notes["s02"]
+    for rel, why in (("runs/link.csv", "symbolic link"), ("../../../secret.txt", "leaves the submission folder"),
+                     (str(secret), "leaves the submission folder"), ("runs/fifo", "not a regular file"),
+                     ("runs/big.csv", "limit")):
+        assert f"data file {rel!r} refused: " in notes["s02"] and why in notes["s02"].split(f"{rel!r} refused: ")[1], rel
+    assert sorted(p.name for p in tmp_path.rglob("secret.txt")) == ["secret.txt"]   # no copy anywhere
     assert "symbolic link" in notes["s03"] and "no space" in notes["s04"]
     assert (subs / "s04").is_dir()                                       # listed, so graded as missing
     g = grade(subs, lessons=["03-step-test"])
@@ -166,22 +170,18 @@ def two_students():
     os.chmod(base, 0o755)
     tag = os.urandom(3).hex()
     names = [f"lk{tag}-a", f"lk{tag}-b"]
+    (base / "home").mkdir(mode=0o755)
     made = []
     try:
         for n in names:
             made.append(n)
-            run_hub.create_student(n, base / "home" if (base / "home").exists() else _mk(base / "home"))
+            run_hub.create_student(n, base / "home")
         yield base, names
     finally:
         for n in made:
             run_hub.remove_student(n)
-        subprocess.run(["rm", "-rf", str(base)], check=False)
+        shutil.rmtree(base, ignore_errors=True)
         assert not [n for n in made if _exists(n)], "test users left behind"
-
-
-def _mk(p: Path) -> Path:
-    p.mkdir(mode=0o755)
-    return p
 
 
 def _exists(name: str) -> bool:
@@ -209,8 +209,9 @@ def test_students_cannot_read_each_other_or_the_keys(two_students):
     for target in (theirs, keys / f"{a}.key.json", keys / "handout.json"):
         r = as_user(a, "cat", str(target))
         assert r.returncode != 0 and "Permission denied" in r.stderr, target
-    r = as_user(a, "ls", str(keys))
-    assert r.returncode != 0 and "Permission denied" in r.stderr
+    for folder in (keys, homes / b):
+        r = as_user(a, "ls", str(folder))
+        assert r.returncode != 0 and "Permission denied" in r.stderr, folder
     # the student cannot plant a key in their own space to fool the instructor either: keys are
     # matched by content (AnswerKeys), and collect copies only what results.json names
     r = as_user(a, "sh", "-c", f"echo x > {homes / b / 'work' / 'planted'}")

@@ -55,8 +55,11 @@ def work_as_student(hub: ClassHub, name: str, answers: dict, others: list[Path])
     probe = ("import json, os\n"
              "def can_read(p):\n"
              "    try:\n        open(p).read(); return True\n    except PermissionError:\n        return False\n"
+             "def can_list(p):\n"
+             "    try:\n        os.listdir(p); return True\n    except PermissionError:\n        return False\n"
              f"print(json.dumps({{'uid': os.getuid(), 'cwd': os.getcwd(), 'K': K, 'tau': tau, "
-             f"'mine': can_read('mystery/{name}.csv'), 'others': [can_read(p) for p in {[str(p) for p in others]!r}]}}))")
+             f"'mine': can_read('mystery/{name}.csv'), 'others': [can_read(p) for p in {[str(p) for p in others]!r}], "
+             f"'homes': [can_list(p) for p in {[str(p.parents[2]) for p in others if p.name.endswith('.csv')]!r}]}}))")
     (res,) = kernel.execute([probe])
     assert res["status"] == "ok", res["error"]
     return json.loads(res["stdout"].strip().splitlines()[-1])
@@ -91,6 +94,7 @@ def test_a_class_on_one_hub(tmp_path):
         for n in names:
             assert got[n]["uid"] == pwd.getpwnam(n).pw_uid and got[n]["cwd"] == str(homes / n / "work")
             assert got[n]["mine"] is True and got[n]["others"] == [False] * len(others[n]), (n, got[n])
+            assert got[n]["homes"] == [False, False], (n, got[n])      # other students' homes cannot be listed
             assert (homes / n / "work" / "runs" / "step-03.csv").stat().st_uid == pwd.getpwnam(n).pw_uid
         # collect and grade, as the instructor
         assert main(["class", "collect", "--from", str(homes), "--out", str(subs), "--class", str(hub.class_csv)]) == 0
