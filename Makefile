@@ -59,8 +59,9 @@ $(HUB_VENV)/.installed: pyproject.toml
 deploy/hub/node_modules/.bin/configurable-http-proxy: deploy/hub/package.json
 	npm install --prefix deploy/hub --no-audit --no-fund --loglevel=error
 	touch $@
-hub-deps: $(HUB_VENV)/.installed deploy/hub/node_modules/.bin/configurable-http-proxy
+hub-deps: system-deps $(HUB_VENV)/.installed deploy/hub/node_modules/.bin/configurable-http-proxy
 hub: hub-deps
+	@test -n "$(CLASS)" || { echo "make hub: give the class list: make hub CLASS=class.csv" >&2; exit 2; }
 	$(HUB_VENV)/bin/python deploy/hub/run_hub.py --class $(CLASS) $(HUB_ARGS)
 
 bench: dev
