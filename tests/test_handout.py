@@ -219,6 +219,17 @@ def test_students_cannot_read_each_other_or_the_keys(two_students):
 
 
 @needs_root
+def test_a_space_made_by_handout_belongs_to_the_student(two_students):
+    base, (a, b) = two_students
+    out = base / "not-yet-homes"
+    out.mkdir()
+    handout(class_csv(base / "class.csv", [a]), out, base / "keys", class_seed=1, **SMALL)
+    u = pwd.getpwnam(a)
+    assert {(p.stat().st_uid, p.stat().st_gid) for p in [out / a, *(out / a).rglob("*")]} == {(u.pw_uid, u.pw_gid)}
+    assert as_user(a, "cat", str(out / a / "work/mystery" / f"{a}.csv")).returncode == 0
+
+
+@needs_root
 def test_collect_refuses_files_the_student_does_not_own(two_students):
     base, (a, b) = two_students
     homes = base / "home"

@@ -85,6 +85,17 @@ def student_seed(class_seed: int, student_id: str) -> int:
     return int.from_bytes(digest[:4], "big") & 0x7FFFFFFF
 
 
+def _system_user(name: str) -> tuple[int, int] | None:
+    """(uid, gid) of the system user ``name`` (a hub student whose home is not made yet), else ``None``."""
+    import pwd
+
+    try:
+        u = pwd.getpwnam(name)
+    except KeyError:
+        return None
+    return u.pw_uid, u.pw_gid
+
+
 def _owner(fd: int) -> tuple[int, int]:
     st = os.fstat(fd)
     return st.st_uid, st.st_gid
@@ -161,7 +172,7 @@ def handout(class_csv, out_dir, keys_dir, *, class_seed: int | None = None, effe
 
 
 def _handout_one(out_fd, sid, keys, tmp, roster, class_seed, effect, report, write_mystery, kwargs) -> None:
-    space = open_dir(out_fd, sid, create=True)
+    space = open_dir(out_fd, sid, create=True, owner=_system_user(sid))
     fds = [space]
     try:
         owner = _owner(space)
