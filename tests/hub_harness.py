@@ -42,16 +42,19 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def pss_kib(pid: int) -> tuple[int, int]:
-    """(RSS, PSS) [KiB] of one process, from /proc/PID/smaps_rollup."""
-    rss = pss = 0
+def pss_kib(pid: int) -> tuple[int, int, int]:
+    """(RSS, PSS, USS) [KiB] of one process, from /proc/PID/smaps_rollup.
+
+    PSS splits shared pages between the processes sharing them; USS (private pages only) is
+    what one more student adds to a class whose libraries are already loaded.
+    """
+    got = {}
     with open(f"/proc/{pid}/smaps_rollup") as f:
         for line in f:
-            if line.startswith("Rss:"):
-                rss = int(line.split()[1])
-            elif line.startswith("Pss:"):
-                pss = int(line.split()[1])
-    return rss, pss
+            key, _, rest = line.partition(":")
+            if key in ("Rss", "Pss", "Private_Clean", "Private_Dirty"):
+                got[key] = int(rest.split()[0])
+    return got.get("Rss", 0), got.get("Pss", 0), got.get("Private_Clean", 0) + got.get("Private_Dirty", 0)
 
 
 class ClassHub:
@@ -178,21 +181,26 @@ class ClassHub:
             self._wait(lambda n=n: self.api("GET", f"/hub/api/users/{n}", token=self.tokens[n])[1]
                        ["servers"].get("", {}).get("ready"), f"{n}'s server")
 
-    def memory_kib(self, name: str) -> tuple[int, int]:
-        """(RSS, PSS) [KiB] summed over every process of the student (their server and kernels)."""
+    def memory_kib(self, name: str) -> tuple[int, int, int]:
+        """(RSS, PSS, USS) [KiB] summed over every process of the student (their server and kernels)."""
         import pwd
 
-        rss = pss = 0
+        total = [0, 0, 0]
         for pid in self.run_hub.processes_of(pwd.getpwnam(name).pw_uid):
             try:
-                r, p = pss_kib(pid)
+                total = [a + b for a, b in zip(total, pss_kib(pid))]
             except FileNotFoundError:
                 continue
-            rss, pss = rss + r, pss + p
-        return rss, pss
+        return tuple(total)
 
     def user_api(self, name: str, method: str, path: str, body=None):
         return self.api(method, f"/user/{name}/api{path}", body, token=self.tokens[name])
+
+    def notebook_code(self, name: str, notebook: str) -> list[str]:
+        """The code cells of ``notebook`` in the student's space, read through their server."""
+        code, nb = self.user_api(name, "GET", f"/contents/{notebook}")
+        assert code == 200, f"{name}: {notebook} not in their space: {nb}"
+        return [c["source"] for c in nb["content"]["cells"] if c["cell_type"] == "code"]
 
     # --- kernels ---------------------------------------------------------------------
     def open_kernel(self, name: str, notebook: str) -> "Kernel":

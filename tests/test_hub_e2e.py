@@ -33,13 +33,8 @@ WRONG = dict(RIGHT, **{"tau = ...": "tau = step_632(step.t, step.u, step.omega).
 
 def student_cells(hub: ClassHub, name: str, answers: dict) -> list[str]:
     """The code cells of the student's own copy of notebook 03 (read through their server), answered."""
-    code, nb = hub.user_api(name, "GET", f"/contents/{NOTEBOOK}")
-    assert code == 200, f"{name}: {NOTEBOOK} not in their working copy: {nb}"
     cells = []
-    for c in nb["content"]["cells"]:
-        if c["cell_type"] != "code":
-            continue
-        src = c["source"]
+    for src in hub.notebook_code(name, NOTEBOOK):
         for blank, typed in answers.items():
             src = re.sub(rf"^{re.escape(blank)}", typed, src, flags=re.M)
         cells.append(src)
@@ -90,7 +85,7 @@ def test_a_class_on_one_hub(tmp_path):
             got = dict(zip(names, ex.map(lambda n: work_as_student(hub, n, plans[n], others[n]), names)))
         t.append(time.monotonic())
         working = {n: hub.memory_kib(n) for n in names}
-        hub_rss, hub_pss = (sum(x) for x in zip(*(pss_kib(p) for p in hub._session_pids(hub.proc.pid))))
+        hub_rss, hub_pss, _ = (sum(x) for x in zip(*(pss_kib(p) for p in hub._session_pids(hub.proc.pid))))
         for n in names:
             assert got[n]["uid"] == pwd.getpwnam(n).pw_uid and got[n]["cwd"] == str(homes / n / "work")
             assert got[n]["mine"] is True and got[n]["others"] == [False] * len(others[n]), (n, got[n])
@@ -122,6 +117,7 @@ def test_a_class_on_one_hub(tmp_path):
     assert not hub.base.exists()
     mem = {"idle_pss_mib": {n: idle[n][1] / 1024 for n in names}, "working_pss_mib": {n: working[n][1] / 1024 for n in names},
            "idle_rss_mib": {n: idle[n][0] / 1024 for n in names}, "working_rss_mib": {n: working[n][0] / 1024 for n in names},
+           "idle_uss_mib": {n: idle[n][2] / 1024 for n in names}, "working_uss_mib": {n: working[n][2] / 1024 for n in names},
            "hub_and_proxy_pss_mib": hub_pss / 1024, "hub_and_proxy_rss_mib": hub_rss / 1024,
            "seconds": dict(zip(["hub_up", "handout_login", "servers_start", "notebook_03", "collect_grade", "cleanup"],
                                [round(b - a, 1) for a, b in zip(t, t[1:])]))}
