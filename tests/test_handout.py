@@ -91,7 +91,7 @@ def do_lesson_03(folder: Path, sid: str, seed: int) -> None:
 
 
 def test_collect_copies_exactly_the_named_files_and_grade_reads_them(tmp_path):
-    ids = ["s01", "s02", "s03", "s04"]
+    ids = ["s01", "s02", "s03", "s04", "s05"]
     src = tmp_path / "class"
     secret = tmp_path / "secret.txt"
     secret.write_text("instructor only")
@@ -112,6 +112,9 @@ def test_collect_copies_exactly_the_named_files_and_grade_reads_them(tmp_path):
     # s03's results file is a link to someone else's
     (src / "s03" / "work" / "results.json").unlink()
     (src / "s03" / "work" / "results.json").symlink_to(w1 / "results.json")
+    # s05's working copy is a link to s01's
+    (src / "s05").mkdir()
+    (src / "s05" / "work").symlink_to(w1)
     subs = tmp_path / "submissions"
     rep = collect(src, subs, class_csv=class_csv(tmp_path / "c.csv", ids), max_file=200_000)
     assert sorted(p.relative_to(subs).as_posix() for p in subs.rglob("*") if p.is_file()) == [
@@ -122,7 +125,7 @@ def test_collect_copies_exactly_the_named_files_and_grade_reads_them(tmp_path):
                      ("runs/big.csv", "limit")):
         assert f"data file {rel!r} refused: " in notes["s02"] and why in notes["s02"].split(f"{rel!r} refused: ")[1], rel
     assert sorted(p.name for p in tmp_path.rglob("secret.txt")) == ["secret.txt"]   # no copy anywhere
-    assert "symbolic link" in notes["s03"] and "no space" in notes["s04"]
+    assert "symbolic link" in notes["s03"] and "no space" in notes["s04"] and "work refused" in notes["s05"]
     assert (subs / "s04").is_dir()                                       # listed, so graded as missing
     g = grade(subs, lessons=["03-step-test"])
     rows = {s.folder: s for s in g.students}
@@ -194,8 +197,9 @@ def _exists(name: str) -> bool:
 
 def as_user(name: str, *cmd: str) -> subprocess.CompletedProcess:
     u = pwd.getpwnam(name)
+    env = {"HOME": u.pw_dir, "PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "MPLBACKEND": "Agg"}
     return subprocess.run(list(cmd), user=u.pw_uid, group=u.pw_gid, extra_groups=[], capture_output=True, text=True,
-                          cwd="/")
+                          cwd="/", env=env)
 
 
 @needs_root
@@ -263,3 +267,28 @@ def test_grades_csv_from_a_collection(tmp_path):
                  str(tmp_path / "grades.csv")]) == 0
     rows = {r["folder"]: r for r in csv.DictReader(open(tmp_path / "grades.csv"))}
     assert rows["s01"]["score"] == "2/2" and rows["s02"]["score"] == "0/2"
+
+
+@needs_root
+def test_a_student_running_the_instructor_commands_gets_nothing(two_students):
+    """Run as student a (with the hub's labkit): b's files stay unreadable, and the answer is one line."""
+    base, (a, b) = two_students
+    homes = base / "home"
+    do_lesson_03(homes / b / "work", b, 2)
+    u = pwd.getpwnam(b)
+    for p in [homes / b / "work", *(homes / b / "work").rglob("*")]:
+        os.chown(p, u.pw_uid, u.pw_gid)
+    labkit = str(Path(__file__).resolve().parents[1] / "deploy" / "hub" / "venv" / "bin" / "labkit")
+    assert os.access(labkit, os.X_OK), "the hub's venv is missing: run `make hub-deps`"
+    csv_path = class_csv(base / "class.csv", [a, b])
+    os.chmod(csv_path, 0o644)
+    out = homes / a / "stolen"
+    r = as_user(a, labkit, "class", "collect", "--from", str(homes), "--out", str(out), "--class", str(csv_path))
+    assert r.returncode == 0, r.stderr
+    assert f"{b}: cannot read their files (Permission denied)" in r.stdout
+    assert not list((out / b).iterdir())
+    only_b = class_csv(base / "b.csv", [b])
+    os.chmod(only_b, 0o644)
+    r = as_user(a, labkit, "class", "handout", str(only_b), "--out", str(homes), "--keys", str(homes / a / "k"))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Permission denied" in r.stderr
+    assert not (homes / b / "work" / "mystery").exists()

@@ -161,8 +161,12 @@ def handout(class_csv, out_dir, keys_dir, *, class_seed: int | None = None, effe
     out_fd = open_dir(None, str(out))
     try:
         for sid in ids:
-            _handout_one(out_fd, sid, keys, tmp, roster, int(class_seed), effect, report, write_mystery,
-                         mystery_kwargs)
+            try:
+                _handout_one(out_fd, sid, keys, tmp, roster, int(class_seed), effect, report, write_mystery,
+                             mystery_kwargs)
+            except PermissionError as exc:
+                raise ParameterError(f"cannot write into student {sid!r}'s space {str(out / sid)!r} ({exc.strerror}); "
+                                     "run the handout as the hub's administrator (root).") from None
     finally:
         os.close(out_fd)
         shutil.rmtree(tmp, ignore_errors=True)
@@ -285,7 +289,11 @@ def collect(from_dir, out_dir, *, class_csv=None, work: str = WORK, assignment: 
     base_fd = open_dir(None, str(base))
     try:
         for sid in ids:
-            report.students.append(_collect_one(base_fd, sid, inner, out, max_file, max_total))
+            try:
+                report.students.append(_collect_one(base_fd, sid, inner, out, max_file, max_total))
+            except PermissionError as exc:   # not the hub's administrator: say so in the report
+                report.students.append(Collected(sid, notes=[f"cannot read their files ({exc.strerror}); "
+                                                             "collect as the hub's administrator (root)"]))
     finally:
         os.close(base_fd)
     return report
@@ -304,8 +312,9 @@ def _collect_one(base_fd: int, sid: str, inner: list[str], out: Path, max_file: 
     owner_uid = uid if uid != os.geteuid() else None
     try:
         wfd = open_path(space, inner)
-    except (FileNotFoundError, UnsafePath):
-        got.notes.append(f"no {'/'.join(inner)} folder")
+    except (FileNotFoundError, UnsafePath) as exc:
+        got.notes.append(f"{'/'.join(inner)} refused: {exc}" if isinstance(exc, UnsafePath)
+                         else f"no {'/'.join(inner)} folder")
         os.close(space)
         return got
     os.close(space)
