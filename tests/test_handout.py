@@ -292,3 +292,12 @@ def test_a_student_running_the_instructor_commands_gets_nothing(two_students):
     r = as_user(a, labkit, "class", "handout", str(only_b), "--out", str(homes), "--keys", str(homes / a / "k"))
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Permission denied" in r.stderr
     assert not (homes / b / "work" / "mystery").exists()
+
+
+@needs_root
+def test_the_hub_refuses_homes_other_students_can_read(two_students):
+    base, (a, b) = two_students
+    run_hub = load_run_hub()
+    assert run_hub.exposed_homes([a, b]) == []
+    os.chmod(base / "home" / b, 0o755)          # Debian's default for useradd homes
+    assert run_hub.exposed_homes([a, b]) == [b]

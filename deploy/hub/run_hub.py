@@ -65,6 +65,16 @@ def create_student(name: str, home_base: Path) -> pwd.struct_passwd:
     return pwd.getpwnam(name)
 
 
+def exposed_homes(names) -> list[str]:
+    """The students whose home other users can read or enter (Debian's useradd makes homes 0755)."""
+    out = []
+    for name in names:
+        home = Path(pwd.getpwnam(name).pw_dir)
+        if home.is_dir() and os.stat(home).st_mode & 0o077:
+            out.append(name)
+    return out
+
+
 def processes_of(uid: int) -> list[int]:
     """Process ids owned by ``uid`` (read from /proc)."""
     out = []
@@ -147,6 +157,10 @@ def main(argv=None) -> int:
                                 "pass --create-users (HUB_ARGS=--create-users) or create them yourself.")
         for sid in missing:
             create_student(sid, Path(args.home_base))
+        exposed = exposed_homes(ids)
+        if exposed:
+            raise HubSetupError(f"{len(exposed)} student home(s) can be read by other students ({exposed[:3]!r}...); "
+                                "make them private first: chmod 700 /home/<student> for each.")
     except (HubSetupError, LabkitError, subprocess.CalledProcessError) as exc:
         print(f"make hub: error: {exc}", file=sys.stderr)
         return 2
