@@ -330,6 +330,8 @@ def write_mystery(out, effect: str = "random", seed: int = 0, *, key_out=None, c
     if key_path.resolve() == out.resolve():
         raise ParameterError("the answer key cannot be written over the measurement; pass a different --key-out.")
     check_output(out, force=force, what="mystery file")
+    if not key_path.parent.exists() and out.parent.is_dir():
+        key_path.parent.mkdir(parents=True)  # the keys' own folder, away from the handout
     check_output(key_path, force=force, what="answer key")
     df, key = make_mystery(effect, seed, **kwargs)
     with atomic_path(out, force=force, what="mystery file") as tmp_csv:
