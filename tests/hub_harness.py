@@ -36,6 +36,16 @@ def load_run_hub():
     return mod
 
 
+def unreachable_checkout() -> str | None:
+    """Why the students' uids cannot use this checkout (a folder on its path without o+x), else ``None``.
+
+    The hub runs each student as their own system user, so the course and its venv must be
+    reachable by other users; a clone under a private folder (``/root``) cannot host a class.
+    """
+    d = load_run_hub().blocked_for_others(ROOT)
+    return None if d is None else f"the checkout is under {str(d)!r}, which other users cannot enter (no o+x)"
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -19,10 +19,14 @@ from pathlib import Path
 
 import pytest
 
-from hub_harness import ClassHub, pss_kib
+from hub_harness import ClassHub, pss_kib, unreachable_checkout
 from labkit.cli import main
 
-pytestmark = pytest.mark.skipif(os.geteuid() != 0, reason="creates system users for the students: run as root (CI does)")
+pytestmark = [
+    pytest.mark.skipif(os.geteuid() != 0, reason="creates system users for the students: run as root (CI does)"),
+    # an environment the hub cannot serve from (said in the skip reason), not a labkit failure
+    pytest.mark.skipif(unreachable_checkout() is not None, reason=f"class hub: {unreachable_checkout()}"),
+]
 
 NOTEBOOK = "work/03-step-test.ipynb"
 # what each student types into the exercise cells (the third forgets to subtract the step time)
