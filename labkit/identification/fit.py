@@ -964,7 +964,8 @@ def motor_scales(params: MotorParams, data: Data) -> dict:
     ``"N m"``: the stall torque ``Ks v_supply / Ra`` (fitted ``Ks``, declared ``Ra``) over the EMG30's;
     ``"V"``: supply over 12 V; ``"A"``: stall current ``v_supply / Ra`` over
     the EMG30's; ``"1/A^2"``: its inverse square; ``"N m s/rad"``: the total damping
-    ``Ks^2/Ra + B`` over the EMG30's. Also ``sample_time`` and ``duration`` [s] of the run.
+    ``Ks^2/Ra + B`` over the EMG30's. Also ``sample_time`` and ``duration`` [s] of the run and the
+    base fit's ``Tc`` [N m].
     """
     ref_stall_i = EMG30.v_supply / EMG30.Ra
     stall_i = data.v_supply / params.Ra
@@ -973,7 +974,7 @@ def motor_scales(params: MotorParams, data: Data) -> dict:
     return {"N m": torque, "V": data.v_supply / EMG30.v_supply, "A": stall_i / ref_stall_i,
             "1/A^2": (ref_stall_i / stall_i) ** 2,
             "N m s/rad": (params.Ks ** 2 / params.Ra + params.B) / (EMG30.Ks ** 2 / EMG30.Ra + EMG30.B),
-            "sample_time": data.sample_time, "duration": float(data.t[-1] - data.t[0])}
+            "sample_time": data.sample_time, "duration": float(data.t[-1] - data.t[0]), "Tc": params.Tc}
 
 
 def _torque_residual(base: FitResult, data: Data) -> tuple[np.ndarray, np.ndarray]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from labkit.motor.effects.base import Effect, Param, register
 
 
@@ -101,6 +103,30 @@ class AsymmetricFriction(Effect):
         Param("dTc", "N m", 0.0, (-0.5, 0.5), (-0.06, 0.06), "reverse minus forward Coulomb friction"),
         Param("dB", "N m s/rad", 0.0, (-0.02, 0.05), (-4e-3, 4e-3), "reverse minus forward viscous friction"),
     )
+
+    @classmethod
+    def start_range(cls, p, scales: dict) -> tuple[float, float]:
+        """As :meth:`Effect.start_range`, but no start with a negative reverse friction (``Tc + dTc < 0``
+        is clipped to 0 by :meth:`apply`, where the fit would find no slope)."""
+        lo, hi = super().start_range(p, scales)
+        if p.name == "dTc" and scales.get("Tc"):
+            lo = max(lo, -0.9 * scales["Tc"])
+        return lo, hi
+
+    @classmethod
+    def fit_starts(cls, data, torque_residual) -> list[dict]:
+        """``dTc`` from the unexplained torque: regressed on ``[omega > 0]`` and ``[omega < 0]`` it gives
+        ``p = Tc - Tc_fwd`` and ``n = Tc_rev - Tc``, so ``dTc = n + p`` (``dB`` starts at 0)."""
+        res, moving = torque_residual()
+        w = data.omega
+        if moving is None or moving.sum() < 20:
+            return []
+        X = np.column_stack([(w > 0)[moving], (w < 0)[moving]]).astype(float)
+        if np.linalg.matrix_rank(X) < 2:
+            return []
+        (pos, neg), *_ = np.linalg.lstsq(X, res[moving], rcond=None)
+        dtc = float(np.clip(neg + pos, -0.5, 0.5))
+        return [{"dTc": dtc, "dB": 0.0}]
 
     def apply(self, coef) -> None:
         old = coef.Tc_neg
