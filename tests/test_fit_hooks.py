@@ -35,8 +35,10 @@ def test_encoder_resolution_comes_from_the_data_and_the_coarser_one_wins():
     assert df.attrs["counts_per_rev"] == 1200 and df.attrs["effective_counts_per_rev"] == 300
     data = Data.from_frame(df)
     assert EncoderQuantization.fixed_from_data(data) == {"counts_per_rev": 300.0}
+    assert data.coarser_encoder.startswith("the data move in steps of 4 counts")
     fine = Data.from_frame(make_mystery("none", 21)[0])
     assert EncoderQuantization.fixed_from_data(fine) == {"counts_per_rev": 360.0}
+    assert fine.coarser_encoder is None
 
 
 def test_ripple_starts_come_from_the_unexplained_torque_against_the_angle(plain):

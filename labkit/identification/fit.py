@@ -142,6 +142,18 @@ class Data:
     def n(self) -> int:
         return self.t.size
 
+    @property
+    def coarser_encoder(self) -> str | None:
+        """A sentence when the data move in steps of several declared counts (``effective_counts_per_rev``
+        below ``counts_per_rev``: an encoder decoded x1 while x4 is declared), else None. This is seen
+        in the data's lattice itself, not in a residual: a counter's phase cannot be reproduced when
+        the shaft's true angle wanders by more than a count."""
+        eff = self.effective_counts_per_rev
+        if not eff or eff >= self.counts_per_rev:
+            return None
+        return (f"the data move in steps of {self.counts_per_rev / eff:g} counts: the encoder reports "
+                f"{eff} counts/rev, coarser than the declared {self.counts_per_rev}")
+
     @classmethod
     def from_frame(cls, df: pd.DataFrame, *, max_samples: int | None = None, progress=None) -> "Data":
         """From a measurement DataFrame (checked first unless it comes from ``load_measurement``).
@@ -674,6 +686,8 @@ def _finish(data: Data, sim: Simulator, problem: _Problem, x: np.ndarray, res, m
                 stderr[p.name] = 0.0
                 units[p.name] = p.unit
     notes = [f"motor: {data.motor_source}", f"speed compared as {_sensor_words(data)}"] + list(data.notes)
+    if data.coarser_encoder:
+        notes.append(data.coarser_encoder)
     if data.i is None:
         ks = problem.ks_prior
         prior = f"held near {ks:.4g} V s/rad by a +/-10 % prior" if ks is not None else "not held by a prior"
