@@ -252,13 +252,27 @@ def _solve_once(p: _Prepared, W: np.ndarray, tau_f: np.ndarray, names: list, del
     lag = delay + 0.5 * d.sample_time     # + the zero-order hold's half sample (module docstring)
     tau = _shift(d.t, tau_f, lag)
     m = p.moving
-    Wm = W[m]
-    coef = np.linalg.lstsq(Wm.T @ Wm, Wm.T @ tau[m], rcond=None)[0]   # normal equations: one solve per delay
+    Wm, G = _normal(W, m)
+    coef = np.linalg.lstsq(G, Wm.T @ tau[m], rcond=None)[0]   # normal equations: W^T W once per regressor
     e_move = tau[m] - Wm @ coef
     par = dict(zip(names, map(float, coef)))
     tau_s = _shift(d.t, d.tau, lag)
     e_hold, _ = _hold_residual(p, par, tau_s, dT_break)
     return coef, tau, e_move, e_hold, tau_s
+
+
+_NORMAL: dict = {}
+
+
+def _normal(W: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The moving rows of ``W`` and ``W_m^T W_m``, kept for the regressor last used (the delay search
+    solves many right-hand sides against one regressor)."""
+    key = (id(W), id(m))
+    if _NORMAL.get("key") != key or _NORMAL.get("W") is not W:
+        Wm = W[m]
+        _NORMAL.clear()
+        _NORMAL.update(key=key, W=W, Wm=Wm, G=Wm.T @ Wm)
+    return _NORMAL["Wm"], _NORMAL["G"]
 
 
 def _hold_residual(p: _Prepared, par: dict, tau: np.ndarray, dT_break: float | None):
@@ -283,7 +297,7 @@ def _best_break(p: _Prepared, par: dict, tau: np.ndarray) -> float:
 
     def cost(x):
         e, _ = _hold_residual(p, par, tau, x)
-        return float(e @ e)
+        return float(np.sum(e ** 2))
 
     r = minimize_scalar(cost, bounds=(0.0, span), method="bounded", options={"xatol": 1e-6 * span})
     return float(r.x)
@@ -334,7 +348,8 @@ def fit_torque_model(data, effects=(), *, cutoff_hz: float | None = None, progre
             if "stiction" in effects:
                 brk = _best_break(p, dict(zip(names, map(float, sol[0]))), sol[4])
                 sol = _solve_once(p, W, tau_f, names, dl, brk)
-            return (float(sol[2] @ sol[2] + sol[3] @ sol[3]), dl, rn, brk, names, W, sol)
+            # (np.sum, not a BLAS dot: a 1-D dot may wait for BLAS threads on a busy machine)
+            return (float(np.sum(sol[2] ** 2) + np.sum(sol[3] ** 2)), dl, rn, brk, names, W, sol)
 
         found = trial(0.0)
         if "delay" in effects:
