@@ -129,3 +129,27 @@ def test_missing_file_and_folder_say_what_to_check(tmp_path):
         load_measurement(tmp_path / "nope.csv")
     with pytest.raises(DataFileError, match="is a folder"):
         load_measurement(tmp_path)
+
+
+def test_a_long_file_is_read_at_once_and_a_bad_cell_still_named_by_its_line():
+    n = 5000
+    rows = [f"{k * 0.001:.3f},{(k // 500) % 3 - 1},{0.5 * math.sin(k / 300):.6f}" for k in range(n)]
+    fast = load_text("t,u,omega\n" + "\n".join(rows))
+    slow = load_text("t,u,omega\n" + "\n".join(rows[:1999]))         # below the fast path's size
+    assert len(fast) == n and fast["omega"].iloc[1998] == slow["omega"].iloc[1998]
+    assert fast.attrs["sample_time"] == pytest.approx(0.001)
+    rows[3210] = "3.210,1,oops"
+    with pytest.raises(DataFileError, match=r"line 3212, column 'omega': 'oops' is not a number"):
+        load_text("t,u,omega\n" + "\n".join(rows))
+
+
+def test_linear_axis_columns_and_units():
+    t = np.arange(40) * 0.001
+    text = "# axis: linear\nt,force [N],x [m]\n" + "\n".join(f"{a:.3f},{5 * math.sin(40 * a):.4f},{a * a:.6f}" for a in t)
+    df = load_text(text)
+    assert df.attrs["axis"] == "linear" and df.attrs["input"] == "torque"
+    assert list(df.columns) == ["t", "torque", "omega", "theta"]
+    with pytest.raises(DataFileError, match=r"column 'torque' is in \[N m\] but labkit expects \[N\]"):
+        load_text("# axis: linear\nt,torque [N m],theta\n" + "\n".join(f"{a:.3f},1,{a:.4f}" for a in t))
+    with pytest.raises(DataFileError, match="metadata 'axis' must be 'rotary' or 'linear'"):
+        load_text("# axis: diagonal\nt,torque,theta\n" + "\n".join(f"{a:.3f},1,{a:.4f}" for a in t))
