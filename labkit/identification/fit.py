@@ -142,6 +142,18 @@ class Data:
     def n(self) -> int:
         return self.t.size
 
+    @property
+    def coarser_encoder(self) -> str | None:
+        """A sentence when the data move in steps of several declared counts (``effective_counts_per_rev``
+        below ``counts_per_rev``: an encoder decoded x1 while x4 is declared), else None. This is seen
+        in the data's lattice itself, not in a residual: a counter's phase cannot be reproduced when
+        the shaft's true angle wanders by more than a count."""
+        eff = self.effective_counts_per_rev
+        if not eff or eff >= self.counts_per_rev:
+            return None
+        return (f"the data move in steps of {self.counts_per_rev / eff:g} counts: the encoder reports "
+                f"{eff} counts/rev, coarser than the declared {self.counts_per_rev}")
+
     @classmethod
     def from_frame(cls, df: pd.DataFrame, *, max_samples: int | None = None, progress=None) -> "Data":
         """From a measurement DataFrame (checked first unless it comes from ``load_measurement``).
@@ -674,6 +686,8 @@ def _finish(data: Data, sim: Simulator, problem: _Problem, x: np.ndarray, res, m
                 stderr[p.name] = 0.0
                 units[p.name] = p.unit
     notes = [f"motor: {data.motor_source}", f"speed compared as {_sensor_words(data)}"] + list(data.notes)
+    if data.coarser_encoder:
+        notes.append(data.coarser_encoder)
     if data.i is None:
         ks = problem.ks_prior
         prior = f"held near {ks:.4g} V s/rad by a +/-10 % prior" if ks is not None else "not held by a prior"
@@ -964,7 +978,8 @@ def motor_scales(params: MotorParams, data: Data) -> dict:
     ``"N m"``: the stall torque ``Ks v_supply / Ra`` (fitted ``Ks``, declared ``Ra``) over the EMG30's;
     ``"V"``: supply over 12 V; ``"A"``: stall current ``v_supply / Ra`` over
     the EMG30's; ``"1/A^2"``: its inverse square; ``"N m s/rad"``: the total damping
-    ``Ks^2/Ra + B`` over the EMG30's. Also ``sample_time`` and ``duration`` [s] of the run.
+    ``Ks^2/Ra + B`` over the EMG30's. Also ``sample_time`` and ``duration`` [s] of the run and the
+    base fit's ``Tc`` [N m].
     """
     ref_stall_i = EMG30.v_supply / EMG30.Ra
     stall_i = data.v_supply / params.Ra
@@ -973,7 +988,7 @@ def motor_scales(params: MotorParams, data: Data) -> dict:
     return {"N m": torque, "V": data.v_supply / EMG30.v_supply, "A": stall_i / ref_stall_i,
             "1/A^2": (ref_stall_i / stall_i) ** 2,
             "N m s/rad": (params.Ks ** 2 / params.Ra + params.B) / (EMG30.Ks ** 2 / EMG30.Ra + EMG30.B),
-            "sample_time": data.sample_time, "duration": float(data.t[-1] - data.t[0])}
+            "sample_time": data.sample_time, "duration": float(data.t[-1] - data.t[0]), "Tc": params.Tc}
 
 
 def _torque_residual(base: FitResult, data: Data) -> tuple[np.ndarray, np.ndarray]:
