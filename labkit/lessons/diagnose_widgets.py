@@ -70,6 +70,7 @@ def effect_explorer(data, baseline: FitResult | None = None, *, effects=CATALOGU
 
     def counted(label: str, fit):
         state["runs"] = 0
+        status.children = ()     # the bar shows only while a fit runs (and only if it is slow)
 
         def tick():
             state["runs"] += 1
@@ -81,6 +82,7 @@ def effect_explorer(data, baseline: FitResult | None = None, *, effects=CATALOGU
         finally:
             sim.on_run = _CountingSimulator.on_run
         report(1, 1, f"{label}: done")
+        status.children = ()
         return result
 
     if baseline is None:
@@ -168,6 +170,7 @@ def effect_explorer(data, baseline: FitResult | None = None, *, effects=CATALOGU
     # the boxes in a column beside the figure (not ten rows above it): both fit a laptop screen
     column = W.VBox([W.HTML("<b>add to the base model:</b>"), *controls.values(), status, lf.metrics_view],
                     layout=W.Layout(width="200px", min_width="200px"))
+    lf.metrics_view.style.font_size = "11px"       # the numbers fit the narrow column
     lf.widget = W.HBox([column, lf.output])
     lf.fits = cache
     lf.history = history
