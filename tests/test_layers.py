@@ -22,7 +22,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1] / "labkit"
 
 LAYERS = ["ground", "motor", "control", "identification", "hardware", "lessons", "instructor", "cli"]
-GROUND = {"labkit.errors", "labkit.live"}
+GROUND = {"labkit.errors", "labkit.live", "labkit.progress", "labkit.safefiles"}
 #: ``labkit/__init__`` keeps the short names notebooks use, all from the motor layer.
 ROOT_PACKAGE_LAYER = "motor"
 

@@ -252,7 +252,7 @@ def decimate(data: Data, max_samples: int = MAX_SAMPLES, progress=None) -> Data:
     simulation, so no command change is lost. ``data.notes`` says what was done.
     """
     from labkit.identification import sensors
-    from labkit.identification.measurement import derive_speed
+    from labkit.identification.sensors import derive_speed
 
     n = data.n
     if max_samples is None or n <= max_samples:

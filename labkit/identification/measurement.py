@@ -69,6 +69,8 @@ import numpy as np
 import pandas as pd
 
 from labkit.errors import DataFileError
+from labkit.identification import sensors
+from labkit.identification.sensors import _savgol_window, derive_speed  # noqa: F401  (derive_speed: public here too)
 
 #: Units labkit expects per column.
 COLUMN_UNITS = {
@@ -462,7 +464,6 @@ def _check_magnitudes(df: pd.DataFrame, source: str, v_supply: float, motor, axi
 
 def _speed_sensor(df: pd.DataFrame, meta: dict, source: str, dt: float) -> None:
     """Decide what the speed column is (:mod:`labkit.identification.sensors`), derive what is missing."""
-    from labkit.identification import sensors
 
     declared = "counts_per_rev" in meta
     lattice = None
@@ -546,30 +547,6 @@ def _check_theta_units(df: pd.DataFrame, source: str, cpr: int) -> None:
         if abs(ratio / factor - 1) < 0.15:
             raise _fail(source, f"theta changes {ratio:.3g} times faster than omega integrates: it looks like "
                                 f"{label}. labkit wants theta in rad.")
-
-
-def _savgol_window(dt: float) -> int:
-    w = int(round(0.05 / dt))
-    w = max(5, w)
-    return w if w % 2 else w + 1
-
-
-def derive_speed(t: np.ndarray, theta: np.ndarray) -> np.ndarray:
-    """Speed [rad/s] from angle samples [rad] by a zero-phase Savitzky-Golay differentiator.
-
-    Fits a 2nd-order polynomial to a centred window of about 50 ms (at least 5
-    samples) and takes its slope; being symmetric, the filter adds no delay.
-    Assumes near-uniform sampling (the median step is used).
-    """
-    from scipy.signal import savgol_filter
-
-    t = np.asarray(t, dtype=float)
-    theta = np.asarray(theta, dtype=float)
-    dt = float(np.median(np.diff(t)))
-    w = _savgol_window(dt)
-    if theta.size < w:
-        return np.gradient(theta, t)
-    return savgol_filter(theta, w, 2, deriv=1, delta=dt, mode="interp")
 
 
 def write_measurement(df: pd.DataFrame, path, meta: dict | None = None, *, comment: str | None = None,

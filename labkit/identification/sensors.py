@@ -19,7 +19,7 @@ through the same sensor path as the data before a residual is formed
 ``"derived"``
     The file has only an angle (``theta`` or ``counts``); its speed is the
     zero-phase Savitzky-Golay derivative of the angle
-    (:func:`labkit.identification.measurement.derive_speed`). The model's angle goes
+    (:func:`derive_speed`). The model's angle goes
     through the very same differentiator, so the filter's smoothing (a 250 ms
     window at 50 ms sampling) is on both sides of the comparison.
 
@@ -143,6 +143,28 @@ def sense_like(data, out: dict, *, counts_effect: bool = False) -> None:
     if kind == "counts per sample" and not counts_effect:
         out["omega"] = per_sample_speed(out["t"], out["theta"])
     elif kind == "derived":
-        from labkit.identification.measurement import derive_speed
-
         out["omega"] = derive_speed(out["t"], out["theta"])
+
+
+def _savgol_window(dt: float) -> int:
+    w = int(round(0.05 / dt))
+    w = max(5, w)
+    return w if w % 2 else w + 1
+
+
+def derive_speed(t: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Speed [rad/s] from angle samples [rad] by a zero-phase Savitzky-Golay differentiator.
+
+    Fits a 2nd-order polynomial to a centred window of about 50 ms (at least 5
+    samples) and takes its slope; being symmetric, the filter adds no delay.
+    Assumes near-uniform sampling (the median step is used).
+    """
+    from scipy.signal import savgol_filter
+
+    t = np.asarray(t, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    dt = float(np.median(np.diff(t)))
+    w = _savgol_window(dt)
+    if theta.size < w:
+        return np.gradient(theta, t)
+    return savgol_filter(theta, w, 2, deriv=1, delta=dt, mode="interp")
