@@ -84,7 +84,8 @@ def test_each_number_is_recomputed_from_the_students_own_file(variant, good):
      ("03-step-test", "K", 1.15, "off, 5% allowed"),
      ("03-step-test", "tau", 1.0 / 0.632, "off, 10% allowed"),
      ("04-imc-tuning", "Kc", 3.0, "off, 10% allowed"),
-     ("04-imc-tuning", "Ti", 0.7, "off, 10% allowed")],
+     ("04-imc-tuning", "Ti", 0.7, "off, 10% allowed"),
+     ("05-windup", "settling_none", 1.3, "off")],
 )
 def test_wrong_numbers_fail_with_the_reason(variant, lesson, name, factor, words):
     bob = variant()
@@ -315,6 +316,18 @@ def test_missing_fitted_parameters_and_no_improvement(variant, good):
     classroom.set_value(bob2, M, "params_after", {**v["params_before"], "u_dead": 0.0})
     classroom.set_value(bob2, M, "rmse_after", v["rmse_before"])
     o = grade_one(bob2, keys).outcomes[f"{M}.rmse_after"]
+    assert not o.passed and "not below rmse_before" in o.reason
+
+
+def test_no_improvement_is_caught_for_every_effect_name(variant, good):
+    """Also for names after 'none' in the alphabet (stiction, position_ripple, ...)."""
+    _, keys = good
+    bob = variant()
+    v = results.load(bob / "results.json")["lessons"][M]["values"]
+    classroom.set_value(bob, M, "effect", "stiction")
+    classroom.set_value(bob, M, "params_after", {**v["params_before"], "dT_break": 0.0})
+    classroom.set_value(bob, M, "rmse_after", v["rmse_before"])
+    o = grade_one(bob, keys).outcomes[f"{M}.rmse_after"]
     assert not o.passed and "not below rmse_before" in o.reason
 
 

@@ -48,3 +48,15 @@ def test_a_ripple_component_is_judged_against_the_ripple_magnitude():
     assert outcome("position_ripple", truth, {"T_sin": 0.01, "T_cos": 0.003}).passed
     o = outcome("position_ripple", truth, {"T_sin": 0.01, "T_cos": 0.005})
     assert not o.passed and "T_cos" in o.reason and "allowed +/-0.0035" in o.reason
+
+
+def test_the_upper_bound_of_the_range_is_inside_it_too():
+    assert outcome("deadzone", {"u_dead": 6.0}, {"u_dead": 6.0}).passed
+
+
+def test_the_encoder_count_phase_wraps_around():
+    """count_phase is a fraction of a count: 0.98 and 0.02 are 0.04 apart (atol 0.1), not 0.96."""
+    truth = {"count_phase": 0.98, "counts_per_rev": 360.0}
+    assert outcome("encoder_quantization", truth, {"count_phase": 0.02, "counts_per_rev": 360.0}).passed
+    o = outcome("encoder_quantization", truth, {"count_phase": 0.5, "counts_per_rev": 360.0})
+    assert not o.passed and "count_phase" in o.reason
