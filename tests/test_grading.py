@@ -319,6 +319,20 @@ def test_missing_fitted_parameters_and_no_improvement(variant, good):
     assert not o.passed and "not below rmse_before" in o.reason
 
 
+def test_a_load_file_that_is_not_json_is_named(variant):
+    """A consistent submission (hash updated) whose load.json is not JSON: one clear reason."""
+    bob = variant()
+    path = bob / "runs" / "load.json"
+    path.write_text("{'record': 0.14}")                         # Python, not JSON
+    doc = json.loads((bob / "results.json").read_text())
+    for f in doc["lessons"]["02-inertia"]["data_files"]:
+        if f["path"] == "runs/load.json":
+            f["sha256"] = results.sha256_file(path)
+    (bob / "results.json").write_text(json.dumps(doc))
+    o = grade_one(bob).outcomes["02-inertia.J_load"]
+    assert not o.passed and "'runs/load.json' is not valid JSON" in o.reason, o.reason
+
+
 def test_no_improvement_is_caught_for_every_effect_name(variant, good):
     """Also for names after 'none' in the alphabet (stiction, position_ripple, ...)."""
     _, keys = good
