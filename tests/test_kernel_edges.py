@@ -128,3 +128,38 @@ def test_voltage_saturation_is_symmetric_in_reverse():
     m = MotorModel(P, (create("voltage_saturation", v_max=6.0),))
     assert simulate_arrays(m, -12.0, duration=0.05)["v"][-1] == -6.0
     assert simulate_arrays(m, 12.0, duration=0.05)["v"][-1] == 6.0
+
+
+def test_a_command_inside_the_deadzone_gives_zero_volts():
+    m = MotorModel(P, (create("deadzone", u_dead=1.5),))
+    for v in (0.5, -0.5, 1.5, -1.5):
+        assert np.all(simulate_arrays(m, v, duration=0.05)["v"] == 0.0)
+
+
+def test_asymmetric_friction_is_exactly_the_base_model_forwards_and_the_shifted_one_backwards():
+    """Forwards nothing changes; backwards the motor is the base model with Tc + dTc and B + dB,
+    from the breakaway on, also under a current limit (every branch picks the reverse coefficients)."""
+    dTc, dB = 0.01, 4e-3
+    limit = create("current_limit", i_max=0.5)
+    asym = MotorModel(P, (create("asymmetric_friction", dTc=dTc, dB=dB), limit))
+    base = MotorModel(P, (limit,))
+    shifted = MotorModel(P.replace(Tc=P.Tc + dTc, B=P.B + dB), (limit,))
+    t = np.arange(0, 0.4, 0.001)
+    np.testing.assert_array_equal(simulate_arrays(asym, 12.0, t)["omega"], simulate_arrays(base, 12.0, t)["omega"])
+    np.testing.assert_allclose(simulate_arrays(asym, -12.0, t)["omega"], simulate_arrays(shifted, -12.0, t)["omega"],
+                               rtol=1e-12, atol=1e-12)
+    free = MotorModel(P, (create("asymmetric_friction", dTc=dTc, dB=dB),))
+    np.testing.assert_allclose(simulate_arrays(free, -3.0, t)["omega"],
+                               simulate_arrays(MotorModel(P.replace(Tc=P.Tc + dTc, B=P.B + dB)), -3.0, t)["omega"],
+                               rtol=1e-12, atol=1e-12)
+
+
+def test_a_long_fractional_delay_shifts_the_command_by_exactly_that_time():
+    """300.5 internal steps: a ring buffer of 301 commands (longer than CPython's small-int cache)."""
+    t = np.arange(0, 0.8, 0.001)
+    u = np.where(t < 0.05, 0.0, 12.0)
+    late = simulate_arrays(MotorModel(P, (create("delay", t_delay=0.3005),)), u, t)
+    k = np.flatnonzero(late["v"] > 0)[0]
+    assert t[k] == pytest.approx(0.05 + 0.300, abs=1e-9)
+    assert late["v"][k] == pytest.approx(6.0, rel=1e-12)          # half a step late: half the command
+    assert late["v"][k + 1] == 12.0
