@@ -323,3 +323,16 @@ def test_conditional_integration_keeps_integrating_up_from_below_the_lower_limit
     pid.set_auto_mode(True, last_output=0.0)            # I = 0 - Kc (5 + 20) = -25 V
     assert pid(4.5, dt=0.05) == 0.0                     # P + I = 0.5 - 25: clamped at 0 V
     assert pid.integral == pytest.approx(-25.0 + 0.5 * 0.5, abs=1e-12)   # e = +0.5 pulls it back up
+
+
+def test_tt_can_be_set_back_to_none():
+    pid = PID(0.5, 0.15, anti_windup="back-calculation", Tt=0.3)
+    pid.Tt = None                                       # back to Tt = Ti
+    assert pid.Tt is None
+
+
+def test_conditional_integration_stops_above_the_upper_limit_for_a_small_positive_error():
+    pid = PID(1.0, 0.1, setpoint=5.0, output_limits=(0.0, 12.0), anti_windup="conditional", auto_mode=False)
+    pid.set_auto_mode(True, last_output=12.0)            # no manual measurement: I = 12 V
+    assert pid(4.5, dt=0.05) == 12.0 and pid.u_unsat == 12.5   # e = +0.5: pushing further into the limit
+    assert pid.integral == 12.0                          # frozen
