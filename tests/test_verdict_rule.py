@@ -130,3 +130,9 @@ def test_no_verdict_when_a_large_rmse_gain_does_not_pay_for_its_parameters():
 def test_the_verdict_message_rounds_the_rmse_reduction_to_whole_percent():
     why = _verdict(fit(rmse=2.0), [cand("delay", -40.0, rmse=0.6, improvement=0.7)])[1]
     assert "(70 % less)" in why and "by 40," in why
+
+
+def test_a_simpler_candidate_far_behind_the_lead_stays_behind():
+    lead = cand("lead", -50.0, k=7)
+    far = cand("far_simpler", -20.0, k=6)          # 30 worse: not within the margin of 10
+    assert [x.effect for x in _rank([far, lead])] == ["lead", "far_simpler"]
