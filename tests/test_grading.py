@@ -333,6 +333,22 @@ def test_a_load_file_that_is_not_json_is_named(variant):
     assert not o.passed and "'runs/load.json' is not valid JSON" in o.reason, o.reason
 
 
+@pytest.mark.parametrize("header", ["", "# sample_time: -0.05\n"])
+def test_a_windup_file_without_a_usable_sample_time_is_graded_from_its_time_column(variant, header):
+    """Consistent submission (hash updated): the sample time comes from the spacing of t."""
+    bob = variant()
+    path = bob / "runs" / "windup-05.csv"
+    path.write_text(path.read_text().replace("# sample_time: 0.05\n", header))
+    doc = json.loads((bob / "results.json").read_text())
+    for f in doc["lessons"]["05-windup"]["data_files"]:
+        if f["path"] == "runs/windup-05.csv":
+            f["sha256"] = results.sha256_file(path)
+    (bob / "results.json").write_text(json.dumps(doc))
+    out = grade_one(bob).outcomes
+    failing = {k: o.reason for k, o in out.items() if k.startswith("05-windup") and not o.passed}
+    assert failing == {}
+
+
 def test_no_improvement_is_caught_for_every_effect_name(variant, good):
     """Also for names after 'none' in the alphabet (stiction, position_ripple, ...)."""
     _, keys = good

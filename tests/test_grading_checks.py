@@ -60,3 +60,8 @@ def test_the_encoder_count_phase_wraps_around():
     assert outcome("encoder_quantization", truth, {"count_phase": 0.02, "counts_per_rev": 360.0}).passed
     o = outcome("encoder_quantization", truth, {"count_phase": 0.5, "counts_per_rev": 360.0})
     assert not o.passed and "count_phase" in o.reason
+
+
+def test_a_value_above_the_range_is_named_as_outside_it():
+    o = outcome("deadzone", {"u_dead": 6.0}, {"u_dead": 7.0})
+    assert not o.passed and "u_dead 7 is outside its possible range (0.0, 6.0)" in o.reason
