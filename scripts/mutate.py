@@ -15,8 +15,10 @@ Usage::
     python scripts/mutate.py controller kernel  # some
     python scripts/mutate.py --list             # the areas, their modules and tests
 
-Time (2 shared cores): controller ~N min, rule ~N min, grader ~N min, kernel ~N min (see
-the README's "Mutation testing" section for the last measured numbers).
+Time measured on the 2 shared cores under a load of 6-15 (issue 12): controller 100 sampled
+mutants ~15 min, rule 103 ~30 min, grader 40 sampled ~20 min, kernel 100 sampled ~25 min; on
+an idle machine about a third of that. ``scripts/mutate_recheck.py AREA`` re-runs the survivors
+of the last run against the tests as they are now.
 """
 
 from __future__ import annotations
