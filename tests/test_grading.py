@@ -84,7 +84,8 @@ def test_each_number_is_recomputed_from_the_students_own_file(variant, good):
      ("03-step-test", "K", 1.15, "off, 5% allowed"),
      ("03-step-test", "tau", 1.0 / 0.632, "off, 10% allowed"),
      ("04-imc-tuning", "Kc", 3.0, "off, 10% allowed"),
-     ("04-imc-tuning", "Ti", 0.7, "off, 10% allowed")],
+     ("04-imc-tuning", "Ti", 0.7, "off, 10% allowed"),
+     ("05-windup", "settling_none", 1.3, "off")],
 )
 def test_wrong_numbers_fail_with_the_reason(variant, lesson, name, factor, words):
     bob = variant()
@@ -315,6 +316,48 @@ def test_missing_fitted_parameters_and_no_improvement(variant, good):
     classroom.set_value(bob2, M, "params_after", {**v["params_before"], "u_dead": 0.0})
     classroom.set_value(bob2, M, "rmse_after", v["rmse_before"])
     o = grade_one(bob2, keys).outcomes[f"{M}.rmse_after"]
+    assert not o.passed and "not below rmse_before" in o.reason
+
+
+def test_a_load_file_that_is_not_json_is_named(variant):
+    """A consistent submission (hash updated) whose load.json is not JSON: one clear reason."""
+    bob = variant()
+    path = bob / "runs" / "load.json"
+    path.write_text("{'record': 0.14}")                         # Python, not JSON
+    doc = json.loads((bob / "results.json").read_text())
+    for f in doc["lessons"]["02-inertia"]["data_files"]:
+        if f["path"] == "runs/load.json":
+            f["sha256"] = results.sha256_file(path)
+    (bob / "results.json").write_text(json.dumps(doc))
+    o = grade_one(bob).outcomes["02-inertia.J_load"]
+    assert not o.passed and "'runs/load.json' is not valid JSON" in o.reason, o.reason
+
+
+@pytest.mark.parametrize("header", ["", "# sample_time: -0.05\n"])
+def test_a_windup_file_without_a_usable_sample_time_is_graded_from_its_time_column(variant, header):
+    """Consistent submission (hash updated): the sample time comes from the spacing of t."""
+    bob = variant()
+    path = bob / "runs" / "windup-05.csv"
+    path.write_text(path.read_text().replace("# sample_time: 0.05\n", header))
+    doc = json.loads((bob / "results.json").read_text())
+    for f in doc["lessons"]["05-windup"]["data_files"]:
+        if f["path"] == "runs/windup-05.csv":
+            f["sha256"] = results.sha256_file(path)
+    (bob / "results.json").write_text(json.dumps(doc))
+    out = grade_one(bob).outcomes
+    failing = {k: o.reason for k, o in out.items() if k.startswith("05-windup") and not o.passed}
+    assert failing == {}
+
+
+def test_no_improvement_is_caught_for_every_effect_name(variant, good):
+    """Also for names after 'none' in the alphabet (stiction, position_ripple, ...)."""
+    _, keys = good
+    bob = variant()
+    v = results.load(bob / "results.json")["lessons"][M]["values"]
+    classroom.set_value(bob, M, "effect", "stiction")
+    classroom.set_value(bob, M, "params_after", {**v["params_before"], "dT_break": 0.0})
+    classroom.set_value(bob, M, "rmse_after", v["rmse_before"])
+    o = grade_one(bob, keys).outcomes[f"{M}.rmse_after"]
     assert not o.passed and "not below rmse_before" in o.reason
 
 
