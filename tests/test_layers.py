@@ -26,11 +26,8 @@ GROUND = {"labkit.errors", "labkit.live", "labkit.progress", "labkit.safefiles"}
 #: ``labkit/__init__`` keeps the short names notebooks use, all from the motor layer.
 ROOT_PACKAGE_LAYER = "motor"
 
-#: Cycles that another change of issue 12 removes (grading <-> grading_lessons: the grading
-#: registry). Delete the entry when that change is merged; a new cycle fails at once.
-KNOWN_CYCLES: set[frozenset[str]] = {
-    frozenset({"labkit.instructor.grading", "labkit.instructor.grading_lessons"}),
-}
+#: No cycle is tolerated (the grading registry removed the last one, grading <-> grading_lessons).
+KNOWN_CYCLES: set[frozenset[str]] = set()
 
 
 def module_name(path: Path, root: Path) -> str:
