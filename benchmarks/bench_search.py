@@ -97,6 +97,7 @@ def main(argv=None) -> int:
     ap.add_argument("--greedy", action="store_true", help="also run the greedy one-at-a-time search")
     ap.add_argument("--only", default="", help="only files whose name contains this")
     ap.add_argument("--out", default=None, help="write the per-file rows as JSON here")
+    ap.add_argument("--shard", default="0/1", metavar="I/N", help="only every N-th file, starting at I")
     args = ap.parse_args(argv)
     if args.timing or args.corpus is None:
         timing()
@@ -105,8 +106,9 @@ def main(argv=None) -> int:
     root = Path(args.corpus)
     truth = json.loads((root / "truth.json").read_text())
     rows = []
-    for name in sorted(truth):
-        if args.only not in name or not (root / name).is_file():
+    i, n = (int(x) for x in args.shard.split("/"))
+    for j, name in enumerate(sorted(truth)):
+        if args.only not in name or not (root / name).is_file() or j % n != i:
             continue
         entry = truth[name]
         rc, j, msg, wall, cpu = run_cli(root / name)
@@ -115,7 +117,8 @@ def main(argv=None) -> int:
         row = {"file": name, "true": sorted(true), "found": sorted(found), "right": found == true, "rc": rc,
                "message": msg if rc else "", "wall_s": wall, "cpu_s": cpu, "layout": entry.get("layout"),
                "sample_time": entry.get("sample_time"), "samples": entry.get("samples"),
-               "verdict": j["verdict"] if j else None, "equivalents": j["equivalents"] if j else None}
+               "verdict": j["verdict"] if j else None, "equivalents": j["equivalents"] if j else None,
+               "chain": j["chain"] if j else None, "candidates": j["candidates"][:3] if j else None}
         if args.greedy:
             g, gw = run_greedy(root / name)
             row.update(greedy=sorted(g), greedy_right=g == true, greedy_wall_s=gw)
