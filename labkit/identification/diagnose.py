@@ -525,6 +525,17 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
                 bar.tick(" + ".join(parent.effects + (name,)))
         if not fits:
             break
+        # each parent gets the chance its children had: refit from its best child's parameters, so that
+        # a child is not credited with a better point of the parameters it shares with its parent
+        for parent in beam:
+            kids = [f for f, parents in fits.values() if parent in parents]
+            better = _polish(data, parent.fit, kids, sim, fitter)
+            if better is not parent.fit:
+                parent.fit = all_fits[frozenset(parent.effects)] = better
+                bar.tick(" + ".join(parent.effects) + " (refit)")
+                old, up = parent.step, parent.parent
+                parent.step = _step(old.effect, better, up.fit, better.n_eff)
+                up.children[next(j for j, c in enumerate(up.children) if c is old)] = parent.step
         n_eff = _round_n_eff([v[0] for v in fits.values()], baseline)
         pairs = []
         for key, (f, parents) in fits.items():
@@ -635,7 +646,7 @@ def _rms_difference(a: FitResult, b: FitResult, output: str = "omega") -> float:
 
 
 def _polish(data: Data, baseline: FitResult, fits: list[FitResult], sim, fitter: Fitter) -> FitResult:
-    """Refit the baseline from the base parameters of the best round-1 fit.
+    """Refit a model (the baseline, or a model of the beam) from the parameters of its best extension.
 
     A candidate's refit can find a better point of the *base* parameters than the
     baseline's own search did; comparing against a baseline stuck in a worse
