@@ -32,7 +32,10 @@ ranked by the rule). The accepted ones, ranked, form the beam (the best
 ``beam_width`` = 3). Each later round adds every remaining candidate to every model
 of the beam, warm-started from that model's fit; a set reached from two models of
 the beam is fitted once (from the better-ranked one) and accepted if the addition
-passes against either. Rounds stop at ``max_effects`` = 4 effects or when no
+passes against either. Before its extensions are judged, each model of the beam is
+refitted once from its best extension's parameters (and kept if better), so that an
+extension is not credited with a better point of the parameters they share. Rounds
+stop at ``max_effects`` = 4 effects or when no
 addition passes. The **best chain** is the best-ranked of all accepted models (and
 the baseline itself, which wins when no addition passes) that also passes the rule
 against every smaller model of its own effects the search fitted: an effect that
