@@ -489,10 +489,8 @@ DIAGNOSE_FILE_CASES = [
     Case("diagnose-with-bogus", ["diagnose", "step.csv", "--with", "bogus"], words="--with 'bogus'"),
     Case("diagnose-candidates-bogus", ["diagnose", "step.csv", "--candidates", "x,y"], words="unknown effect"),
 ]
-#: Need the `search` engineer's labkit/identification/diagnose.py and labkit/cli/diagnose.py work
-#: (issue 10 part 5, and a bounded reader in the measurement loader): a FIFO, /dev/zero and a file
-#: over the size limit must be refused without reading; no excitation; constant speed.
-_NEEDS_SEARCH = pytest.mark.xfail(strict=True, reason="needs the search engineer's diagnose work (issue 10.5)")
+#: diagnose on runs it cannot use (issue 10 part 5): a FIFO, /dev/zero and a file over the size
+#: limit are refused without reading; no excitation; constant speed.
 
 
 def _constant_speed(w):
@@ -505,15 +503,13 @@ def _no_excitation(w):
 
 
 DIAGNOSE_EDGE_CASES = [
-    Case("diagnose-file-fifo", ["diagnose", "in.csv"], lambda w: os.mkfifo(w / "in.csv"), words="FIFO",
-         marks=(_NEEDS_SEARCH,)),
+    Case("diagnose-file-fifo", ["diagnose", "in.csv"], lambda w: os.mkfifo(w / "in.csv"), words="FIFO"),
     Case("diagnose-file-link-dev-zero", ["diagnose", "in.csv"], lambda w: (w / "in.csv").symlink_to("/dev/zero"),
-         words="not a regular file", marks=(_NEEDS_SEARCH,)),
+         words="not a regular file"),
     Case("diagnose-file-sparse-60-MB", ["diagnose", "in.csv"], lambda w: sparse(w / "in.csv", 60 * MB),
-         words="limit", marks=(_NEEDS_SEARCH,)),
-    Case("diagnose-constant-speed", ["diagnose", "in.csv"], _constant_speed, words="in.csv", marks=(_NEEDS_SEARCH,)),
-    Case("diagnose-no-excitation", ["diagnose", "in.csv"], _no_excitation, words="excitation",
-         marks=(_NEEDS_SEARCH,)),
+         words="limit"),
+    Case("diagnose-constant-speed", ["diagnose", "in.csv"], _constant_speed, words="in.csv"),
+    Case("diagnose-no-excitation", ["diagnose", "in.csv"], _no_excitation, words="excitation"),
 ]
 
 CASES = (SUBMISSION_CASES + KEY_CASES + GRADE_ARG_CASES + SIMULATE_CASES + STEP_CASES + RUN_CASES

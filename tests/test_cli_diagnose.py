@@ -143,7 +143,7 @@ def test_ctrl_c_says_what_was_interrupted_and_that_nothing_was_written(mystery_f
     assert main(["diagnose", str(mystery_file)]) == 130
     cap = capsys.readouterr()
     assert cap.out == ""
-    assert cap.err == f"labkit diagnose: interrupted while diagnosing {mystery_file}; nothing written\n"
+    assert cap.err == f"labkit diagnose: interrupted; {mystery_file} was being diagnosed; nothing was written.\n"
 
 
 def _run(tmp_path, name, rows):
@@ -205,9 +205,9 @@ def test_progress_counter_waits_5_s_then_updates_one_line_on_a_terminal():
 @pytest.mark.parametrize("args, message", [
     (["diagnose", "nope.csv"], "does not exist"),
     (["diagnose", "{bad}"], "line 3, column 'omega'"),
-    (["diagnose", "{bad}", "--candidates", "wobble"], "--candidates: unknown effect(s) ['wobble']"),
-    (["diagnose", "{bad}", "--with", "wobble"], "--with: unknown effect(s) ['wobble']"),
-    (["diagnose", "{bad}", "--with", "delay,wobble"], "--with: unknown effect(s) ['wobble']"),
+    (["diagnose", "{bad}", "--candidates", "wobble"], "--candidates 'wobble': unknown effect(s) ['wobble']"),
+    (["diagnose", "{bad}", "--with", "wobble"], "--with 'wobble': unknown effect(s) ['wobble']"),
+    (["diagnose", "{bad}", "--with", "delay,wobble"], "--with 'delay,wobble': unknown effect(s) ['wobble']"),
     (["diagnose", "{bad}", "--separate", "delay"], "--separate 'delay': give exactly two effects"),
     (["diagnose", "{bad}", "--out", "{tmp}/p.csv"], "add --separate"),
     (["diagnose", "{bad}", "--separate", "delay,stiction", "--out", "{tmp}/no/p.csv"], "does not exist"),

@@ -89,7 +89,11 @@ def test_json_has_exactly_the_documented_shape():
     assert j["candidates"][0]["params"]["u_dead"] > 0
     assert j["verdict"] == "deadzone"
     assert [c["effect"] for c in j["chain"]] == ["deadzone"] and j["equivalents"] == {}
-    assert j["chain"][0] == j["candidates"][0]
+    # the chain's step is the first round's fit, refitted from its best extension: the same to 1e-6
+    first, step = j["candidates"][0], j["chain"][0]
+    assert step["effect"] == first["effect"] and set(step) == set(first)
+    assert step["rmse"] == pytest.approx(first["rmse"], rel=1e-6)
+    assert step["params"] == pytest.approx(first["params"], rel=1e-3)
     # never NaN in the JSON: a non-finite number becomes null
     d.baseline.params["B"] = float("nan")
     j = d.to_json()

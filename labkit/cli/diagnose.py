@@ -46,7 +46,7 @@ def _names(text: str, option: str) -> list[str]:
     names = [c.strip() for c in text.split(",") if c.strip()]
     bad = [c for c in names if c not in CATALOGUE]
     if bad or not names:
-        raise ParameterError(f"{option}: unknown effect(s) {bad or [text]!r}; use names from {list(CATALOGUE)!r}.")
+        raise ParameterError(f"{option} {text!r}: unknown effect(s) {bad or [text]!r}; use names from {list(CATALOGUE)!r}.")
     return names
 
 
@@ -124,9 +124,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         return _run(args, counter)
     except KeyboardInterrupt:
-        counter.close()
-        print(f"labkit diagnose: interrupted while diagnosing {args.file}; nothing written", file=sys.stderr)
-        return 130
+        counter.close()  # the app prints the one line: "labkit diagnose: interrupted; ..."
+        args.on_interrupt = f"{args.file} was being diagnosed; nothing was written"
+        raise
     finally:
         counter.close()
 

@@ -963,7 +963,9 @@ def effect_starts(name: str, base: FitResult, data: Data, sim: Simulator, n_grid
             # an effect fitted on its own output is started by the cost of its first fit stage
             keep = {}
             sim.run(m, before_sense=lambda o, keep=keep: keep.update(theta=o["theta"].copy(), omega=o["omega"].copy()))
-            cost = float(np.mean(eff.fit_residual(stage, keep, data) ** 2))
+            # the stage belongs to whichever effect declares it (already in the chain, or this one)
+            owner = next(e for e in m.effects if e.fit_stages)
+            cost = float(np.mean(owner.fit_residual(stage, keep, data) ** 2))
         else:
             out = sim.run(m)
             cost = float(np.mean((out["omega"] - data.omega) ** 2))
@@ -1007,12 +1009,13 @@ def _torque_residual(base: FitResult, data: Data) -> tuple[np.ndarray, np.ndarra
 
 
 def fit_with_effect(data, base: FitResult, name: str, *, sim: Simulator | None = None, n_starts: int = 1,
-                    max_nfev: int = 25) -> FitResult:
+                    max_nfev: int = 60) -> FitResult:
     """Add effect ``name`` to ``base.model`` and refit everything (base parameters and the effect's).
 
     Starts from the best points of :func:`effect_starts`; for an effect with
     discrete ``choices`` (the ripple's ``n``) the best start of each choice is
-    tried when ``n_starts`` > 1.
+    tried when ``n_starts`` > 1. ``max_nfev`` (60) bounds the solver's evaluations per start: 25
+    stopped an asymmetric friction 5 % short of the load torque it equals (a tie read as a loss).
     """
     t0 = time.perf_counter()
     data = as_data(data)

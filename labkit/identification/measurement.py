@@ -69,6 +69,7 @@ import numpy as np
 import pandas as pd
 
 from labkit.errors import DataFileError
+from labkit.safefiles import DATA_MAX_BYTES, read_text
 from labkit.identification import sensors
 from labkit.identification.sensors import _savgol_window, derive_speed  # noqa: F401  (derive_speed: public here too)
 
@@ -206,10 +207,8 @@ def _read_text(path) -> tuple[str, str]:
                             f"(current folder: {os.getcwd()!r}).")
     if p.is_dir():
         raise DataFileError(f"{source!r} is a folder, not a measurement file; pass the .csv file inside it.")
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        raise DataFileError(f"{source!r} is not a text (UTF-8) CSV file; export the data as CSV.") from None
+    # a regular file only, at most DATA_MAX_BYTES: a FIFO, a device or a link to one is refused unread
+    text = read_text(p, max_bytes=DATA_MAX_BYTES, what="measurement file", shown=source)
     return text, source
 
 
