@@ -543,6 +543,9 @@ SOLUTIONS = {
                          '.for_file(data_file)["effect"]',
         "MY_RMSE_AFTER": "fit_with_effect(df, base, MY_HYPOTHESIS).rmse",
         "MY_ANSWER": "MY_HYPOTHESIS",
+        # read off the printed staircase (the report's text), not the chain list the check compares with
+        "MY_CHAIN": '[ln.split()[1] for ln in d2.report().split("chain (RMSE staircase):")[1].splitlines()'
+                    ' if ln.strip().startswith("+")]',
     },
 }
 _PLACEHOLDER = r"^(\s*)({name})\s*=\s*(\.\.\.|None)(?=\s|$)"

@@ -322,7 +322,9 @@ def test_build_is_deterministic_and_loadable(tmp_path):
     fa, fb = (a / "delay__speed_current__10ms__dd12v.csv"), (b / "delay__speed_current__10ms__dd12v.csv")
     assert fa.read_bytes() == fb.read_bytes()
     df = load_measurement(fa)
-    assert list(df.columns[:4]) == ["t", "u", "omega", "i"]
+    header = next(ln for ln in fa.read_text().splitlines() if not ln.startswith("#"))
+    assert header.split(",") == ["t", "u", "omega", "i"]
+    assert {"t", "u", "omega", "i"} <= set(df.columns)  # (the loader adds the angle, by integration)
     assert df.attrs["sample_time"] == 0.01 and df.attrs["ra"] == MOTORS["dd12v"].R
     assert "counts_per_rev" not in fa.read_text().split("t,u,")[0]
     entry = ea["delay__speed_current__10ms__dd12v.csv"]

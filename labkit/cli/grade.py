@@ -1,4 +1,11 @@
-"""``labkit grade``: grade a class's exported results, every number recomputed from its data."""
+"""``labkit grade``: grade a class's exported results, every number recomputed from its data.
+
+Grade every submission folder in SUBMISSIONS_DIR (one folder per student with its results.json
+and the data files it names). Each number is recomputed from the student's own data within
+documented tolerances (docs/results-schema.md); the mystery effect is checked against the answer
+keys written by `labkit mystery`. Writes one row per student, one column per item ('pass: ...' /
+'fail: ...'), prints a class summary and saves it as PNG.
+"""
 
 from __future__ import annotations
 
@@ -12,17 +19,10 @@ from labkit.cli.args import add_force
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "grade",
-        help="grade a folder of student submissions (results.json + data files) into grades.csv",
-        description=(
-            "Grade every submission folder in SUBMISSIONS_DIR (one folder per student with its "
-            "results.json and the data files it names). Each number is recomputed from the student's "
-            "own data within documented tolerances (docs/results-schema.md); the mystery effect is "
-            "checked against the answer keys written by `labkit mystery`. Writes one row per student, "
-            "one column per item ('pass: ...' / 'fail: ...'), prints a class summary and saves it as PNG."
-        ),
-    )
+    # the description is this module's docstring after its first line
+    p = sub.add_parser("grade", help="grade a folder of student submissions (results.json + data files) into grades.csv",
+                       description=__doc__.split("\n\n", 1)[1].strip(),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("submissions", metavar="SUBMISSIONS_DIR", help="folder with one folder per student")
     p.add_argument("--out", default="grades.csv",
                    help="grades table to write (default grades.csv); never inside SUBMISSIONS_DIR; an existing "

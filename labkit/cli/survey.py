@@ -1,4 +1,10 @@
-"""``labkit survey``: the course survey's statistics (paper Table 3) and chart (Fig. 8)."""
+"""``labkit survey``: the course survey's statistics (paper Table 3) and chart (Fig. 8).
+
+Read a survey CSV (header = question texts, one row per respondent, answers 1-5 or blank) and
+print per question n, median, mean, mode (ties: the lowest), min and max, as the paper's Table
+3; save the response distribution as a diverging stacked bar chart (the paper's Fig. 8). Blank
+answers are missing; invalid ones are reported with their row and left out.
+"""
 
 from __future__ import annotations
 
@@ -10,17 +16,10 @@ from labkit.cli.args import add_force
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "survey",
-        help="survey statistics per question (median, mean, mode, min, max, n) and a diverging bar chart",
-        description=(
-            "Read a survey CSV (header = question texts, one row per respondent, answers 1-5 or blank) "
-            "and print per question n, median, mean, mode (ties: the lowest), min and max, as the "
-            "paper's Table 3; save the response distribution as a diverging stacked bar chart "
-            "(the paper's Fig. 8). Blank answers are missing; invalid ones are reported with their "
-            "row and left out."
-        ),
-    )
+    # the description is this module's docstring after its first line
+    p = sub.add_parser("survey", help="survey statistics per question (median, mean, mode, min, max, n) and a diverging bar chart",
+                       description=__doc__.split("\n\n", 1)[1].strip(),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("file", metavar="FILE.csv", help="survey answers (CSV)")
     p.add_argument("--out", default=".", metavar="DIR",
                    help="folder for the chart FILE-distribution.png (default: current folder)")

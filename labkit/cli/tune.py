@@ -1,4 +1,11 @@
-"""``labkit tune``: identify the FOPDT model (Eq. 6) from a step-test file and print the IMC gains (Eq. 7)."""
+"""``labkit tune``: identify the FOPDT model (Eq. 6) from a step-test file and print the IMC gains (Eq. 7).
+
+Read a step-test measurement (CSV with columns t [s], u [V], omega [rad/s]; leading '# key:
+value' lines allowed), find the controller-output step, estimate the first-order-plus-dead-time
+model K e^(-td s)/(tau s + 1) (paper Eq. 6) by the 63.2 %, two-point and least-squares methods,
+and print the IMC gains Kc = tau / (K (tau_cl + td)), Ti = tau (Eq. 7) for
+labkit.control.controller.PID.
+"""
 
 from __future__ import annotations
 
@@ -12,17 +19,10 @@ METHODS = {"lsq": "least squares", "632": "63.2%", "two-point": "two-point"}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "tune",
-        help="identify K, tau, td from an open-loop step file and print the IMC PI gains",
-        description=(
-            "Read a step-test measurement (CSV with columns t [s], u [V], omega [rad/s]; leading "
-            "'# key: value' lines allowed), find the controller-output step, estimate the first-order-"
-            "plus-dead-time model K e^(-td s)/(tau s + 1) (paper Eq. 6) by the 63.2 %, two-point and "
-            "least-squares methods, and print the IMC gains Kc = tau / (K (tau_cl + td)), Ti = tau "
-            "(Eq. 7) for labkit.control.controller.PID."
-        ),
-    )
+    # the description is this module's docstring after its first line
+    p = sub.add_parser("tune", help="identify K, tau, td from an open-loop step file and print the IMC PI gains",
+                       description=__doc__.split("\n\n", 1)[1].strip(),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("file", metavar="STEP.csv", help="step-test measurement file")
     p.add_argument("--tau-cl", type=float, default=None, metavar="SECONDS",
                    help="desired closed-loop time constant [s] (default: tau, the paper's choice)")
