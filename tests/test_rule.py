@@ -125,6 +125,36 @@ def names(chain):
     return "".join(k for c in chain for k, v in NAMES.items() if v == c.effect)
 
 
+def test_sums_of_squares_below_one_and_zero_are_used_as_they_are():
+    # SSE in (rad/s)^2 is often below 1: the floor against log(0) must not lift it
+    assert rule.delta_bic(0.25, 0.5, 5, 5, 100.0) == pytest.approx(100 * math.log(0.5), rel=1e-12)
+    # a perfect fit (SSE 0) is a very large, finite improvement; a perfect old fit a very large loss
+    assert rule.delta_bic(0.0, 1.0, 5, 5, 100.0) == pytest.approx(100 * math.log(1e-300))
+    assert rule.delta_bic(1.0, 0.0, 5, 5, 100.0) == pytest.approx(-100 * math.log(1e-300))
+    # equivalence on small SSEs: 0.40 vs 0.41 on 100 samples is 2.5 of evidence, inside the margin
+    assert rule.equivalent(0.0, 1.0, 0.40, 0.41, 100.0)
+    assert rule.equivalent(0.0, 1.0, 0.0, 0.0, 100.0)      # two perfect fits: the same
+
+
+def test_improvement_of_a_meaningless_old_rmse_is_zero():
+    assert rule.improvement(0.5, -1.0) == 0.0
+    assert rule.improvement(0.5, float("nan")) == 0.0
+
+
+def test_the_margins_are_strict_and_exactly_ten():
+    lead = Item("lead", 7, -100.0)
+    # two items: the simpler one within the margin (9.5 < 10) takes first place
+    assert [c.name for c in rule.rank([lead, Item("simple", 6, -90.5)])] == ["simple", "lead"]
+    # at the margin exactly (-100 + 10) or beyond it (10.5, 50) it does not
+    for d in (-90.0, -89.5, -50.0):
+        assert [c.name for c in rule.rank([lead, Item("simple", 6, d)])] == ["lead", "simple"], d
+    # the prediction test is strict: a difference equal to the noise can be told apart
+    assert not rule.equivalent(1.0, 1.0, 1.0, 1.0, 100.0)
+    # the evidence test is strict: N_eff |ln(SSE_a / SSE_b)| = 10 exactly is not a tie
+    assert 10 * abs(math.log(math.e)) == rule.OCCAM_MARGIN
+    assert not rule.equivalent(0.0, 1.0, math.e, 1.0, 10.0)
+
+
 def test_greedy_dead_end_is_avoided_by_the_beam():
     # 'a' is the best single effect, but nothing passes after it; 'b' then 'c' goes much further
     table = {S(""): (3000.0, 4), S("a"): (1500.0, 5), S("b"): (1520.0, 6), S("c"): (2900.0, 5),
