@@ -148,6 +148,8 @@ def test_the_margins_are_strict_and_exactly_ten():
     # at the margin exactly (-100 + 10) or beyond it (10.5, 50) it does not
     for d in (-90.0, -89.5, -50.0):
         assert [c.name for c in rule.rank([lead, Item("simple", 6, d)])] == ["lead", "simple"], d
+    # only a simpler model moves up: a more complex one within the margin stays behind the lead
+    assert [c.name for c in rule.rank([lead, Item("complex", 8, -95.0)])] == ["lead", "complex"]
     # the prediction test is strict: a difference equal to the noise can be told apart
     assert not rule.equivalent(1.0, 1.0, 1.0, 1.0, 100.0)
     # the evidence test is strict: N_eff |ln(SSE_a / SSE_b)| = 10 exactly is not a tie
