@@ -22,27 +22,9 @@ import pytest
 from labkit.identification.diagnose import diagnose
 from labkit.identification.measurement import load_measurement
 from refsim.corpus import build, ci_specs
+from refsim.score import effect_set, fitted_mass
 
 pytestmark = pytest.mark.discovery
-
-
-def effect_set(js: dict) -> set:
-    if isinstance(js.get("chain"), list):
-        return {c["effect"] for c in js["chain"]}
-    v = js.get("verdict", "none")
-    return set() if v in (None, "none") else {v}
-
-
-def fitted_mass(js: dict):
-    sources = []
-    if js.get("chain"):
-        sources.append(js["chain"][-1].get("params") or {})
-    sources.append((js.get("baseline") or {}).get("params") or {})
-    for params in sources:
-        for key in ("M", "mass", "m", "J"):
-            if params.get(key) is not None:
-                return float(params[key])
-    return None
 
 
 @pytest.fixture(scope="module")

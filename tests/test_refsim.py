@@ -350,3 +350,17 @@ def test_build_writes_truth_json(tmp_path):
     assert e["axis"] == "linear" and e["mass"] == Axis().M and e["effects"] == ["asymmetric_friction"]
     head = (tmp_path / name).read_text().split("\n")[:6]
     assert "# axis: linear" in head and "t,torque,theta" in head
+
+
+def test_scoring_reads_the_chain_else_the_verdict_and_the_mass_from_the_last_step():
+    from refsim.score import effect_set, fitted_mass
+
+    chain = {"verdict": "delay", "chain": [{"effect": "delay", "params": {"M": 30.0}},
+                                           {"effect": "stiction", "params": {"M": 35.0}}],
+             "baseline": {"params": {"M": 20.0}}}
+    assert effect_set(chain) == {"delay", "stiction"}
+    assert effect_set({"verdict": "deadzone"}) == {"deadzone"}
+    assert effect_set({"verdict": "none", "chain": []}) == set() == effect_set({"verdict": None})
+    assert fitted_mass(chain) == 35.0                       # the last step of the chain
+    assert fitted_mass({"chain": [], "baseline": {"params": {"J": 2.0}}}) == 2.0
+    assert fitted_mass({"baseline": {"params": {}}}) is None

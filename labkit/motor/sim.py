@@ -154,13 +154,7 @@ def simulate_arrays(model, u, t=None, *, duration=None, sample_time=None, dt=1e-
     model = as_model(model)
     dt = _check_dt(dt)
     if callable(u):
-        if t is not None:
-            t_out = _as_time(t)
-            t0, t_end = t_out[0], t_out[-1]
-        else:
-            t_end = _duration(duration)
-            t0, t_out = 0.0, None
-        n = max(1, math.ceil((t_end - t0) / dt - 1e-9))
+        t0, t_out, n = _time_grid(t, duration, dt)
         tau = t0 + dt * np.arange(n)
         v_cmd = _eval_callable(u, tau)
     elif np.ndim(u) == 0:
@@ -170,13 +164,7 @@ def simulate_arrays(model, u, t=None, *, duration=None, sample_time=None, dt=1e-
             raise SignalError(f"u must be a voltage, an array of voltages or a function of t, got {u!r}.") from None
         if not math.isfinite(level):
             raise SignalError(f"u = {level!r}; the voltage must be a finite number.")
-        if t is not None:
-            t_out = _as_time(t)
-            t0, t_end = t_out[0], t_out[-1]
-        else:
-            t_end = _duration(duration)
-            t0, t_out = 0.0, None
-        n = max(1, math.ceil((t_end - t0) / dt - 1e-9))
+        t0, t_out, n = _time_grid(t, duration, dt)
         v_cmd = np.full(n, level)
     else:
         if t is None:
@@ -240,6 +228,18 @@ def _duration(duration) -> float:
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not math.isfinite(duration) or duration <= 0:
         raise SignalError(f"duration must be a positive number of seconds, got {duration!r}.")
     return float(duration)
+
+
+def _time_grid(t, duration, dt: float):
+    """Start time [s], output times (``None``: every step) and number of steps of ``dt`` [s] for a run
+    given by its output times ``t`` or, when ``t`` is ``None``, by its ``duration`` [s]."""
+    if t is not None:
+        t_out = _as_time(t)
+        t0, t_end = t_out[0], t_out[-1]
+    else:
+        t_end = _duration(duration)
+        t0, t_out = 0.0, None
+    return t0, t_out, max(1, math.ceil((t_end - t0) / dt - 1e-9))
 
 
 def simulate(model=None, u=12.0, t=None, *, duration=None, sample_time=None, dt=1e-3, x0=None) -> pd.DataFrame:
