@@ -72,6 +72,37 @@ AREAS = {
 }
 
 
+#: Surviving mutants checked by hand to be equivalent, per area: (line before, line after), as in
+#: cosmic-ray's diff with the indentation stripped -> why no input the code can get tells them apart.
+#: Matched by the text of the line, not its number. Only mutants someone checked belong here: a
+#: survivor not listed is printed as NOT KILLED (write a test that kills it, or check it and add it).
+EQUIVALENT: dict[str, dict[tuple[str, str], str]] = {
+    "kernel": {},
+    "grader": {},
+}
+
+
+def _changed_lines(diff: str) -> tuple[str, str]:
+    """The first removed and the first added line of a mutant's diff, stripped."""
+    lines = diff.split("--- mutation diff ---", 1)[-1].splitlines()
+    old = next((x[1:].strip() for x in lines if x.startswith("-") and not x.startswith("---")), "")
+    new = next((x[1:].strip() for x in lines if x.startswith("+") and not x.startswith("+++")), "")
+    return old, new
+
+
+def _squeeze(line: str) -> str:
+    return "".join(line.split())     # cosmic-ray writes a replaced number as "( 10)"
+
+
+def explain(area: str, diff: str) -> str | None:
+    """Why a surviving mutant of ``area`` is equivalent, or None when nobody checked it."""
+    old, new = (_squeeze(x) for x in _changed_lines(diff))
+    for (o, n), why in EQUIVALENT.get(area, {}).items():
+        if (_squeeze(o), _squeeze(n)) == (old, new):
+            return why
+    return None
+
+
 def _copy_tree(dest: Path) -> None:
     if dest.exists():
         shutil.rmtree(dest)
@@ -193,14 +224,25 @@ def main(argv=None) -> int:
         else:
             rep = run_area(name, AREAS[name], full=args.full)
         results[name] = rep
+        rep["equivalent"] = 0
         for row, fn, op, diff in rep["survivors"]:
-            print(f"\n--- [{name}] survivor: line {row} in {fn} ({op})\n{diff.strip()}")
-    print("\narea        mutants  killed  timeout  survived  incompetent  kill rate  minutes")
+            why = explain(name, diff)
+            rep["equivalent"] += why is not None
+            verdict = f"equivalent: {why}" if why else "NOT KILLED (not explained: kill it with a test, or check it)"
+            print(f"\n--- [{name}] survivor: line {row} in {fn} ({op})\n    {verdict}\n{diff.strip()}")
+    print("\nsurvivors, one line each:")
+    for name, r in results.items():
+        for row, _fn, _op, diff in r["survivors"]:
+            old, new = _changed_lines(diff)
+            why = explain(name, diff)
+            print(f"  [{name}] line {row}: {old!r} -> {new!r}: {('equivalent, ' + why) if why else 'NOT KILLED'}")
+    print("\narea        mutants  killed  timeout  survived (equivalent, not explained)  incompetent  kill rate  minutes")
     for name, r in results.items():
         done = r["killed"] + r["timeout"] + r["survived"]
         rate = 100.0 * (r["killed"] + r["timeout"]) / done if done else float("nan")
         print(f"{name:10s} {r['total']:8d} {r['killed']:7d} {r['timeout']:8d} {r['survived']:9d} "
-              f"{r['incompetent']:12d} {rate:9.1f} % {r['minutes']:7.1f}")
+              f"({r['equivalent']:3d}, {r['survived'] - r['equivalent']:3d}){'':19s} {r['incompetent']:12d} "
+              f"{rate:9.1f} % {r['minutes']:7.1f}")
     return 0
 
 

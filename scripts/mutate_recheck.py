@@ -49,7 +49,9 @@ def main(name: str) -> int:
     left = 0
     for (row, op, diff), killed in zip(rows, kills):
         lines = [x for x in diff.splitlines() if x[:1] in "+-" and not x.startswith(("---", "+++"))]
-        print(f"{'killed  ' if killed else 'SURVIVES'} line {row} {op}: {' / '.join(x.strip() for x in lines)}")
+        why = None if killed else M.explain(name, diff)
+        print(f"{'killed  ' if killed else 'SURVIVES'} line {row} {op}: {' / '.join(x.strip() for x in lines)}"
+              + (f"  [equivalent: {why}]" if why else ""))
         left += not killed
     print(f"[{name}] {len(rows)} survivors of the run: {len(rows) - left} now killed, {left} left")
     return 0

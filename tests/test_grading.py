@@ -333,7 +333,7 @@ def test_a_load_file_that_is_not_json_is_named(variant):
     assert not o.passed and "'runs/load.json' is not valid JSON" in o.reason, o.reason
 
 
-@pytest.mark.parametrize("header", ["", "# sample_time: -0.05\n"])
+@pytest.mark.parametrize("header", ["", "# sample_time: -0.05\n", "# sample_time: 0\n"])
 def test_a_windup_file_without_a_usable_sample_time_is_graded_from_its_time_column(variant, header):
     """Consistent submission (hash updated): the sample time comes from the spacing of t."""
     bob = variant()
@@ -690,3 +690,53 @@ def test_grading_only_some_lessons(good):
     assert set(g.grade_folder(folder).outcomes) == set(g.items)
     with pytest.raises(grading.ParameterError, match="unknown lesson"):
         grading.Grader(lessons=["03-step_test"])
+
+
+def test_a_wrong_effect_named_after_the_hidden_one_in_the_alphabet_fails_too(variant, good):
+    from labkit.motor.effects import REGISTRY
+
+    _, keys = good
+    bob = variant()
+    truth = grading.AnswerKeys.load(keys).for_file(bob / "runs" / "mystery-07.csv")["effect"]
+    wrong = max(REGISTRY)                            # voltage_saturation: the last name
+    assert wrong > truth, truth
+    classroom.set_value(bob, M, "effect", wrong)
+    g = grade_one(bob, keys)
+    assert g.outcomes[f"{M}.effect"].reason.startswith(f"'{wrong}', but the hidden effect is '{truth}'")
+    assert "wrong effect" in g.outcomes[f"{M}.effect_params"].reason
+
+
+def test_fitted_parameters_that_make_no_model_fail_that_item_only(variant, good):
+    _, keys = good
+    bob = variant()
+    v = results.load(bob / "results.json")["lessons"][M]["values"]
+    classroom.set_value(bob, M, "params_after", {**v["params_after"], "J": -1.0})   # a negative inertia
+    out = grade_one(bob, keys).outcomes
+    o = out[f"{M}.rmse_after"]
+    assert not o.passed and o.reason.startswith("the fitted parameters do not make a valid model"), o.reason
+    assert out[f"{M}.rmse_before"].passed and out[f"{M}.effect"].passed
+
+
+def test_claiming_no_effect_with_an_unchanged_error_is_consistent(variant, good):
+    """effect 'none' and params_after = params_before: rmse_after = rmse_before is right, not 'no improvement'
+    (the effect item fails on its own: the key hides an effect)."""
+    _, keys = good
+    bob = variant()
+    v = results.load(bob / "results.json")["lessons"][M]["values"]
+    classroom.set_value(bob, M, "effect", "none")
+    classroom.set_value(bob, M, "params_after", v["params_before"])
+    classroom.set_value(bob, M, "rmse_after", v["rmse_before"])
+    out = grade_one(bob, keys).outcomes
+    assert out[f"{M}.rmse_after"].passed, out[f"{M}.rmse_after"].reason
+    assert not out[f"{M}.effect"].passed
+
+
+def test_fitted_parameters_before_that_make_no_model_do_not_stop_rmse_after_being_graded(variant, good):
+    _, keys = good
+    bob = variant()
+    v = results.load(bob / "results.json")["lessons"][M]["values"]
+    classroom.set_value(bob, M, "params_before", {**v["params_before"], "J": -1.0})
+    out = grade_one(bob, keys).outcomes
+    o = out[f"{M}.rmse_before"]
+    assert not o.passed and o.reason.startswith("the fitted parameters do not make a valid model"), o.reason
+    assert out[f"{M}.rmse_after"].passed, out[f"{M}.rmse_after"].reason

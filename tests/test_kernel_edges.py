@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from labkit import MotorModel, lab_motor
+from labkit import EMG30, MotorModel, lab_motor
 from labkit.motor import kernel
 from labkit.motor.effects import create
 from labkit.motor.sim import simulate_arrays
@@ -163,3 +163,124 @@ def test_a_long_fractional_delay_shifts_the_command_by_exactly_that_time():
     assert t[k] == pytest.approx(0.05 + 0.300, abs=1e-9)
     assert late["v"][k] == pytest.approx(6.0, rel=1e-12)          # half a step late: half the command
     assert late["v"][k + 1] == 12.0
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0], ids=["real", "complex"])
+def test_discretize_near_a_repeated_eigenvalue_is_the_exact_zero_order_hold(sign):
+    """|disc| below 1e-9 m^2 (eigenvalues m +/- sqrt(disc) nearly equal): the closed form uses the
+    series C = e^(mh) (1 + disc h^2 / 2), S = e^(mh) h (1 + disc h^2 / 6) (no cancellation in
+    sinh(s h) / s). With m h = -10 the correction disc h^2 is 8e-8, so a wrong series term is 1e3
+    times the tolerance; the kernel agrees with scipy's expm (Van Loan) to about 5e-14."""
+    from scipy.linalg import expm
+
+    Ra, La, J, B, h = 2.0, 1.0, 1.0, 0.0, 10.0       # m = -1 s^-1, (a - d)^2 / 4 = 1
+    Ks = math.sqrt(1.0 - sign * 8e-10)               # disc = 1 - Ks^2 = sign * 8e-10 = sign * 8e-10 m^2
+    A = np.array([[-Ra / La, -Ks / La], [Ks / J, -B / J]])
+    M = np.zeros((4, 4))
+    M[:2, :2], M[:2, 2:] = A * h, np.diag([1.0 / La, 1.0 / J]) * h
+    E = expm(M)
+    out = np.empty(9)
+    kernel.discretize(Ra, La, Ks, J, B, h, out)
+    np.testing.assert_allclose(out[:4], E[:2, :2].ravel(), rtol=1e-12, atol=0)
+    np.testing.assert_allclose(out[[4, 5, 6, 7]], np.concatenate([E[:2, 2], E[:2, 3]]), rtol=1e-12, atol=0)
+
+
+def test_thermal_drift_settles_at_the_equilibrium_of_eqs_1_to_5_with_the_heated_resistance():
+    """A low-resistance motor (0.02 ohm) under a load torque: i^2 heating raises R by 45 %. At rest
+    of all states Eqs. (1)-(5) with R = R_a (1 + g i^2) give Ks i = Tc - T_load + B omega and
+    U = R i + Ks omega; the kernel (which re-discretises when R moved by 1e-5 of R_a) lands within
+    1.6e-7 of that equilibrium."""
+    from scipy.optimize import brentq
+
+    Ra, g, V = 0.02, 2.0, 0.5                        # [ohm], [1/A^2], [V]
+    m = MotorModel(P.replace(Ra=Ra), (create("thermal_drift", thermal_gain=g, thermal_tau=0.5),
+                                      create("load_torque", T_load=-0.2)))
+    c = m.coefficients()
+
+    def torque_balance(i):
+        R = Ra * (1.0 + g * i * i)
+        return c.Ks * i + c.T_ext - c.Tc_pos - c.B_pos * (V - R * i) / c.Ks
+
+    i = brentq(torque_balance, 1e-9, V / Ra, xtol=1e-15)
+    omega = (V - Ra * (1.0 + g * i * i) * i) / c.Ks
+    assert Ra * (1.0 + g * i * i) > 1.4 * Ra                # the winding really heats
+    out = simulate_arrays(m, V, duration=15.0, dt=1e-3)     # 30 thermal time constants
+    assert out["omega"][-1] == pytest.approx(omega, rel=2e-6)
+    assert out["i"][-1] == pytest.approx(i, rel=2e-6)
+
+
+def test_a_delay_buffer_too_short_for_the_fractional_step_delays_by_whole_steps_only():
+    """kernel.run with a buffer of nd slots for a delay of nd + 0.5 steps: the fractional part is
+    dropped (the kernel docstring), the command arrives exactly nd steps late."""
+    h = 1e-3
+    coef = MotorModel(P, (create("delay", t_delay=2.5 * h),)).coefficients().to_array(h)
+    nd = int(coef[kernel.DELAY_STEPS])
+    assert nd == 2 and coef[kernel.DELAY_FRAC] == pytest.approx(0.5)
+    v_cmd = np.array([0.0, 6.0, 12.0, 12.0, 3.0, 3.0, 3.0])
+    out_v, out_i, out_w, out_th = (np.empty(v_cmd.size) for _ in range(4))
+    state = np.zeros(kernel.N_STATE)
+    state[kernel.S_STUCK] = 1.0
+    kernel.run(coef, state, np.zeros(nd), v_cmd, h, out_v, out_i, out_w, out_th)
+    np.testing.assert_array_equal(out_v, np.concatenate([[0.0, 0.0], v_cmd[:-nd]]))
+
+
+def test_a_reverse_coast_down_to_a_stop_is_exactly_the_shifted_model():
+    """-6 V, then 0 V: the shaft coasts down backwards and stops inside a step, where the stop
+    instant and the current at it come from the reverse friction (B + dB, Tc + dTc). With
+    asymmetric friction this is the base model with those values, step by step, stop included."""
+    dTc, dB = 0.01, 4e-3
+    t = np.arange(0, 0.6, 0.001)
+    u = np.where(t < 0.3, -6.0, 0.0)
+    asym = simulate_arrays(MotorModel(P, (create("asymmetric_friction", dTc=dTc, dB=dB),)), u, t)
+    shifted = simulate_arrays(MotorModel(P.replace(Tc=P.Tc + dTc, B=P.B + dB)), u, t)
+    assert asym["omega"][-1] == 0.0 and np.min(asym["omega"]) < -5.0         # it ran backwards and stopped
+    for name in ("omega", "i", "theta"):
+        np.testing.assert_allclose(asym[name], shifted[name], rtol=1e-12, atol=1e-12)
+
+
+def test_a_current_that_reaches_its_limit_inside_a_step_converges_to_the_fine_step_solution():
+    """3 V, then 12 V with i_max = 1 A: in the step where the current reaches the limit the shaft
+    first moves freely (Eqs. 1-5) for the part of the step before it, then under K_s i_max. At
+    1 ms the kernel is within 1.7e-3 rad/s (9e-5 of the peak) and 3.3e-4 rad of the same model
+    at 10 us steps; moving under K_s i_max for the whole step would be 1.7e-2 rad/s off."""
+    m = MotorModel(P, (create("current_limit", i_max=1.0),))
+    t = np.round(np.arange(0, 0.6, 0.001), 9)
+    u = np.where(t < 0.3, 3.0, 12.0)
+    coarse = simulate_arrays(m, u, t, dt=1e-3)
+    fine = simulate_arrays(m, u, t, dt=1e-5)
+    assert np.max(coarse["i"][t < 0.3]) < 0.5 and np.max(coarse["i"]) == 1.0       # the limit acts at 12 V
+    assert np.max(np.abs(coarse["omega"] - fine["omega"])) < 5e-3
+    assert np.max(np.abs(coarse["theta"] - fine["theta"])) < 1e-3
+
+
+@pytest.mark.parametrize("volts, T_load", [(6.0, -0.035), (-6.0, 0.035)], ids=["forwards", "backwards"])
+def test_breaking_away_against_a_load_torque_is_solved_inside_the_step(volts, T_load):
+    """At rest against a load of 0.035 N m (below the 0.04 N m Coulomb friction, so it holds at
+    0 V), a voltage step: the shaft breaks away when K_s i = Tc + |T_load| (Eqs. 1-5), an instant
+    the kernel solves for inside the 1 ms step. Stepping at 1 ms and at 10 us then agree to ~5e-12
+    (rad/s and A): the same trajectory, not an approximation of it."""
+    m = MotorModel(P, (create("load_torque", T_load=T_load),))
+    t = np.round(np.arange(0, 0.5, 0.001), 9)
+    u = np.where(t < 0.05, 0.0, volts)
+    coarse = simulate_arrays(m, u, t, dt=1e-3)
+    fine = simulate_arrays(m, u, t, dt=1e-5)
+    assert np.all(coarse["omega"][t <= 0.05] == 0.0) and abs(coarse["omega"][-1]) > 5.0   # holds, then runs
+    np.testing.assert_allclose(coarse["omega"], fine["omega"], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(coarse["i"], fine["i"], rtol=0, atol=1e-11)
+    np.testing.assert_allclose(coarse["theta"], fine["theta"], rtol=0, atol=5e-5)      # trapezoid angle, O(h^2)
+
+
+def test_the_current_where_the_shaft_stops_inside_a_step_converges_to_the_fine_step_solution():
+    """The small wheel (EMG30 alone) coasts from 6 V to a stop at 0 V, 23 ms after the switch. The
+    step with the stop is split: Eqs. (1)-(5) up to the stop instant (found by interpolating omega
+    linearly), then the stick test. At 1 ms the current is within 5e-7 A, the speed within 1e-12
+    rad/s and the angle within 1e-4 rad of the same model at 10 us steps."""
+    m = MotorModel(EMG30)
+    t = np.round(np.arange(0, 0.3, 0.001), 9)
+    u = np.where(t < 0.15, 6.0, 0.0)
+    coarse = simulate_arrays(m, u, t, dt=1e-3)
+    fine = simulate_arrays(m, u, t, dt=1e-5)
+    assert coarse["omega"][-1] == 0.0 and np.all(coarse["omega"][t < 0.15][1:] > 0)     # ran, then stopped
+    np.testing.assert_allclose(coarse["i"], fine["i"], rtol=0, atol=5e-6)
+    np.testing.assert_allclose(coarse["omega"], fine["omega"], rtol=0, atol=1e-11)
+    np.testing.assert_allclose(coarse["theta"], fine["theta"], rtol=0, atol=1e-3)

@@ -178,10 +178,10 @@ def grade_imc_tuning(ctx: LessonContext) -> dict[str, Outcome]:
         tau_cl, note = None, f" [{exc}; used the paper's tau_cl = tau]"
     cands, cand_models = {}, []
     for m in ident.methods:
-        cands[f"{m.method}, td=0"] = imc_tuning(m.K, m.tau, 0.0, tau_cl=tau_cl)
-        cand_models.append(m)
-        if m.td > 0:
-            cands[f"{m.method}, td={m.td:.3g} s"] = imc_tuning(m.K, m.tau, m.td, tau_cl=tau_cl)
+        # dead time 0 as the paper, and the method's own td (>= 0; when it is 0 the two candidates
+        # are the same number and _closest's min() keeps the first, "td=0")
+        for label, td in ((f"{m.method}, td=0", 0.0), (f"{m.method}, td={m.td:.3g} s", m.td)):
+            cands[label] = imc_tuning(m.K, m.tau, td, tau_cl=tau_cl)
             cand_models.append(m)
     pct = {k: {"Eq. (7) with the percent gain K%/% instead of K in (rad/s)/V": g.Kc * m.K / m.K_percent}
            for (k, g), m in zip(cands.items(), cand_models)}
@@ -442,7 +442,7 @@ def _effect_param_outcome(ctx: LessonContext, key: dict, claimed: str) -> Outcom
         lim = max(rtol * abs(true), atol)
         diff = abs(v - true)
         if name in _CYCLIC:  # a phase in counts: 0.98 and 0.02 are 0.04 apart
-            diff = min(diff % _CYCLIC[name], -diff % _CYCLIC[name])
+            diff = abs(math.remainder(diff, _CYCLIC[name]))  # the distance to the nearest whole period
         if diff <= lim:
             ok.append(f"{name} {fmt(v)}")
         else:

@@ -44,6 +44,8 @@ except ImportError:  # pragma: no cover - exercised only without numba
         return lambda f: f
 
 # Indices into the coefficient vector (see labkit.motor.model.PlantCoefficients).
+# Each direction-dependent coefficient has its reverse value right after the forward one
+# (``B_NEG = B_POS + 1``, ...): ``coef[B_POS + side]`` with ``side`` 0 forwards, 1 backwards.
 R, L, KS, J, B_POS, B_NEG, TC_POS, TC_NEG, TBRK_POS, TBRK_NEG = range(10)
 V_SUPPLY, V_MAX, DEADZONE, DELAY_STEPS, I_MAX = range(10, 15)
 T_EXT, RIPPLE_AMP, RIPPLE_N, RIPPLE_PHASE, THERMAL_GAIN, THERMAL_TAU = range(15, 21)
@@ -74,7 +76,7 @@ def discretize(Ra, La, Ks, J, B, h, out):
     c = Ks / J
     d = -B / J
     m = 0.5 * (a + d)
-    p = 0.5 * (a - d)
+    p = a - m  # = (a - d) / 2
     disc = p * p + b * c  # eigenvalues are m +/- sqrt(disc)
     # e^(A h) = e^(m h) [C I + S (A - m I)], with (A - m I)^2 = disc I
     if disc > 1e-9 * (m * m):
@@ -128,17 +130,17 @@ def _from_rest(i, v, tx, hs, Rcur, La, Ks, Jm, coef, dtmp):
     time it does so is solved for and the shaft moves for the rest of it.
     Returns ``(i, omega, dtheta, stuck)``.
     """
-    if hs <= 0.0:
-        return i, 0.0, 0.0, True
     i_inf = v / Rcur
-    i_end = i_inf + (i - i_inf) * math.exp(-Rcur * hs / La)
+    # expm1: with no time left (hs = 0) i_end is i exactly, and the shaft stays at rest below
+    i_end = i + (i - i_inf) * math.expm1(-Rcur * hs / La)
     drive = Ks * i_end + tx
     if -coef[TBRK_NEG] <= drive <= coef[TBRK_POS]:
         return i_end, 0.0, 0.0, True
-    sgn = 1.0 if drive > 0.0 else -1.0
-    thr = coef[TBRK_POS] if sgn > 0.0 else coef[TBRK_NEG]
+    sgn = math.copysign(1.0, drive)  # drive != 0: it is outside the breakaway band
+    side = int(drive < 0.0)
+    thr = coef[TBRK_POS + side]
     tau = 0.0
-    if sgn * (Ks * i + tx) < thr and i != i_inf:
+    if sgn * (Ks * i + tx) < thr:  # (so i != i_inf: with i = i_inf, i_end = i would not break away)
         ratio = ((sgn * thr - tx) / Ks - i_inf) / (i - i_inf)
         if 0.0 < ratio < 1.0:
             tau = min(hs, -La / Rcur * math.log(ratio))
@@ -146,8 +148,8 @@ def _from_rest(i, v, tx, hs, Rcur, La, Ks, Jm, coef, dtmp):
     hm = hs - tau
     if hm <= 0.0:
         return i, 0.0, 0.0, True
-    discretize(Rcur, La, Ks, Jm, coef[B_POS] if sgn > 0.0 else coef[B_NEG], hm, dtmp)
-    T = tx - sgn * (coef[TC_POS] if sgn > 0.0 else coef[TC_NEG])
+    discretize(Rcur, La, Ks, Jm, coef[B_POS + side], hm, dtmp)
+    T = tx - sgn * coef[TC_POS + side]
     i_new = dtmp[0] * i + dtmp[4] * v + dtmp[6] * T
     w_new = dtmp[2] * i + dtmp[5] * v + dtmp[7] * T
     if w_new * sgn <= 0.0:
@@ -169,8 +171,7 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
     La = coef[L]
     Ks = coef[KS]
     Jm = coef[J]
-    vsup = coef[V_SUPPLY]
-    vmax = coef[V_MAX]
+    vlim = min(coef[V_MAX], coef[V_SUPPLY])  # driver saturation and supply clamp: the lower one acts
     dz = coef[DEADZONE]
     nd = int(coef[DELAY_STEPS])
     fr = coef[DELAY_FRAC]
@@ -218,21 +219,8 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
             if bi >= nd:
                 bi = 0
             v = vd
-        if dz > 0.0:
-            if abs(v) <= dz:
-                v = 0.0
-            elif v > 0.0:
-                v = v - dz
-            else:
-                v = v + dz
-        if v > vmax:
-            v = vmax
-        elif v < -vmax:
-            v = -vmax
-        if v > vsup:
-            v = vsup
-        elif v < -vsup:
-            v = -vsup
+        v = math.copysign(max(abs(v) - dz, 0.0), v)  # deadzone: |v| loses dz (0 inside it)
+        v = min(max(v, -vlim), vlim)
         # --- thermal: winding resistance rises with i^2 (first order) ---
         if gth > 0.0:
             rth += h / tth * (gth * i * i - rth)
@@ -248,14 +236,15 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
         # --- Eq. (2): Coulomb friction holds the shaft or opposes its motion ---
         if stuck:
             i, w, dth, stuck = _from_rest(i, v, tx, h, Rcur, La, Ks, Jm, coef, dtmp)
-            if not stuck and (i > imax or i < -imax):
+            if not stuck and abs(i) > imax:
                 # breaking away while the driver limits the current: move under K_s i_lim
-                ilim = imax if i > 0.0 else -imax
-                sgn = 1.0 if w > 0.0 else -1.0
-                bb = coef[B_POS] if sgn > 0.0 else coef[B_NEG]
-                F = Ks * ilim + tx - sgn * (coef[TC_POS] if sgn > 0.0 else coef[TC_NEG])
+                ilim = math.copysign(imax, i)   # |i| > i_max: i != 0
+                sgn = math.copysign(1.0, w)     # the shaft broke away: w != 0
+                side = int(w < 0.0)
+                bb = coef[B_POS + side]
+                F = Ks * ilim + tx - sgn * coef[TC_POS + side]
                 if F * sgn > 0.0:
-                    w = F / bb * (1.0 - math.exp(-bb * h / Jm)) if bb > 0.0 else h * F / Jm
+                    w = -F / bb * math.expm1(-bb * h / Jm) if bb > 0.0 else h * F / Jm
                     dth = 0.5 * w * h
                 else:
                     w = 0.0
@@ -264,27 +253,28 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
                 i = ilim
             th += dth
         else:
-            sgn = 1.0 if w > 0.0 else -1.0
-            d = dpos if sgn > 0.0 else dneg
-            T = tx - sgn * (coef[TC_POS] if sgn > 0.0 else coef[TC_NEG])
+            sgn = math.copysign(1.0, w)  # w != 0 while the shaft moves
+            side = int(w < 0.0)
+            d = dneg if side else dpos
+            T = tx - sgn * coef[TC_POS + side]
             i_new = d[0] * i + d[1] * w + d[4] * v + d[6] * T
             w_new = d[2] * i + d[3] * w + d[5] * v + d[7] * T
-            if i_new > imax or i_new < -imax:
+            if abs(i_new) > imax:
                 # the driver regulates the current at its limit: for this step the torque is
                 # K_s i_lim and only Eq. (5) with friction moves omega (exact for held current)
-                ilim = imax if i_new > 0.0 else -imax
-                bb = coef[B_POS] if sgn > 0.0 else coef[B_NEG]
+                ilim = math.copysign(imax, i_new)  # |i_new| > i_max: i_new != 0
+                bb = coef[B_POS + side]
                 hh = h
                 if abs(i) < imax:
                     # the current reaches the limit part-way (about linearly): move freely until then
+                    # 0 < f < 1, since |i| < i_max < |i_new|
                     f = (imax - abs(i)) / (abs(i_new) - abs(i))
-                    if f > 0.0:
-                        discretize(Rcur, La, Ks, Jm, bb, f * h, dtmp)
-                        w1 = dtmp[2] * i + dtmp[3] * w + dtmp[5] * v + dtmp[7] * T
-                        if w1 * sgn > 0.0:
-                            th += 0.5 * (w + w1) * f * h
-                            w = w1
-                            hh = (1.0 - f) * h
+                    discretize(Rcur, La, Ks, Jm, bb, f * h, dtmp)
+                    w1 = dtmp[2] * i + dtmp[3] * w + dtmp[5] * v + dtmp[7] * T
+                    if w1 * sgn > 0.0:
+                        th += 0.5 * (w + w1) * f * h
+                        w = w1
+                        hh = (1.0 - f) * h
                 F = Ks * ilim + T
                 if bb > 0.0:
                     winf = F / bb
@@ -292,7 +282,8 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
                 else:
                     w_new = w + hh * F / Jm
                 if w_new * sgn <= 0.0:
-                    th += 0.5 * w * hh * (w / (w - w_new) if w != w_new else 1.0)
+                    # w != 0 while the shaft moves and w_new is 0 or of the other sign: w - w_new != 0
+                    th += 0.5 * w * hh * (w / (w - w_new))
                     w_new = 0.0
                     stuck = True
                 else:
@@ -303,7 +294,7 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
                 # omega reaches zero inside the step, at about tau: stop there, then
                 # stick or break away (possibly the other way) for the rest of the step
                 tau = h * w / (w - w_new)
-                discretize(Rcur, La, Ks, Jm, coef[B_POS] if sgn > 0.0 else coef[B_NEG], tau, dtmp)
+                discretize(Rcur, La, Ks, Jm, coef[B_POS + side], tau, dtmp)
                 i_c = dtmp[0] * i + dtmp[1] * w + dtmp[4] * v + dtmp[6] * T
                 th += 0.5 * w * tau
                 i, w, dth, stuck = _from_rest(i_c, v, tx, h - tau, Rcur, La, Ks, Jm, coef, dtmp)
@@ -313,10 +304,7 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
                 i = i_new
                 w = w_new
         # --- driver current limit ---
-        if i > imax:
-            i = imax
-        elif i < -imax:
-            i = -imax
+        i = min(max(i, -imax), imax)
         out_v[k] = v
         out_i[k] = i
         out_w[k] = w
