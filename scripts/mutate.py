@@ -76,9 +76,58 @@ AREAS = {
 #: cosmic-ray's diff with the indentation stripped -> why no input the code can get tells them apart.
 #: Matched by the text of the line, not its number. Only mutants someone checked belong here: a
 #: survivor not listed is printed as NOT KILLED (write a test that kills it, or check it and add it).
+_RATIO = "if 0.0 < ratio < 1.0:  # always, but for rounding: the threshold current lies between i and i_end"
+_RATIO_WHY = ("ratio = (i_thr - i_inf) / (i - i_inf) is in [exp(-R hs / L), 1): the threshold current i_thr lies "
+              "between i (below it) and i_end (past it); this test of it differs only if rounding puts ratio "
+              "on 0 or 1")
+_RAMP_WHY = ("ramp = hypot(T_sin, T_cos) is 0 or in (0, 0.71] N m (position_ripple bounds), and with ramp = 0 "
+             "the ripple term adds 0.0 * sin(...): evaluating it or not is the same")
+_EMPTY_WHY = "a 10-slot work array: discretize writes and run reads slots 0-8 only"
+
 EQUIVALENT: dict[str, dict[tuple[str, str], str]] = {
-    "kernel": {},
-    "grader": {},
+    "kernel": {
+        ("return np.zeros(int(coef[DELAY_STEPS]) + 1)", "return np.zeros(int(coef[DELAY_STEPS]) + 2)"):
+            "one slot longer: run() rings over nd + 1 slots (nd from coef, not the buffer), the extra one is "
+            "never read or written",
+        ("dpos = np.empty(9)", "dpos = np.empty(10)"): _EMPTY_WHY,
+        ("dneg = np.empty(9)", "dneg = np.empty(10)"): _EMPTY_WHY,
+        ("dtmp = np.empty(9)", "dtmp = np.empty(10)"): _EMPTY_WHY,
+        **{(_RATIO, _RATIO.replace("0.0 < ratio < 1.0", v, 1)): _RATIO_WHY for v in (
+            "0.0 <= ratio < 1.0", "0.0 < ratio <= 1.0", "-1.0 < ratio < 1.0", "0.0 < ratio < 2.0",
+            "0.0 is not ratio < 1.0", "0.0 != ratio < 1.0", "0.0 < ratio != 1.0", "0.0 < ratio is not 1.0")},
+        ("return i_end, 0.0, 0.0, True  # rounding only: past the breakaway the net torque drives omega",
+         "return i_end, 0.0, 0.0, False  # rounding only: past the breakaway the net torque drives omega"):
+            "after a breakaway the net torque sgn (K_s i + T_ext) - T_c >= T_brk - T_c >= 0 and the current moves "
+            "further past the threshold, so omega leaves 0 in the drive direction; omega <= 0 here needs rounding "
+            "(a sub-step of ~1e-20 s)",
+        **{("if ramp != 0.0:", f"if ramp {v}:"): _RAMP_WHY
+           for v in ("!= -1.0", "!= 1.0", "> 0.0", ">= 0.0", "is not 0.0")},
+        ("side = int(drive < 0.0)", "side = int(drive <= 0.0)"):
+            "drive is outside the breakaway band [-T_brk-, T_brk+] here, so it is not 0",
+        ("side = int(w < 0.0)", "side = int(w <= 0.0)"):
+            "omega is not 0 here (the shaft moves, or has just broken away with omega in the drive direction)",
+        ("if fr > 0.0 and buf.shape[0] < nd + 1:", "if fr >= 0.0 and buf.shape[0] < nd + 1:"):
+            "with fr = 0 the branch sets fr = 0: no change",
+        ("if fr > 0.0 and buf.shape[0] < nd + 1:", "if fr > -1.0 and buf.shape[0] < nd + 1:"):
+            "fr >= 0 (the fraction of a step); with fr = 0 the branch sets fr = 0: no change",
+    },
+    "grader": {
+        ("rtol, atol = EFFECT_PARAM_TOLERANCES.get(name, (0.35, 0.0))",
+         "rtol, atol = EFFECT_PARAM_TOLERANCES.get(name, (0.35, -1.0))"):
+            "lim = max(rtol |true|, atol) and rtol |true| >= 0, so a floor of -1 is the floor 0",
+    },
+    "rule": {     # checked by reading rule.rank
+        ("if len(ordered) > 1:", "if len(ordered) >= 1:"): "with one item ordered[1:] is empty: nothing moves",
+        ("if len(ordered) > 1:", "if len(ordered) > 0:"): "with one item ordered[1:] is empty: nothing moves",
+    },
+}
+#: Classes of equivalent mutants, per area: (test on (line before, line after), why).
+EQUIVALENT_RULES = {
+    "kernel": [
+        (lambda old, new: any(old[:k] + "/sgn" + old[k + 4:] == new for k in range(len(old)) if old.startswith("*sgn", k)
+                              and not old[k + 4:k + 5].isidentifier()),
+         "x / sgn for x * sgn: sgn is +1 or -1 (math.copysign(1.0, ...)), so dividing by it is multiplying by it"),
+    ],
 }
 
 
@@ -99,6 +148,9 @@ def explain(area: str, diff: str) -> str | None:
     old, new = (_squeeze(x) for x in _changed_lines(diff))
     for (o, n), why in EQUIVALENT.get(area, {}).items():
         if (_squeeze(o), _squeeze(n)) == (old, new):
+            return why
+    for test, why in EQUIVALENT_RULES.get(area, []):
+        if test(old, new):
             return why
     return None
 

@@ -284,3 +284,17 @@ def test_the_current_where_the_shaft_stops_inside_a_step_converges_to_the_fine_s
     np.testing.assert_allclose(coarse["i"], fine["i"], rtol=0, atol=5e-6)
     np.testing.assert_allclose(coarse["omega"], fine["omega"], rtol=0, atol=1e-11)
     np.testing.assert_allclose(coarse["theta"], fine["theta"], rtol=0, atol=1e-3)
+
+
+@pytest.mark.parametrize("steps", [0.25, 1.5, 3.75])
+def test_a_fractional_delay_applies_the_interpolated_command_at_every_step(steps):
+    """A delay of nd + fr internal steps: the applied voltage at step k is (1 - fr) u[k - nd] + fr u[k - nd - 1]
+    (0 before the first command), exactly, for any command sequence (here seeded random volts)."""
+    h = 1e-3
+    nd, fr = int(steps), steps - int(steps)
+    u = np.random.default_rng(5).uniform(-10.0, 10.0, 40)
+    t = np.arange(u.size) * h
+    out = simulate_arrays(MotorModel(P, (create("delay", t_delay=steps * h),)), u, t, dt=h)
+    padded = np.concatenate([np.zeros(nd + 1), u])
+    expected = (1.0 - fr) * padded[1:u.size + 1] + fr * padded[:u.size]
+    np.testing.assert_allclose(out["v"][:u.size - 1], expected[:u.size - 1], rtol=1e-12, atol=1e-12)

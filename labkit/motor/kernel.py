@@ -142,7 +142,7 @@ def _from_rest(i, v, tx, hs, Rcur, La, Ks, Jm, coef, dtmp):
     tau = 0.0
     if sgn * (Ks * i + tx) < thr:  # (so i != i_inf: with i = i_inf, i_end = i would not break away)
         ratio = ((sgn * thr - tx) / Ks - i_inf) / (i - i_inf)
-        if 0.0 < ratio < 1.0:
+        if 0.0 < ratio < 1.0:  # always, but for rounding: the threshold current lies between i and i_end
             tau = min(hs, -La / Rcur * math.log(ratio))
         i = (sgn * thr - tx) / Ks
     hm = hs - tau
@@ -153,7 +153,7 @@ def _from_rest(i, v, tx, hs, Rcur, La, Ks, Jm, coef, dtmp):
     i_new = dtmp[0] * i + dtmp[4] * v + dtmp[6] * T
     w_new = dtmp[2] * i + dtmp[5] * v + dtmp[7] * T
     if w_new * sgn <= 0.0:
-        return i_end, 0.0, 0.0, True
+        return i_end, 0.0, 0.0, True  # rounding only: past the breakaway the net torque drives omega
     return i_new, w_new, 0.5 * w_new * hm, False
 
 
