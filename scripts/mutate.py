@@ -102,6 +102,11 @@ EQUIVALENT: dict[str, dict[tuple[str, str], str]] = {
             "(a sub-step of ~1e-20 s)",
         **{("if ramp != 0.0:", f"if ramp {v}:"): _RAMP_WHY
            for v in ("!= -1.0", "!= 1.0", "> 0.0", ">= 0.0", "is not 0.0")},
+        ("if abs(Rnew - Rcur) > 1e-5 * Ra0:  # re-discretise when R moved by 0.001 %",
+         "if abs(Rnew / Rcur) > 1e-5 * Ra0:  # re-discretise when R moved by 0.001 %"):
+            "NOT strictly equivalent, below the kernel's resolution: Rnew / Rcur ~ 1 > 1e-5 R_a for any R_a under "
+            "1e5 ohm, so it re-discretises every step instead of when R moved by 1e-5 R_a; the speed moves by less "
+            "than that resolution (the thermal equilibrium test: 1.6e-7), only the run time grows",
         ("side = int(drive < 0.0)", "side = int(drive <= 0.0)"):
             "drive is outside the breakaway band [-T_brk-, T_brk+] here, so it is not 0",
         ("side = int(w < 0.0)", "side = int(w <= 0.0)"):

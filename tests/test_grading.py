@@ -241,11 +241,17 @@ def test_the_key_is_matched_by_content_and_the_truth_is_not_in_the_submission(go
     assert not list(folder.rglob("*.key.json"))
 
 
-def test_wrong_effect_fails_both_effect_items(variant, good):
+@pytest.mark.parametrize("last", [False, True], ids=["deadzone", "after-the-hidden-one-in-the-alphabet"])
+def test_wrong_effect_fails_both_effect_items(variant, good, last):
+    from labkit.motor.effects import REGISTRY
+
     _, keys = good
     bob = variant()
     truth = grading.AnswerKeys.load(keys).for_file(bob / "runs" / "mystery-07.csv")["effect"]
     wrong = "deadzone" if truth != "deadzone" else "delay"
+    if last:
+        wrong = max(REGISTRY)                        # voltage_saturation: the last name
+        assert wrong > truth, truth
     classroom.set_value(bob, M, "effect", wrong)
     g = grade_one(bob, keys)
     assert g.outcomes[f"{M}.effect"].reason.startswith(f"'{wrong}', but the hidden effect is '{truth}'")
@@ -690,20 +696,6 @@ def test_grading_only_some_lessons(good):
     assert set(g.grade_folder(folder).outcomes) == set(g.items)
     with pytest.raises(grading.ParameterError, match="unknown lesson"):
         grading.Grader(lessons=["03-step_test"])
-
-
-def test_a_wrong_effect_named_after_the_hidden_one_in_the_alphabet_fails_too(variant, good):
-    from labkit.motor.effects import REGISTRY
-
-    _, keys = good
-    bob = variant()
-    truth = grading.AnswerKeys.load(keys).for_file(bob / "runs" / "mystery-07.csv")["effect"]
-    wrong = max(REGISTRY)                            # voltage_saturation: the last name
-    assert wrong > truth, truth
-    classroom.set_value(bob, M, "effect", wrong)
-    g = grade_one(bob, keys)
-    assert g.outcomes[f"{M}.effect"].reason.startswith(f"'{wrong}', but the hidden effect is '{truth}'")
-    assert "wrong effect" in g.outcomes[f"{M}.effect_params"].reason
 
 
 def test_fitted_parameters_that_make_no_model_fail_that_item_only(variant, good):

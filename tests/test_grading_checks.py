@@ -178,3 +178,12 @@ def test_imc_gains_from_the_percent_gain_are_named_as_that_mistake(delayed_step)
     assert abs(m.K / m.K_percent - 1) > 0.5                         # far from the right gain
     o = grade_imc(path, kc, m.tau, 0.2)["Kc"]
     assert not o.passed and "looks like Eq. (7) with the percent gain" in o.reason, o.reason
+
+
+def test_every_bad_parameter_is_named_not_only_the_first():
+    """The reason lists each parameter that fails: missing, outside its range, or too far from the key."""
+    truth = {"dTc": 0.01, "dB": 0.004}
+    o = outcome("asymmetric_friction", truth, {"dB": 0.008})                     # dTc missing, dB 100 % off
+    assert not o.passed and "dTc missing or not a number" in o.reason and "dB 0.008 vs key 0.004" in o.reason
+    o = outcome("asymmetric_friction", truth, {"dTc": -1.0, "dB": 0.008})        # dTc outside its range
+    assert not o.passed and "dTc -1 is outside its possible range" in o.reason and "dB 0.008 vs key" in o.reason

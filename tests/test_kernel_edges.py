@@ -298,3 +298,37 @@ def test_a_fractional_delay_applies_the_interpolated_command_at_every_step(steps
     padded = np.concatenate([np.zeros(nd + 1), u])
     expected = (1.0 - fr) * padded[1:u.size + 1] + fr * padded[:u.size]
     np.testing.assert_allclose(out["v"][:u.size - 1], expected[:u.size - 1], rtol=1e-12, atol=1e-12)
+
+
+def test_under_the_current_limit_with_viscous_friction_the_speed_follows_eq_5_with_the_held_torque():
+    """12 V from rest, i_max = 0.5 A: the current is held at the limit (the back-EMF stays below
+    12 V - R i_max for the 0.3 s), so J domega/dt = K_s i_max - Tc - B omega (Eqs. 2, 5):
+    omega = F / B (1 - exp(-B t / J)), F = K_s i_max - Tc. The kernel: within 1.5e-13 of it."""
+    m = MotorModel(P, (create("current_limit", i_max=0.5),))
+    c = m.coefficients()
+    t = np.arange(0, 0.3, 0.001)
+    out = simulate_arrays(m, 12.0, t, dt=1e-3)
+    assert np.all(out["i"][1:] == 0.5)
+    F = c.Ks * 0.5 - c.Tc_pos
+    np.testing.assert_allclose(out["omega"], F / c.B_pos * -np.expm1(-c.B_pos * t / c.J), rtol=2e-12, atol=0)
+
+
+def test_a_shaft_stopped_by_the_held_current_inside_one_step_advances_by_the_area_under_omega():
+    """One internal step from omega_0 = 0.025 rad/s with the current held at -i_max (-12 V): the
+    torque -K_s i_max - Tc - B omega stops the shaft after t* = 0.5 ms, and it sticks. The angle
+    gained is the integral of omega(t) = w_inf + (omega_0 - w_inf) exp(-B t / J) up to t*
+    (6.2e-6 rad); the kernel's triangle is within 2.7e-5 of it (relative)."""
+    h = 1e-3
+    m = MotorModel(P, (create("current_limit", i_max=0.5),))
+    c = m.coefficients()
+    w0 = 0.025
+    state = np.zeros(kernel.N_STATE)
+    state[kernel.S_I], state[kernel.S_OMEGA] = -0.5, w0
+    out_v, out_i, out_w, out_th = (np.empty(1) for _ in range(4))
+    kernel.run(c.to_array(h), state, np.zeros(1), np.array([-12.0]), h, out_v, out_i, out_w, out_th)
+    w_inf = (-c.Ks * 0.5 - c.Tc_pos) / c.B_pos
+    t_stop = -c.J / c.B_pos * math.log(-w_inf / (w0 - w_inf))
+    area = w_inf * t_stop + (w0 - w_inf) * c.J / c.B_pos * -math.expm1(-c.B_pos * t_stop / c.J)
+    assert 0.4e-3 < t_stop < 0.6e-3
+    assert out_w[0] == 0.0 and state[kernel.S_STUCK] == 1.0 and out_i[0] == -0.5
+    assert out_th[0] == pytest.approx(area, rel=3e-4)
