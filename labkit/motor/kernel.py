@@ -131,7 +131,7 @@ def _from_rest(i, v, tx, hs, Rcur, La, Ks, Jm, coef, dtmp):
     Returns ``(i, omega, dtheta, stuck)``.
     """
     i_inf = v / Rcur
-    # expm1: with no time left (hs = 0) i_end is i exactly, and the shaft stays at rest below
+    # expm1: with no time left (hs = 0) i_end is exactly i, and the shaft stays at rest (below)
     i_end = i + (i - i_inf) * math.expm1(-Rcur * hs / La)
     drive = Ks * i_end + tx
     if -coef[TBRK_NEG] <= drive <= coef[TBRK_POS]:
