@@ -15,8 +15,12 @@ Usage::
     python scripts/mutate.py controller kernel  # some
     python scripts/mutate.py --list             # the areas, their modules and tests
 
+Each survivor is printed with its verdict: ``equivalent: <why>`` when it is in
+:data:`EQUIVALENT` / :data:`EQUIVALENT_RULES` (checked by hand: no input the code can get tells
+it apart), otherwise ``NOT KILLED``; then one line per survivor and the table per area.
+
 Time measured on the 2 shared cores under a load of 6-15 (issue 12): controller 100 sampled
-mutants ~15 min, rule 103 ~30 min, grader 40 sampled ~20 min, kernel 100 sampled ~25 min; on
+mutants ~15 min, rule 103 ~30 min, grader 40 sampled ~10 min, kernel 100 sampled ~18 min; on
 an idle machine about a third of that. ``scripts/mutate_recheck.py AREA`` re-runs the survivors
 of the last run against the tests as they are now.
 """
@@ -124,6 +128,9 @@ EQUIVALENT: dict[str, dict[tuple[str, str], str]] = {
     "rule": {     # checked by reading rule.rank
         ("if len(ordered) > 1:", "if len(ordered) >= 1:"): "with one item ordered[1:] is empty: nothing moves",
         ("if len(ordered) > 1:", "if len(ordered) > 0:"): "with one item ordered[1:] is empty: nothing moves",
+        ("simpler = [c for c in ordered[1:] if c.k < lead.k and c.delta_bic < lead.delta_bic + OCCAM_MARGIN]",
+         "simpler = [c for c in ordered[0:] if c.k < lead.k and c.delta_bic < lead.delta_bic + OCCAM_MARGIN]"):
+            "the lead itself fails c.k < lead.k, so including it changes nothing",
     },
 }
 #: Classes of equivalent mutants, per area: (test on (line before, line after), why).

@@ -174,7 +174,7 @@ def test_discretize_near_a_repeated_eigenvalue_is_the_exact_zero_order_hold(sign
     from scipy.linalg import expm
 
     Ra, La, J, B, h = 2.0, 1.0, 1.0, 0.0, 10.0       # m = -1 s^-1, (a - d)^2 / 4 = 1
-    Ks = math.sqrt(1.0 - sign * 8e-10)               # disc = 1 - Ks^2 = sign * 8e-10 = sign * 8e-10 m^2
+    Ks = math.sqrt(1.0 - sign * 8e-10)               # disc = 1 - Ks^2 = sign * 8e-10 (and m^2 = 1)
     A = np.array([[-Ra / La, -Ks / La], [Ks / J, -B / J]])
     M = np.zeros((4, 4))
     M[:2, :2], M[:2, 2:] = A * h, np.diag([1.0 / La, 1.0 / J]) * h
