@@ -108,7 +108,7 @@ EQUIVALENT: dict[str, dict[tuple[str, str], str]] = {
            for v in ("!= -1.0", "!= 1.0", "> 0.0", ">= 0.0", "is not 0.0")},
         ("if abs(Rnew - Rcur) > 1e-5 * Ra0:  # re-discretise when R moved by 0.001 %",
          "if abs(Rnew / Rcur) > 1e-5 * Ra0:  # re-discretise when R moved by 0.001 %"):
-            "NOT strictly equivalent, below the kernel's resolution: Rnew / Rcur ~ 1 > 1e-5 R_a for any R_a under "
+            "below resolution (not strictly equivalent): Rnew / Rcur ~ 1 > 1e-5 R_a for any R_a under "
             "1e5 ohm, so it re-discretises every step instead of when R moved by 1e-5 R_a; the speed moves by less "
             "than that resolution (the thermal equilibrium test: 1.6e-7), only the run time grows",
         ("side = int(drive < 0.0)", "side = int(drive <= 0.0)"):
@@ -165,6 +165,10 @@ def explain(area: str, diff: str) -> str | None:
         if test(old, new):
             return why
     return None
+
+
+def _verdict(why: str) -> str:
+    return why if why.startswith("below resolution") else f"equivalent: {why}"
 
 
 def _copy_tree(dest: Path) -> None:
@@ -292,15 +296,15 @@ def main(argv=None) -> int:
         for row, fn, op, diff in rep["survivors"]:
             why = explain(name, diff)
             rep["equivalent"] += why is not None
-            verdict = f"equivalent: {why}" if why else "NOT KILLED (not explained: kill it with a test, or check it)"
+            verdict = _verdict(why) if why else "NOT KILLED (not explained: kill it with a test, or check it)"
             print(f"\n--- [{name}] survivor: line {row} in {fn} ({op})\n    {verdict}\n{diff.strip()}")
     print("\nsurvivors, one line each:")
     for name, r in results.items():
         for row, _fn, _op, diff in r["survivors"]:
             old, new = _changed_lines(diff)
             why = explain(name, diff)
-            print(f"  [{name}] line {row}: {old!r} -> {new!r}: {('equivalent, ' + why) if why else 'NOT KILLED'}")
-    print("\narea        mutants  killed  timeout  survived (equivalent, not explained)  incompetent  kill rate  minutes")
+            print(f"  [{name}] line {row}: {old!r} -> {new!r}: {_verdict(why) if why else 'NOT KILLED'}")
+    print("\narea        mutants  killed  timeout  survived (explained, not explained)  incompetent  kill rate  minutes")
     for name, r in results.items():
         done = r["killed"] + r["timeout"] + r["survived"]
         rate = 100.0 * (r["killed"] + r["timeout"]) / done if done else float("nan")
