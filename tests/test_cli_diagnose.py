@@ -52,19 +52,20 @@ def test_diagnose_json_is_one_object_of_the_documented_shape(mystery_file, capsy
     for c in j["candidates"]:
         assert set(c) == {"effect", "rmse", "fit_percent", "delta_bic", "params"}
     rmses = [c["rmse"] for c in j["candidates"]]
-    # load_torque and asymmetric_friction fit equally well here (within 1e-4 rad/s): the simpler one is first
-    assert [c["effect"] for c in j["candidates"][:2]] == ["load_torque", "asymmetric_friction"]
-    assert rmses[0] == pytest.approx(min(rmses), abs=1e-4)
+    # the load (1.3-2.5 x the friction) turns the shaft at 0 V: no friction can, so it is first by far
+    assert j["candidates"][0]["effect"] == "load_torque" and rmses[0] == min(rmses)
+    asym = next(c for c in j["candidates"] if c["effect"] == "asymmetric_friction")
+    assert asym["rmse"] > 2 * rmses[0]
     assert j["verdict"] == "load_torque"
     assert j["candidates"][0]["rmse"] < 0.5 * j["baseline"]["rmse"]
     # one effect is hidden: the chain is that effect alone, with the round-1 fit
     assert [c["effect"] for c in j["chain"]] == ["load_torque"]
     assert set(j["chain"][0]) == {"effect", "rmse", "fit_percent", "delta_bic", "params"}
-    assert j["chain"][0]["rmse"] == j["candidates"][0]["rmse"]
-    assert j["chain"][0]["delta_bic"] == j["candidates"][0]["delta_bic"] < -10
-    assert j["chain"][0]["params"]["T_load"] < 0
-    # while the shaft turns, a constant load is an asymmetric Coulomb friction: the run cannot decide
-    assert j["equivalents"] == {"load_torque": ["asymmetric_friction"]}
+    # (its model may be refitted once from the second round's best extension: never worse)
+    assert j["candidates"][0]["rmse"] * 0.99 < j["chain"][0]["rmse"] <= j["candidates"][0]["rmse"]
+    assert j["chain"][0]["delta_bic"] < -10
+    assert j["chain"][0]["params"]["T_load"] < -j["chain"][0]["params"]["Tc"]
+    assert j["equivalents"] == {}
 
 
 def test_diagnose_prints_a_ranked_table_a_staircase_and_a_verdict_with_a_reason(mystery_file, capsys):
@@ -83,12 +84,18 @@ def test_diagnose_prints_a_ranked_table_a_staircase_and_a_verdict_with_a_reason(
     assert "The runner-up, delay, reaches only" in out
 
 
-def test_a_tie_is_said_in_words_not_as_a_runner_up(mystery_file, capsys):
-    assert main(["diagnose", str(mystery_file), "--candidates", "load_torque,asymmetric_friction,delay"]) == 0
+def test_a_tie_is_said_in_words_not_as_a_runner_up(tmp_path, capsys):
+    from test_canonical import _coulomb_asymmetry_run
+
+    df = _coulomb_asymmetry_run(duration=15.0)
+    path = tmp_path / "asym.csv"
+    path.write_text("# sample_time: 0.01\n# counts_per_rev: 360\n" + df.to_csv(index=False))
+    assert main(["diagnose", str(path), "--candidates", "load_torque,asymmetric_friction,delay"]) == 0
     out = capsys.readouterr().out
-    assert "load_torque and asymmetric_friction explain this run equally well" in out
-    assert "What would separate them: a load acts at standstill too" in out
-    assert "--separate load_torque,asymmetric_friction" in out
+    assert "verdict: asymmetric_friction" in out
+    # a load below the friction is the same model: said in words, with what would tell them apart
+    assert "A constant load of" in out and "never turns the shaft by itself" in out
+    assert "to tell them apart: a load acts at standstill too" in out
     assert "reaches only" not in out
 
 

@@ -180,3 +180,27 @@ def test_thermal_drift_raises_the_resistance_towards_gain_times_i_squared():
     r = 6.0 / (P.Ra * i) - 1
     assert r == pytest.approx(g * i * i, rel=0.01)
     assert out["i"][50] > i * 1.05          # cold at the start: more current
+
+
+@pytest.mark.parametrize("ks_drop", [0.51, 0.0, 0.8])
+def test_thermal_drift_weakens_the_torque_constant_with_the_heat(ks_drop):
+    # turning at 10 V until the winding is warm: r = g i^2, R (1 + r), K = Ks (1 - k r), and the steady state
+    # of Eqs. (1)-(5) with those: U = K omega + R (1 + r) i and K i = B omega + Tc
+    from scipy.optimize import fsolve
+
+    g, tau, u = 0.5, 2.0, 10.0
+    out = run([create("thermal_drift", thermal_gain=g, thermal_tau=tau, ks_drop=ks_drop)], u, duration=40.0)
+    w, i = out["omega"][-1], out["i"][-1]
+
+    def balance(x):
+        w_, i_ = x
+        r = g * i_ * i_
+        k = P.Ks * (1 - ks_drop * r)
+        return [u - k * w_ - P.Ra * (1 + r) * i_, k * i_ - P.B * w_ - P.Tc]
+
+    w_ss, i_ss = fsolve(balance, [w, i], xtol=1e-13)
+    # (the kernel re-discretises when R has moved by 1e-5 of Ra: it achieves ~4e-6)
+    assert w == pytest.approx(w_ss, rel=2e-5) and i == pytest.approx(i_ss, rel=2e-5)
+    assert abs(out["i"][-1] * P.Ks - P.B * w - P.Tc) > 1e-4 if ks_drop else True   # the drop is visible
+    # the fit holds it at the ferrite value, it does not fit it
+    assert create("thermal_drift").ks_drop == 0.51 and "ks_drop" in REGISTRY["thermal_drift"].fixed

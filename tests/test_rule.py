@@ -217,3 +217,26 @@ def test_a_chain_must_pass_the_rule_against_every_smaller_model_it_contains():
     assert not rule.passes(rule.delta_bic(950, 1000, 6, 5, 3000), rule.improvement(math.sqrt(0.95), 1.0))
     d = search(table)
     assert names(d.chain) == "a" and d.verdict == NAMES["a"]
+
+
+def test_lattice_evidence_is_minus_two_n_ln_factor_plus_the_parameter_penalty():
+    # 100 moving samples all multiples of 4 declared counts, 3000 samples
+    assert rule.lattice_delta_bic(100, 4.0, 3000) == pytest.approx(-200 * math.log(4.0) + math.log(3000), rel=1e-12)
+    # more moving samples or a larger factor: stronger evidence; more samples: a larger penalty
+    assert rule.lattice_delta_bic(101, 4.0, 3000) < rule.lattice_delta_bic(100, 4.0, 3000)
+    assert rule.lattice_delta_bic(100, 2.0, 3000) > rule.lattice_delta_bic(100, 4.0, 3000)
+    assert rule.lattice_delta_bic(3, 2.0, 3000) > rule.BIC_THRESHOLD > rule.lattice_delta_bic(20, 2.0, 3000)
+    # no moving sample: only the penalty (an unseen lattice is no evidence); n = 0 is treated as 1
+    assert rule.lattice_delta_bic(0, 4.0, 3000) == pytest.approx(math.log(3000))
+    assert rule.lattice_delta_bic(0, 4.0, 0) == 0.0
+
+
+def test_improvement_above_the_sensor_floor():
+    # RMSE 2.5 -> 2.3 over a rounding floor of 2.1: the explainable part falls from sqrt(1.84) to sqrt(0.88)
+    assert rule.improvement(2.3, 2.5, 2.1) == pytest.approx(1 - math.sqrt(0.88 / 1.84), rel=1e-12)
+    assert rule.improvement(2.3, 2.5) == pytest.approx(0.08, rel=1e-12)          # no floor: the plain ratio
+    assert rule.improvement(2.3, 2.5, 2.1) > 0.3 > rule.improvement(2.3, 2.5)
+    # a model reaching the floor (or below it, fitting the rounding itself) explains all of the rest
+    assert rule.improvement(2.0, 2.5, 2.1) == 1.0
+    # nothing above the floor to explain: no improvement
+    assert rule.improvement(2.0, 2.1, 2.1) == 0.0 and rule.improvement(1.0, 2.0, 2.1) == 0.0

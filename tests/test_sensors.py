@@ -157,3 +157,52 @@ def test_decimating_a_counts_per_sample_speed_keeps_it_the_firmware_speed():
     assert np.allclose(data.omega / q, np.round(data.omega / q), atol=1e-6)
     fit = fit_model(data)
     assert fit.rmse < 0.6 * q
+
+
+def test_a_derived_speed_counts_one_independent_error_per_differentiator_window():
+    # the window of the differentiator at 1 ms, 10 ms, 50 ms; a measured speed: every sample
+    for ts, w in ((0.001, 51), (0.01, 5), (0.05, 5)):
+        assert sensors.independent_stride(Data.from_frame(_clean(ts, layout="counts", duration=3.0))) == w
+    assert sensors.independent_stride(Data.from_frame(_clean(0.01, layout="speed", duration=3.0))) == 1
+    # a counts-only file at 1 ms: each derived sample shares 50 of its 51 angle samples with the next, so the
+    # fit's effective size is that of one residual per window (N/51 at most), not of all 12,000
+    data = Data.from_frame(_clean(0.001, layout="counts", duration=12.0))
+    fit = fit_model(data)
+    from labkit.identification.residuals import effective_samples
+
+    assert fit.n_eff == pytest.approx(effective_samples(fit.residuals[::51]), rel=1e-12)
+    assert 0.3 * data.n / 51 < fit.n_eff <= data.n / 51 + 1
+    # a measured speed counts every sample
+    speed = fit_model(Data.from_frame(_clean(0.01, layout="speed", duration=10.0)))
+    assert speed.n_eff == pytest.approx(effective_samples(speed.residuals), rel=1e-12)
+
+
+def _x1_decoded(declared=1440, step=4, ts=0.01, seed=6, duration=20.0):
+    """Counts of an encoder decoded x1 (every 4th edge) and scaled back, while the file declares all edges."""
+    rng = np.random.default_rng(seed)
+    t, u, _ = excitation(rng, duration, ts)
+    theta = simulate_arrays(MotorModel(EMG30), u, t)["theta"]
+    counts = step * np.floor(theta * declared / (step * 2 * math.pi) + 0.3).astype(np.int64)
+    text = f"# sample_time: {ts}\n# counts_per_rev: {declared}\n" + pd.DataFrame(
+        {"t": t, "u": u, "counts": counts}).to_csv(index=False, float_format="%.8g", lineterminator="\n")
+    return load_measurement(io.StringIO(text))
+
+
+def test_an_encoder_coarser_than_declared_is_read_from_the_lattice():
+    data = Data.from_frame(_x1_decoded())
+    assert data.effective_counts_per_rev == 360 and "steps of 4 counts" in data.coarser_encoder
+    d = diagnose(data, candidates=["encoder_quantization", "delay"], max_effects=1)
+    assert d.verdict == "encoder_quantization" and [c.effect for c in d.chain] == ["encoder_quantization"]
+    step = d.chain[0]
+    moving = int(np.count_nonzero(np.diff(data.encoder_counts())))
+    assert moving > 100
+    from labkit.identification import rule
+
+    assert step.delta_bic == pytest.approx(rule.lattice_delta_bic(moving, 4.0, data.n))
+    assert step.params["counts_per_rev"] == 360 and step.rmse == d.baseline.rmse   # no dynamics changed
+    assert d.to_json()["chain"][0]["effect"] == "encoder_quantization"
+    assert "read from the data's lattice" in d.explanation and "reaches only" not in d.explanation
+    # the same run decoded x4 as declared: nothing to read, and encoder_quantization is an ordinary candidate
+    full = diagnose(Data.from_frame(_x1_decoded(step=1)), candidates=["encoder_quantization", "delay"],
+                    max_effects=1)
+    assert full.verdict == "none" and {c.effect for c in full.candidates} == {"encoder_quantization", "delay"}

@@ -69,7 +69,7 @@ from typing import Callable
 import numpy as np
 
 from labkit.errors import DataFileError, ParameterError
-from labkit.identification import rule
+from labkit.identification import canonical, rule
 from labkit.identification.fit import Data, FitResult, Simulator, as_data, fit_model, fit_with_effect
 from labkit.identification.rule import BIC_THRESHOLD, MIN_IMPROVEMENT, OCCAM_MARGIN, RULE  # noqa: F401
 from labkit.motor.effects import CATALOGUE, REGISTRY
@@ -383,8 +383,12 @@ def _fitted_params(c: Candidate) -> str:
         if p.name not in c.params:      # a fitter with its own parameterisation (torque input)
             continue
         v, s = c.params[p.name], c.stderr.get(p.name, 0.0)
-        tag = f" +/- {s:.2g}" if s > 0 else (" (set from the data)" if p.name in fixed else " (at a bound)")
-        ps.append(f"{p.name} = {v:.4g}{tag} {p.unit}")
+        unit = getattr(c.fit, "units", {}).get(p.name, p.unit)
+        if p.name in getattr(c.fit, "held", ()):
+            tag = " (held: not fitted)"
+        else:
+            tag = f" +/- {s:.2g}" if s > 0 else (" (set from the data)" if p.name in fixed else " (at a bound)")
+        ps.append(f"{p.name} = {v:.4g}{tag} {unit}")
     return "; ".join(ps)
 
 
@@ -489,6 +493,11 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
     else:
         present = tuple(e.name for e in model.effects) if model is not None else ()
     names = candidate_effects(data, candidates, present)
+    floor = data.sensor_floor() if hasattr(data, "sensor_floor") else 0.0
+    # a coarser encoder than declared is read from the data's lattice, not from a residual
+    lattice = _lattice_evidence(data) if LATTICE_EFFECT in names else None
+    if lattice is not None:
+        names = [n for n in names if n != LATTICE_EFFECT]
     bar = _Progress(progress, 1 + _planned(len(names), beam_width, max_effects))
     if baseline is None:
         baseline = fitter.fit(data, sim=sim) if model is None else fitter.fit(data, model, starts=[model], sim=sim)
@@ -504,7 +513,7 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
     all_fits = {frozenset(root.effects + (name,)): f for name, f in first}
     all_fits[frozenset(root.effects)] = baseline
     for name, f in first:
-        c = _step(name, f, baseline, n_eff)
+        c = _step(name, f, baseline, n_eff, floor)
         root.children.append(c)
     cands = rule.rank(root.children)
     accepted: list[_Node] = []
@@ -537,7 +546,7 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
                 parent.fit = all_fits[frozenset(parent.effects)] = better
                 bar.tick(" + ".join(parent.effects) + " (refit)")
                 old, up = parent.step, parent.parent
-                parent.step = _step(old.effect, better, up.fit, better.n_eff)
+                parent.step = _step(old.effect, better, up.fit, better.n_eff, floor)
                 up.children[next(j for j, c in enumerate(up.children) if c is old)] = parent.step
         n_eff = _round_n_eff([v[0] for v in fits.values()], baseline)
         pairs = []
@@ -546,24 +555,64 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
             all_fits[key] = f
             for parent in parents:
                 added = next(iter(key - set(parent.effects)))
-                c = _step(added, f, parent.fit, n_eff)
+                c = _step(added, f, parent.fit, n_eff, floor)
                 parent.children.append(c)
                 pairs.append((parent, c))
         beam = _admit(pairs, baseline, n_eff, beam_width, accepted)
-    best, n_eff = _best_chain(root, accepted, baseline, all_fits)
+    best, n_eff = _best_chain(root, accepted, baseline, all_fits, floor)
     chain_nodes = best.path()
     chain = [n.step for n in chain_nodes]
     tried = [n.parent.children for n in chain_nodes] or [root.children]
     noise = float(data.noise_std()) if hasattr(data, "noise_std") else float(best.fit.rmse)
     alternatives = _alternatives(best, all_fits)
-    equivalents = _equivalents(best, alternatives, n_eff, noise, fitter.output)
+    chain, cands, tried, alternatives = _one_name(chain, cands, tried, alternatives)
+    final = chain[-1].fit if chain else baseline
+    equivalents = _equivalents(final, alternatives, n_eff, noise, fitter.output)
+    if lattice is not None:
+        step = _lattice_step(data, baseline, lattice)
+        chain, cands = [step] + chain, [step] + cands
+        tried = [[step]] + tried
     verdict = chain[0].effect if chain else "none"
     # the unit of the compared output: the fit's own when it says (N on a linear axis), else the fitter's
     fitter = replace(fitter, unit=getattr(baseline, "units", {}).get("rmse", fitter.unit))
     explanation = _explain(baseline, cands, chain, equivalents, alternatives, noise, fitter)
+    if floor > 0:
+        explanation += (f" (RMSE changes are counted above the speed sensor's own rounding, {floor:.3g} {fitter.unit} "
+                        "RMS, which no model can explain: the speed is whole counts per sample.)")
     return Diagnosis(baseline, cands, verdict, explanation, time.perf_counter() - t0, data=data, chain=chain,
                      equivalents=equivalents, tried=tried, alternatives=alternatives, noise=noise, fits=bar.done,
                      unit=fitter.unit)
+
+
+#: the effect the data's lattice can show by itself (a counter coarser than the declared encoder)
+LATTICE_EFFECT = "encoder_quantization"
+
+
+def _lattice_evidence(data) -> tuple[float, int, float] | None:
+    """``(factor, moving samples, dBIC)`` when the data's counts move in steps of ``factor`` >= 2 declared
+    counts (``Data.effective_counts_per_rev``, found by :mod:`labkit.identification.measurement`) and the
+    evidence passes :data:`~labkit.identification.rule.BIC_THRESHOLD`; else None."""
+    eff = getattr(data, "effective_counts_per_rev", None)
+    if not eff or eff >= data.counts_per_rev:
+        return None
+    factor = data.counts_per_rev / eff
+    moving = int(np.count_nonzero(np.diff(data.encoder_counts())))
+    dbic = rule.lattice_delta_bic(moving, factor, data.n)
+    return (factor, moving, dbic) if dbic < BIC_THRESHOLD else None
+
+
+def _lattice_step(data, model_fit, lattice: tuple[float, int, float]) -> Candidate:
+    """The chain's step for an encoder coarser than declared: the dynamic model is unchanged (its RMSE
+    too); ``counts_per_rev`` is the resolution the data show, the evidence is that of the lattice."""
+    factor, moving, dbic = lattice
+    eff = float(data.effective_counts_per_rev)
+    fit = replace(model_fit, params={**model_fit.params, "counts_per_rev": eff},
+                  stderr={**model_fit.stderr, "counts_per_rev": 0.0},
+                  units={**model_fit.units, "counts_per_rev": "counts/rev"},
+                  notes=list(model_fit.notes) + [
+                      f"{data.coarser_encoder}: all {moving} count changes are multiples of {factor:g} "
+                      f"(dBIC {dbic:+.0f} against the declared encoder)"])
+    return Candidate(LATTICE_EFFECT, fit, dbic, 0.0)
 
 
 def _ticking(names, bar: _Progress):
@@ -577,9 +626,9 @@ def _round_n_eff(fits: list[FitResult], baseline: FitResult) -> float:
     return min(fits, key=lambda r: r.sse).n_eff if fits else baseline.n_eff
 
 
-def _step(name: str, f: FitResult, parent: FitResult, n_eff: float) -> Candidate:
+def _step(name: str, f: FitResult, parent: FitResult, n_eff: float, floor: float = 0.0) -> Candidate:
     return Candidate(name, f, rule.delta_bic(f.sse, parent.sse, f.k, parent.k, n_eff),
-                     rule.improvement(f.rmse, parent.rmse))
+                     rule.improvement(f.rmse, parent.rmse, floor))
 
 
 def _admit(pairs, baseline: FitResult, n_eff: float, width: int, accepted: list[_Node]) -> list[_Node]:
@@ -597,7 +646,8 @@ def _admit(pairs, baseline: FitResult, n_eff: float, width: int, accepted: list[
     return ranked[:width]
 
 
-def _best_chain(root: _Node, accepted: list[_Node], baseline: FitResult, all_fits: dict) -> tuple[_Node, float]:
+def _best_chain(root: _Node, accepted: list[_Node], baseline: FitResult, all_fits: dict,
+                floor: float = 0.0) -> tuple[_Node, float]:
     """The best-ranked accepted model that also passes the rule against every smaller model of its own
     effects the search fitted (so no effect of the chain is superfluous given the others), all judged with
     one ``N_eff`` (the best fit's); the baseline (dBIC 0) wins when no model qualifies."""
@@ -609,7 +659,8 @@ def _best_chain(root: _Node, accepted: list[_Node], baseline: FitResult, all_fit
     root.delta_bic = 0.0
     for n in rule.rank([root] + accepted):
         mine = frozenset(n.effects)
-        if all(rule.passes(rule.delta_bic(n.fit.sse, f.sse, n.fit.k, f.k, n_eff), rule.improvement(n.fit.rmse, f.rmse))
+        if all(rule.passes(rule.delta_bic(n.fit.sse, f.sse, n.fit.k, f.k, n_eff),
+                           rule.improvement(n.fit.rmse, f.rmse, floor))
                for key, f in all_fits.items() if key < mine):
             return n, n_eff
     return root, n_eff
@@ -628,19 +679,46 @@ def _alternatives(best: _Node, all_fits: dict) -> dict[str, dict[str, FitResult]
     return out
 
 
-def _equivalents(best: _Node, alternatives: dict, n_eff: float, noise: float,
+def _equivalents(best: FitResult, alternatives: dict, n_eff: float, noise: float,
                  output: str = "omega") -> dict[str, list[str]]:
     """For each chain effect, the effects that can replace it with predictions within the noise and a fit
-    as good within the margin (:func:`labkit.identification.rule.equivalent`)."""
+    as good within the margin (:func:`labkit.identification.rule.equivalent`); ``best`` is the chain's fit."""
     out: dict[str, list[str]] = {}
     for effect, swaps in alternatives.items():
         same = []
         for name, f in sorted(swaps.items(), key=lambda kv: kv[1].sse):
-            if rule.equivalent(_rms_difference(best.fit, f, output), noise, best.fit.sse, f.sse, n_eff):
+            if rule.equivalent(_rms_difference(best, f, output), noise, best.sse, f.sse, n_eff):
                 same.append(name)
         if same:
             out[effect] = same
     return out
+
+
+def _one_name(chain: list[Candidate], cands: list[Candidate], tried: list[list[Candidate]], alternatives: dict):
+    """Every model with a load below the friction under its one name, ``asymmetric_friction``
+    (:mod:`labkit.identification.canonical`): in the chain (when its final model has such a load), the
+    round-1 candidates and the lists tried (where the relabelled candidate and the two-parameter friction
+    fit share the name, the better-ranked one is kept); the load becomes an alternative of the friction."""
+    def relabel(c: Candidate) -> Candidate:
+        if not canonical.load_below_friction(c.fit):
+            return c
+        name = canonical.FRICTION if c.effect == canonical.LOAD else c.effect
+        return Candidate(name, canonical.as_friction(c.fit), c.delta_bic, c.improvement)
+
+    def listed(cs: list[Candidate]) -> list[Candidate]:
+        out, names = [], set()
+        for c in map(relabel, cs):
+            if c.effect not in names:
+                names.add(c.effect)
+                out.append(c)
+        return out
+
+    if chain and canonical.load_below_friction(chain[-1].fit):
+        load_fit = chain[-1].fit
+        chain = [relabel(c) for c in chain]
+        swaps = {k: v for k, v in alternatives.pop(canonical.LOAD, {}).items() if k != canonical.FRICTION}
+        alternatives[canonical.FRICTION] = {canonical.LOAD: load_fit, **swaps}
+    return chain, listed(cands), [listed(t) for t in tried], alternatives
 
 
 def _rms_difference(a: FitResult, b: FitResult, output: str = "omega") -> float:
@@ -679,10 +757,21 @@ def _explain(base: FitResult, cands: list[Candidate], chain: list[Candidate], eq
                 f"{-100 * best.improvement:+.1f} % (dBIC {best.delta_bic:+.1f}, needs < -10 and >= 5 %), so the "
                 f"residuals ({base.rmse:.3g} {u}) are best read as noise.")
     first = chain[0]
-    words = [f"Adding {first.effect} ({REGISTRY[first.effect].summary}) lowers the RMSE from {base.rmse:.3g} to "
-             f"{first.rmse:.3g} {u} ({100 * first.improvement:.0f} % less) and its information criterion by "
-             f"{-first.delta_bic:.0f}, well past the 10 its extra parameters must pay"]
-    for c in chain[1:]:
+    if first.effect == LATTICE_EFFECT and first.improvement == 0.0:
+        words = [f"The encoder is coarser than declared: {first.fit.notes[-1]}. This is read from the data's "
+                 "lattice, not from a residual (the counter's phase cannot be followed when the shaft's angle "
+                 "wanders by more than a count, so no fit of the counts can show it); it changes no dynamics"]
+        rest = chain[1:]
+        if rest:
+            words.append(f"then {rest[0].effect} lowers the RMSE from {base.rmse:.3g} to {rest[0].rmse:.3g} {u} "
+                         f"({100 * rest[0].improvement:.0f} % less, dBIC {rest[0].delta_bic:+.0f})")
+            rest = rest[1:]
+    else:
+        words = [f"Adding {first.effect} ({REGISTRY[first.effect].summary}) lowers the RMSE from {base.rmse:.3g} "
+                 f"to {first.rmse:.3g} {u} ({100 * first.improvement:.0f} % less) and its information criterion "
+                 f"by {-first.delta_bic:.0f}, well past the 10 its extra parameters must pay"]
+        rest = chain[1:]
+    for c in rest:
         words.append(f"then {c.effect} lowers it to {c.rmse:.3g} {u} ({100 * c.improvement:.0f} % less, "
                      f"dBIC {c.delta_bic:+.0f})")
     text = "; ".join(words) + "."
@@ -691,7 +780,7 @@ def _explain(base: FitResult, cands: list[Candidate], chain: list[Candidate], eq
         if c.effect in equivalents:
             text += " " + _tie_words(c.effect, final, equivalents[c.effect], alternatives[c.effect], noise,
                                      fitter)
-    if first.effect not in equivalents:
+    if first.effect not in equivalents and first.improvement != 0.0:
         runner = next((o for o in cands if o.effect != first.effect), None)
         if runner is not None and runner.rmse > first.rmse:
             text += f" The runner-up, {runner.effect}, reaches only {runner.rmse:.3g} {u}."
@@ -703,6 +792,14 @@ def _tie_words(effect: str, final: FitResult, others: list[str], swaps: dict, no
     parts = []
     for name in others:
         f = swaps[name]
+        if (effect, name) == (canonical.FRICTION, canonical.LOAD) and "T_load" in f.params and "dTc" in final.params:
+            parts.append(f"A constant load of {f.params['T_load']:.3g} {f.units.get('T_load', 'N m')} "
+                         "smaller than the Coulomb friction gives exactly this model (forward friction "
+                         "Tc - T_load, reverse Tc + T_load): such a load never turns the shaft by itself, so "
+                         "the run shows it only as friction that differs with the direction, and labkit calls it "
+                         "asymmetric_friction. A load larger than the friction would turn the shaft at u = 0; "
+                         f"to tell them apart: {SEPARATE_HINTS[frozenset((effect, name))]}.")
+            continue
         hint = SEPARATE_HINTS.get(frozenset((effect, name)), "a run with other levels, steps and reversals")
         parts.append(f"{effect} and {name} explain this run equally well (the two models' predictions differ "
                      f"by {_rms_difference(final, f, fitter.output):.2g} {fitter.unit} RMS, below the noise of "

@@ -73,7 +73,7 @@ from labkit.errors import DataFileError, ParameterError
 from labkit.motor.model import MotorModel
 from labkit.motor.params import EMG30, UNITS, MotorParams
 from labkit.identification.residuals import effective_samples, fit_percent, rmse, smooth_derivative
-from labkit.identification.sensors import sense_like
+from labkit.identification.sensors import independent_stride, sense_like
 
 #: Bounds of the base parameters during fits (physically possible, wide).
 BASE_BOUNDS = {"Ks": (0.05, 5.0), "J": (1e-6, 1.0), "B": (0.0, 0.1), "Tc": (0.0, 1.0), "Ra": (0.3, 100.0)}
@@ -208,6 +208,17 @@ class Data:
     def noise_std(self) -> float:
         """Speed noise estimate [rad/s] from the sample-to-sample roughness (robust, MAD)."""
         return _noise(self.omega)
+
+    def sensor_floor(self) -> float:
+        """RMS speed error [rad/s] the sensor itself makes and no model can explain: for a counts-per-sample
+        speed the rounding of two counts, ``q / sqrt(6)`` with ``q = 2 pi / (cpr T_s)`` (the difference of
+        two independent uniform roundings), over the share of samples whose speed is not 0 (a resting
+        shaft adds none); 0 for other sensors (their noise is estimated, not known)."""
+        if self.speed_sensor != "counts per sample":
+            return 0.0
+        cpr = self.effective_counts_per_rev or self.counts_per_rev
+        q = 2 * math.pi / (cpr * self.sample_time)
+        return q / math.sqrt(6.0) * math.sqrt(float(np.mean(self.omega != 0)))
 
     def current_noise_std(self) -> float:
         return _noise(self.i) if self.i is not None else float("nan")
@@ -542,6 +553,8 @@ class FitResult:
     speed_sensor: str = "measured"
     #: centre of the Ks prior [V s/rad] (None: no prior, the current was measured)
     ks_prior: float | None = None
+    #: parameters held at their value, not fitted (a load's equivalent friction has ``dB = 0``)
+    held: tuple = ()
 
     @property
     def effects(self) -> tuple[str, ...]:
@@ -648,7 +661,8 @@ def _finish(data: Data, sim: Simulator, problem: _Problem, x: np.ndarray, res, m
     e = data.omega - out["omega"]
     n = data.n
     k = len(problem.free)
-    n_eff = effective_samples(e)
+    stride = independent_stride(data)
+    n_eff = effective_samples(e[::stride]) if stride > 1 else effective_samples(e)
     # covariance from the Jacobian of the normalised residuals: the data rows carry the information
     # J_d^T J_d / (s^2 N/N_eff) (s^2 their mean square, N/N_eff for correlated residuals), the Ks
     # prior row (last, when present) its fixed 1/sigma_prior^2

@@ -152,6 +152,8 @@ class TorqueFitResult:
     notes: list = field(default_factory=list)
     seconds: float = 0.0
     motor_source: str = "fitted from the torque balance (no motor values needed)"
+    #: parameters held at their value, not fitted (a load's equivalent friction has ``dB = 0``)
+    held: tuple = ()
     model = None
 
     def __repr__(self) -> str:

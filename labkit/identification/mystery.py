@@ -79,7 +79,9 @@ def draw_effect(name: str, rng: np.random.Generator, motor: MotorParams) -> tupl
         values[p.name] = float(rng.uniform(lo, hi))
     sign = 1.0 if rng.random() < 0.5 else -1.0
     if name == "load_torque":
-        values["T_load"] = sign * float(rng.uniform(0.015, 0.06))
+        # 1.3-2.5 times the Coulomb friction, so that it turns the shaft at 0 V: a load below the friction
+        # is the same model as an asymmetric friction (labkit.identification.canonical), no run can tell
+        values["T_load"] = sign * motor.Tc * float(rng.uniform(1.3, 2.5))
     elif name == "asymmetric_friction":
         # one direction has 1.6-3x the Coulomb and 2.5-5x the viscous friction of the other
         tc_lo, b_lo = motor.Tc, motor.B

@@ -31,6 +31,15 @@ Two explanations are **equivalent** (the run cannot decide between them) when th
 predictions differ by less than the noise (RMS of the difference below the noise's
 standard deviation) and the fit alone, ``N_eff |ln(SSE_a / SSE_b)|``, differs by less than
 :data:`OCCAM_MARGIN`   (equivalent)
+
+An encoder that resolves only every ``factor``-th declared count shows in the data's
+lattice, not in a residual (the model's counter phase cannot follow a shaft whose angle
+wanders by more than a count). Its evidence is the probability of ``n_moving`` count
+changes that are all multiples of ``factor`` under the declared encoder::
+
+    dBIC = -2 n_moving ln(factor) + ln N                                  (lattice_delta_bic)
+
+and it is accepted on the same threshold, ``dBIC < -10``.
 """
 
 from __future__ import annotations
@@ -48,7 +57,9 @@ MIN_IMPROVEMENT = 0.05
 RULE = ("an effect is added when dBIC = N_eff ln(SSE_new/SSE_old) + dk ln(N_eff) < -10 and the RMSE falls "
         ">= 5 %; models are ranked by dBIC, a simpler one within 10 of the best first (N_eff = N (1 - rho1)/"
         "(1 + rho1)); the verdict is the first effect of the best chain of accepted additions that also passes "
-        "against each smaller model of its effects, else none")
+        "against each smaller model of its effects, else none; an encoder coarser than declared is read from the "
+        "data's lattice (dBIC = -2 n_moving ln(factor) + ln N < -10); a load below the Coulomb friction is named "
+        "asymmetric_friction, the same model")
 
 
 class Scored(Protocol):
@@ -78,11 +89,43 @@ def delta_bic(sse_new: float, sse_old: float, k_new: int, k_old: int, n_eff: flo
     return float(n_eff * math.log(ratio) + (k_new - k_old) * math.log(n_eff))
 
 
-def improvement(rmse_new: float, rmse_old: float) -> float:
-    """Relative RMSE reduction ``1 - RMSE_new / RMSE_old`` (0.3 = 30 % lower); 0 when ``RMSE_old`` is 0."""
-    if not rmse_old > 0:
+def lattice_delta_bic(n_moving: int, factor: float, n: int) -> float:
+    """Evidence that an encoder resolves only every ``factor``-th declared count, from its lattice.
+
+    Under the declared resolution, the count gained in a sample where the shaft moves is, modulo
+    ``factor``, about equally likely to be any of ``factor`` values, so ``n_moving`` gains that are all
+    multiples of ``factor`` have probability ``factor ** -n_moving``; the coarser encoder (one more
+    parameter, the factor) predicts them with certainty::
+
+        dBIC = -2 n_moving ln(factor) + ln(n)          (lattice_delta_bic)
+
+    on the same scale as :func:`delta_bic` (``N ln SSE`` is ``-2 ln L`` up to a constant).
+
+    Parameters
+    ----------
+    n_moving : int
+        Samples whose count changed.
+    factor : float
+        Declared counts per count the data show (>= 2).
+    n : int
+        Samples of the run (the parameter penalty ``ln n``).
+    """
+    return float(-2.0 * n_moving * math.log(factor) + math.log(max(n, 1)))
+
+
+def improvement(rmse_new: float, rmse_old: float, floor: float = 0.0) -> float:
+    """Relative RMSE reduction ``1 - RMSE_new / RMSE_old`` (0.3 = 30 % lower); 0 when ``RMSE_old`` is 0.
+
+    ``floor`` [same unit] is the part of the RMSE no model can explain because the sensor makes it (the
+    rounding of a counts-per-sample speed, ``q / sqrt(6)``); the reduction is then that of the rest,
+    ``1 - sqrt(RMSE_new^2 - floor^2) / sqrt(RMSE_old^2 - floor^2)`` (0 when ``RMSE_old`` is not above the
+    floor): at 1 ms, a 1,200-count encoder's speed steps are 5.2 rad/s and its rounding alone is
+    2.1 rad/s RMS, so an effect that explains half of the rest lowers the plain RMSE by only a few %.
+    """
+    excess_old = rmse_old * rmse_old - floor * floor
+    if not (rmse_old > 0 and excess_old > 0):
         return 0.0
-    return 1.0 - rmse_new / rmse_old
+    return 1.0 - math.sqrt(max(rmse_new * rmse_new - floor * floor, 0.0) / excess_old)
 
 
 def passes(dbic: float, gain: float) -> bool:

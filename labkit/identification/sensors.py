@@ -146,6 +146,17 @@ def sense_like(data, out: dict, *, counts_effect: bool = False) -> None:
         out["omega"] = derive_speed(out["t"], out["theta"])
 
 
+def independent_stride(data) -> int:
+    """Samples between nearly independent speed errors [samples]: the differentiator's window for a derived
+    speed (each derived sample shares all but one angle sample with its neighbour, so the lag-1
+    correlation of its noise is near 1 whatever the angle noise is), else 1. The effective sample
+    size of a residual (:func:`labkit.identification.residuals.effective_samples`) is taken on every
+    ``stride``-th sample."""
+    if getattr(data, "speed_sensor", "measured") != "derived":
+        return 1
+    return _savgol_window(float(np.median(np.diff(data.t)))) if data.t.size > 1 else 1
+
+
 def _savgol_window(dt: float) -> int:
     w = int(round(0.05 / dt))
     w = max(5, w)

@@ -50,7 +50,9 @@ T_EXT, RIPPLE_AMP, RIPPLE_N, RIPPLE_PHASE, THERMAL_GAIN, THERMAL_TAU = range(15,
 # Fraction of one internal step added to DELAY_STEPS (0 <= DELAY_FRAC < 1): the applied
 # command is then interpolated between the two buffered commands around the delay.
 DELAY_FRAC = 21
-N_COEF = 22
+# Relative fall of K_s per relative rise of the winding resistance (the magnets weaken as they warm).
+THERMAL_KS = 22
+N_COEF = 23
 
 # Indices into the state vector.
 S_I, S_OMEGA, S_THETA, S_STUCK, S_RTH, S_BUFIDX = range(6)
@@ -184,6 +186,9 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
     rph = coef[RIPPLE_PHASE]
     gth = coef[THERMAL_GAIN]
     tth = coef[THERMAL_TAU]
+    kth = coef[THERMAL_KS]
+    Ks0 = Ks
+    Ks = Ks0 * (1.0 - kth * state[S_RTH])
     dpos = np.empty(9)
     dneg = np.empty(9)
     dtmp = np.empty(9)
@@ -233,12 +238,13 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
             v = vsup
         elif v < -vsup:
             v = -vsup
-        # --- thermal: winding resistance rises with i^2 (first order) ---
+        # --- thermal: winding resistance rises with i^2 (first order), K_s falls with it ---
         if gth > 0.0:
             rth += h / tth * (gth * i * i - rth)
             Rnew = Ra0 * (1.0 + rth)
             if abs(Rnew - Rcur) > 1e-5 * Ra0:  # re-discretise when R moved by 0.001 %
                 Rcur = Rnew
+                Ks = Ks0 * (1.0 - kth * rth)
                 discretize(Rcur, La, Ks, Jm, coef[B_POS], h, dpos)
                 discretize(Rcur, La, Ks, Jm, coef[B_NEG], h, dneg)
         # --- external torque on the shaft (constant + angle ripple) [N m] ---

@@ -49,6 +49,8 @@ class PlantCoefficients:
         Angle-dependent torque ``ripple_amp sin(ripple_n theta + ripple_phase)``.
     thermal_gain [1/A^2], thermal_tau [s]
         Winding resistance ``R (1 + r)`` with ``dr/dt = (thermal_gain i^2 - r) / thermal_tau``.
+    thermal_ks [1]
+        Torque constant ``K_s (1 - thermal_ks r)`` at the same time (magnets weaken as they warm).
     """
 
     R: float
@@ -72,6 +74,7 @@ class PlantCoefficients:
     ripple_phase: float = 0.0
     thermal_gain: float = 0.0
     thermal_tau: float = 30.0
+    thermal_ks: float = 0.0
 
     @classmethod
     def from_params(cls, p: MotorParams) -> "PlantCoefficients":
@@ -114,6 +117,7 @@ class PlantCoefficients:
         c[kernel.RIPPLE_PHASE] = self.ripple_phase
         c[kernel.THERMAL_GAIN] = self.thermal_gain
         c[kernel.THERMAL_TAU] = self.thermal_tau
+        c[kernel.THERMAL_KS] = self.thermal_ks
         return c
 
 

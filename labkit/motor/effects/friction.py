@@ -100,7 +100,7 @@ class AsymmetricFriction(Effect):
     name = "asymmetric_friction"
     summary = "Coulomb and viscous friction that differ with the direction of motion"
     parameters = (
-        Param("dTc", "N m", 0.0, (-0.5, 0.5), (-0.06, 0.06), "reverse minus forward Coulomb friction"),
+        Param("dTc", "N m", 0.0, (-1.0, 1.0), (-0.06, 0.06), "reverse minus forward Coulomb friction"),
         Param("dB", "N m s/rad", 0.0, (-0.02, 0.05), (-4e-3, 4e-3), "reverse minus forward viscous friction"),
     )
 
@@ -125,7 +125,7 @@ class AsymmetricFriction(Effect):
         if np.linalg.matrix_rank(X) < 2:
             return []
         (pos, neg), *_ = np.linalg.lstsq(X, res[moving], rcond=None)
-        dtc = float(np.clip(neg + pos, -0.5, 0.5))
+        dtc = float(np.clip(neg + pos, -1.0, 1.0))
         return [{"dTc": dtc, "dB": 0.0}]
 
     def apply(self, coef) -> None:

@@ -30,8 +30,11 @@ class LoadTorque(Effect):
     friction differs between forward and reverse runs by ``2 |T_load|``: the residuals
     (measured minus model speed) have the same sign whichever way the shaft turns,
     the model being too slow one way and too fast the other. At rest with 0 V a load larger
-    than the Coulomb friction turns the shaft. An asymmetric Coulomb friction looks
-    the same while the shaft turns; a load torque has no speed-dependent asymmetry.
+    than the Coulomb friction turns the shaft. A load *smaller* than the friction is exactly
+    an asymmetric Coulomb friction (forward ``T_c - T_load``, reverse ``T_c + T_load``) in
+    every run, and ``labkit diagnose`` then calls it ``asymmetric_friction``
+    (:mod:`labkit.identification.canonical`); only a load that back-drives the shaft is
+    named a load.
 
     Confirm on the bench
     --------------------

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 from labkit.motor.effects.base import Effect, Param, register
 
+#: Relative fall of ``K_s`` per relative rise of ``R_a``: the remanence of ferrite magnets (those of small
+#: brushed motors such as the EMG30) falls about 0.2 %/K (ferrite grades: -0.18 to -0.20 %/K of B_r),
+#: copper's resistance rises 0.393 %/K (IEC 60028): 0.2 / 0.393 = 0.51.
+KS_DROP = 0.51
+
 
 @register
 class ThermalDrift(Effect):
@@ -13,7 +18,8 @@ class ThermalDrift(Effect):
     -------
     Copper's resistance rises by 0.39 %/K. The winding heats with the copper
     loss ``R_a i^2`` and cools towards ambient with a thermal time constant, so
-    ``R_a`` of Eq. (1) becomes ``R_a (1 + r)`` with the relative rise ``r``::
+    ``R_a`` of Eq. (1) becomes ``R_a (1 + r)`` with the relative rise ``r``, and the
+    warming magnets lower ``K_s`` of Eqs. (3)-(4) to ``K_s (1 - k_s r)``::
 
         dr/dt = (g i_a^2 - r) / tau_th,      r(0) = 0 (cold start)
 
@@ -27,6 +33,9 @@ class ThermalDrift(Effect):
         [1/A^2]. Typical 0.1-0.5 /A^2 for a motor of this size (R_th 5-20 K/W).
     thermal_tau : float
         Thermal time constant of the winding  [s]. Typical 10-60 s.
+    ks_drop : float
+        ``k_s``, relative fall of ``K_s`` per relative rise of ``R_a``  [1]; held at
+        :data:`KS_DROP` = 0.51 (ferrite magnets), not fitted.
 
     Residual signature
     ------------------
@@ -50,7 +59,16 @@ class ThermalDrift(Effect):
               "steady relative resistance rise per A^2"),
         Param("thermal_tau", "s", 30.0, (0.5, 3600.0), (10.0, 60.0),
               "thermal time constant of the winding"),
+        Param("ks_drop", "1", KS_DROP, (0.0, 1.0), (KS_DROP, KS_DROP),
+              "relative fall of the torque constant per relative rise of the resistance (held)"),
     )
+    #: held at :data:`KS_DROP`, not fitted (see labkit.identification.fit): speed data cannot separate
+    #: it from ``thermal_gain``
+    fixed = ("ks_drop",)
+
+    @classmethod
+    def fixed_from_data(cls, data) -> dict:
+        return {"ks_drop": KS_DROP}
 
     @classmethod
     def start_range(cls, p, scales: dict) -> tuple[float, float]:
@@ -63,3 +81,4 @@ class ThermalDrift(Effect):
     def apply(self, coef) -> None:
         coef.thermal_gain += self.values["thermal_gain"]
         coef.thermal_tau = self.values["thermal_tau"]
+        coef.thermal_ks = self.values["ks_drop"]
