@@ -185,5 +185,5 @@ def test_every_bad_parameter_is_named_not_only_the_first():
     truth = {"dTc": 0.01, "dB": 0.004}
     o = outcome("asymmetric_friction", truth, {"dB": 0.008})                     # dTc missing, dB 100 % off
     assert not o.passed and "dTc missing or not a number" in o.reason and "dB 0.008 vs key 0.004" in o.reason
-    o = outcome("asymmetric_friction", truth, {"dTc": -1.0, "dB": 0.008})        # dTc outside its range
-    assert not o.passed and "dTc -1 is outside its possible range" in o.reason and "dB 0.008 vs key" in o.reason
+    o = outcome("asymmetric_friction", truth, {"dTc": -2.0, "dB": 0.008})        # dTc outside its range
+    assert not o.passed and "dTc -2 is outside its possible range" in o.reason and "dB 0.008 vs key" in o.reason

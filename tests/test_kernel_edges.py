@@ -186,23 +186,26 @@ def test_discretize_near_a_repeated_eigenvalue_is_the_exact_zero_order_hold(sign
 
 
 def test_thermal_drift_settles_at_the_equilibrium_of_eqs_1_to_5_with_the_heated_resistance():
-    """A low-resistance motor (0.02 ohm) under a load torque: i^2 heating raises R by 45 %. At rest
-    of all states Eqs. (1)-(5) with R = R_a (1 + g i^2) give Ks i = Tc - T_load + B omega and
-    U = R i + Ks omega; the kernel (which re-discretises when R moved by 1e-5 of R_a) lands within
+    """A low-resistance motor (0.02 ohm) under a load torque: i^2 heating raises R by 45 % (the Ks drop
+    held at 0). At rest of all states Eqs. (1)-(5) with R = R_a (1 + r), K = Ks (1 - ks_drop r),
+    r = g i^2 give K i = Tc - T_load + B omega and U = R i + K omega; the kernel (which re-discretises when R moved by 1e-5 of R_a) lands within
     1.6e-7 of that equilibrium."""
     from scipy.optimize import brentq
 
     Ra, g, V = 0.02, 2.0, 0.5                        # [ohm], [1/A^2], [V]
-    m = MotorModel(P.replace(Ra=Ra), (create("thermal_drift", thermal_gain=g, thermal_tau=0.5),
+    # ks_drop 0: the resistance path alone (25 A at the cold start would take a linear Ks drop past zero;
+    # the drop at moderate heating: tests/test_effects.py)
+    m = MotorModel(P.replace(Ra=Ra), (create("thermal_drift", thermal_gain=g, thermal_tau=0.5, ks_drop=0.0),
                                       create("load_torque", T_load=-0.2)))
     c = m.coefficients()
 
     def torque_balance(i):
-        R = Ra * (1.0 + g * i * i)
-        return c.Ks * i + c.T_ext - c.Tc_pos - c.B_pos * (V - R * i) / c.Ks
+        R, K = Ra * (1.0 + g * i * i), c.Ks * (1.0 - c.thermal_ks * g * i * i)   # the magnets weaken too
+        return K * i + c.T_ext - c.Tc_pos - c.B_pos * (V - R * i) / K
 
+    assert c.thermal_ks == 0.0
     i = brentq(torque_balance, 1e-9, V / Ra, xtol=1e-15)
-    omega = (V - Ra * (1.0 + g * i * i) * i) / c.Ks
+    omega = (V - Ra * (1.0 + g * i * i) * i) / (c.Ks * (1.0 - c.thermal_ks * g * i * i))
     assert Ra * (1.0 + g * i * i) > 1.4 * Ra                # the winding really heats
     out = simulate_arrays(m, V, duration=15.0, dt=1e-3)     # 30 thermal time constants
     assert out["omega"][-1] == pytest.approx(omega, rel=2e-6)
