@@ -21,15 +21,8 @@ from labkit.identification.mystery import make_mystery
 SEEDS = (31, 32)
 
 
-KNOWN_BAD = pytest.mark.xfail(strict=True, reason=(
-    "known defect: after encoder_quantization (fitted on the counts), adding asymmetric_friction with "
-    "dTc ~ 2e-6 N m lowers the speed RMSE 38 % because that refit finds a better point of the shared base "
-    "parameters, which refitting the parent from it does not reach; the chain gets two spurious effects"))
-
-
 @pytest.mark.parametrize("effect, seed", [
-    pytest.param(e, s, marks=KNOWN_BAD) if (e, s) == ("encoder_quantization", 31) else (e, s)
-    for e in CATALOGUE for s in SEEDS])
+    (e, s) for e in CATALOGUE for s in SEEDS])
 def test_hidden_effect_is_ranked_first_and_halves_the_rmse(effect, seed):
     df, key = make_mystery(effect, seed)
     data = Data.from_frame(df)

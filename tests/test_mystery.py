@@ -45,6 +45,8 @@ def test_hidden_parameters_are_within_their_realistic_range(name):
             lo, hi = p.typical
             if name == "asymmetric_friction":   # drawn as ratios between the two directions
                 assert p.bounds[0] <= v <= p.bounds[1]
+            elif name == "load_torque":          # 1.3-2.5 x the friction: it turns the shaft at 0 V
+                assert 1.3 * key["motor"]["Tc"] <= abs(v) <= 2.5 * key["motor"]["Tc"], (v, key["motor"])
             elif name == "position_ripple" and p.name in ("T_sin", "T_cos"):
                 assert math.hypot(key["params"]["T_sin"], key["params"]["T_cos"]) <= hi * math.sqrt(2)
             else:
