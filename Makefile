@@ -31,9 +31,18 @@ system-deps:
 firmware: system-deps
 	$(MAKE) -C firmware
 
+# Everything but the browser on TEST_WORKERS pytest-xdist workers (which tests run together, and in
+# what order: tests/conftest.py), then the browser tests alone (one JupyterLab and Chromium, waiting
+# on the page). Both parts always run; make test fails if either failed.
+TEST_WORKERS ?= auto
+XDIST := -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder
 test: dev firmware hub-deps
 	$(BIN)/ruff check labkit tests benchmarks
-	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not discovery" tests --nbval-lax notebooks
+	status=0; \
+	$(BIN)/python -m pytest -q -p no:cacheprovider $(XDIST) -m "not discovery" tests --ignore=tests/browser \
+	    --nbval-lax notebooks || status=$$?; \
+	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not discovery" tests/browser || status=$$?; \
+	exit $$status
 
 # labkit diagnose scored on the independent reference corpus (tests/refsim; issue 9's gate, still
 # open: see the README's corpus section). Not in `make test` while it fails.

@@ -556,7 +556,9 @@ def test_ctrl_c_while_reading_stops_the_motor(board):
             while not m._cond._waiters:
                 if main_waiting.wait(0.01):
                     return
-            os.kill(os.getpid(), signal.SIGINT)
+            # to the main thread itself (as a terminal's Ctrl-C reaches it): a signal sent to the
+            # process may be taken by another thread, and then read() sleeps on to its timeout
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
 
         th = threading.Thread(target=interrupt, daemon=True)
         th.start()
