@@ -388,8 +388,10 @@ def test_fault_at_option_and_board_reset(tmp_path):
 def test_l6207_build(tmp_path):
     with _board(tmp_path, driver="l6207") as board:
         link = Link(board.port)
-        assert link.cmd("ID").startswith("OK ID labkit-motor 1.0.0 drv=L6207 ")
+        # WD first, as in the other tests: the first OK arms the 500 ms watchdog, and the fast
+        # simulation can pass 500 ms before a busy host sends its second line (fault latched)
         link.cmd("WD 5000")
+        assert link.cmd("ID").startswith("OK ID labkit-motor 1.0.0 drv=L6207 ")
         link.cmd("STREAM 1")
         for volts in (8, -5):
             u = int(link.cmd(f"V {volts}").split()[2]) / 1000
