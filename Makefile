@@ -31,17 +31,20 @@ system-deps:
 firmware: system-deps
 	$(MAKE) -C firmware
 
-# Everything but the browser on TEST_WORKERS pytest-xdist workers (which tests run together, and in
-# what order: tests/conftest.py), then the browser tests alone (one JupyterLab and Chromium, waiting
-# on the page). Both parts always run; make test fails if either failed.
+# The tests on TEST_WORKERS pytest-xdist workers (which tests run together, and in what order:
+# tests/conftest.py), then ALONE the ones a busy machine upsets: the fast-simulated Arduino of
+# tests/test_hil_harness.py (the simulation outruns a host that waits for a core and the board's
+# watchdog latches a fault) and the browser tests (one JupyterLab and Chromium, waiting on the page).
+# Both parts always run; make test fails if either failed.
 TEST_WORKERS ?= auto
 XDIST := -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder
+ALONE := tests/test_hil_harness.py tests/browser
 test: dev firmware hub-deps
 	$(BIN)/ruff check labkit tests benchmarks
 	status=0; \
-	$(BIN)/python -m pytest -q -p no:cacheprovider $(XDIST) -m "not discovery" tests --ignore=tests/browser \
-	    --nbval-lax notebooks || status=$$?; \
-	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not discovery" tests/browser || status=$$?; \
+	$(BIN)/python -m pytest -q -p no:cacheprovider $(XDIST) -m "not discovery" tests \
+	    $(addprefix --ignore=,$(ALONE)) --nbval-lax notebooks || status=$$?; \
+	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not discovery" $(ALONE) || status=$$?; \
 	exit $$status
 
 # labkit diagnose scored on the independent reference corpus (tests/refsim; issue 9's gate, still

@@ -13,7 +13,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
-# `make test` runs this suite on two pytest-xdist workers with --dist loadgroup (Makefile,
+# `make test` runs this suite (but for the Makefile's ALONE) on pytest-xdist workers, --dist loadgroup (Makefile,
 # pyproject.toml for why). A group runs whole, in order, on one worker, so: each test file is one
 # group (a module-scoped fixture is computed once; a notebook's cells share one kernel); every
 # notebook is in the same group (they all write notebooks/results.json and notebooks/runs/); the

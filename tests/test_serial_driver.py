@@ -556,8 +556,8 @@ def test_ctrl_c_while_reading_stops_the_motor(board):
             while not m._cond._waiters:
                 if main_waiting.wait(0.01):
                     return
-            # to the main thread itself (as a terminal's Ctrl-C reaches it): a signal sent to the
-            # process may be taken by another thread, and then read() sleeps on to its timeout
+            # to the main thread itself, whose wait it interrupts and where Python runs the handler
+            # (sent to the process, under pytest-xdist it once went unhandled until read's 5 s timeout)
             signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
 
         th = threading.Thread(target=interrupt, daemon=True)
