@@ -125,6 +125,17 @@ EQUIVALENT: dict[str, dict[tuple[str, str], str]] = {
          "rtol, atol = EFFECT_PARAM_TOLERANCES.get(name, (0.35, -1.0))"):
             "lim = max(rtol |true|, atol) and rtol |true| >= 0, so a floor of -1 is the floor 0",
     },
+    "controller": {     # checked by reading PI._update (y, setpoint and gains are finite, validated)
+        ("if self._Td > 0.0 and self._y_prev is not None:", "if self._Td >= 0.0 and self._y_prev is not None:"):
+            "with Td = 0 the derivative term is -Kc 0 (y - y_prev) / Ts = 0: adding it changes no output",
+        ("elif u < self._lo:", "elif u <= self._lo:"): "at u = lo, u is set to lo: the same value",
+        ("if not ((u_unsat > self._hi and e > 0) or (u_unsat < self._lo and e < 0)):",
+         "if not ((u_unsat > self._hi and e >= 0) or (u_unsat < self._lo and e < 0)):"):
+            "with e = 0 the integral would gain Ki 0 = 0: holding it or updating it is the same",
+        ("if not ((u_unsat > self._hi and e > 0) or (u_unsat < self._lo and e < 0)):",
+         "if not ((u_unsat > self._hi and e > 0) or (u_unsat < self._lo and e <= 0)):"):
+            "with e = 0 the integral would gain Ki 0 = 0: holding it or updating it is the same",
+    },
     "rule": {     # checked by reading rule.rank
         ("if len(ordered) > 1:", "if len(ordered) >= 1:"): "with one item ordered[1:] is empty: nothing moves",
         ("if len(ordered) > 1:", "if len(ordered) > 0:"): "with one item ordered[1:] is empty: nothing moves",
