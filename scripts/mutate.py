@@ -119,6 +119,16 @@ EQUIVALENT: dict[str, dict[tuple[str, str], str]] = {
             "with fr = 0 the branch sets fr = 0: no change",
         ("if fr > 0.0 and buf.shape[0] < nd + 1:", "if fr > -1.0 and buf.shape[0] < nd + 1:"):
             "fr >= 0 (the fraction of a step); with fr = 0 the branch sets fr = 0: no change",
+        ("if abs(Rnew - Rcur) > 1e-5 * Ra0:  # re-discretise when R moved by 0.001 %",
+         "if abs(Rnew - Rcur) >= 1e-5 * Ra0:  # re-discretise when R moved by 0.001 %"):
+            "differs only when R has moved by exactly 1e-5 Ra0 (a float equality), and then re-discretises one "
+            "step earlier: below the resolution the threshold sets",
+        ("if not stuck and abs(i) > imax:", "if not stuck and abs(i) >= imax:"):
+            "differs only at |i| = i_max exactly, where the held-current step moves the shaft under K_s i_max = "
+            "K_s i: the same torque",
+        ("if abs(i) < imax:", "if abs(i) is not imax:"):
+            "i is clamped to +/-i_max at the end of every step, so |i| <= i_max here; at |i| = i_max the mutant "
+            "computes f = 0: a step of 0 s (w1 = w, no angle added, hh = h), the same as skipping it",
     },
     "grader": {
         ("rtol, atol = EFFECT_PARAM_TOLERANCES.get(name, (0.35, 0.0))",

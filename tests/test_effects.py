@@ -204,3 +204,16 @@ def test_thermal_drift_weakens_the_torque_constant_with_the_heat(ks_drop):
     assert abs(out["i"][-1] * P.Ks - P.B * w - P.Tc) > 1e-4 if ks_drop else True   # the drop is visible
     # the fit holds it at the ferrite value, it does not fit it
     assert create("thermal_drift").ks_drop == 0.51 and "ks_drop" in REGISTRY["thermal_drift"].fixed
+
+
+@pytest.mark.parametrize("t_sin, t_cos", [(0.0, 0.07), (0.0, -0.07), (0.05, 0.05)])
+def test_position_ripple_pushes_a_resting_shaft_with_its_torque_at_that_angle(t_sin, t_cos):
+    # at theta = 0 the ripple torque is T_sin sin(0) + T_cos cos(0) = T_cos; above the friction (0.04 N m) it
+    # turns the shaft at 0 V that way, and the first motion follows J domega/dt = T_cos - sgn Tc (Eq. 5)
+    out = run([create("position_ripple", T_sin=t_sin, T_cos=t_cos, ripple_n=1.0)], 0.0, duration=0.02)
+    assert np.sign(out["omega"][-1]) == np.sign(t_cos)
+    # early on (theta still ~ 0, current ~ 0): omega ~ (T_cos - sgn Tc) t / J, back-EMF and viscous small
+    k = 5
+    t = out["t"][k]
+    expected = (t_cos - np.sign(t_cos) * P.Tc) * t / P.J
+    assert out["omega"][k] == pytest.approx(expected, rel=0.05)
