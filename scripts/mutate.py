@@ -126,6 +126,10 @@ EQUIVALENT: dict[str, dict[tuple[str, str], str]] = {
         ("if not stuck and abs(i) > imax:", "if not stuck and abs(i) >= imax:"):
             "differs only at |i| = i_max exactly, where the held-current step moves the shaft under K_s i_max = "
             "K_s i: the same torque",
+        ("if w1 * sgn > 0.0:", "if w1 * sgn >= 0.0:"):
+            "differs only when the free part of the step ends at exactly zero speed (a float equality, never met "
+            "on a path): the mutant then takes that part to rest, the original the whole step under the held "
+            "current",
         ("if abs(i) < imax:", "if abs(i) is not imax:"):
             "i is clamped to +/-i_max at the end of every step, so |i| <= i_max here; at |i| = i_max the mutant "
             "computes f = 0: a step of 0 s (w1 = w, no angle added, hh = h), the same as skipping it",

@@ -256,6 +256,21 @@ def test_a_current_that_reaches_its_limit_inside_a_step_converges_to_the_fine_st
     assert np.max(np.abs(coarse["theta"] - fine["theta"])) < 1e-3
 
 
+def test_a_slow_shaft_whose_current_reaches_its_limit_inside_a_step_also_moves_freely_first():
+    """As above, from a shaft crawling at 0.4 rad/s (0.8 V, just above breakaway): the free part of the step
+    before the limit is taken at any positive speed. At 1 ms the kernel is within 3.1e-3 rad/s of 10 us
+    steps; skipping the free part below 1 rad/s would be 1.4e-2 off."""
+    m = MotorModel(P, (create("current_limit", i_max=1.0),))
+    t = np.round(np.arange(0, 0.6, 0.001), 9)
+    u = np.where(t < 0.3, 0.8, 12.0)
+    coarse = simulate_arrays(m, u, t, dt=1e-3)
+    fine = simulate_arrays(m, u, t, dt=1e-5)
+    before = coarse["omega"][np.searchsorted(t, 0.3) - 1]
+    assert 0.2 < before < 1.0 and np.max(coarse["i"]) == 1.0
+    assert np.max(np.abs(coarse["omega"] - fine["omega"])) < 6e-3
+    assert np.max(np.abs(coarse["theta"] - fine["theta"])) < 1.5e-3
+
+
 @pytest.mark.parametrize("volts, T_load", [(6.0, -0.035), (-6.0, 0.035)], ids=["forwards", "backwards"])
 def test_breaking_away_against_a_load_torque_is_solved_inside_the_step(volts, T_load):
     """At rest against a load of 0.035 N m (below the 0.04 N m Coulomb friction, so it holds at
