@@ -47,8 +47,8 @@ test: dev firmware hub-deps
 	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not discovery" $(ALONE) || status=$$?; \
 	exit $$status
 
-# labkit diagnose scored on the independent reference corpus (tests/refsim; issue 9's gate, still
-# open: see the README's corpus section). Not in `make test` while it fails.
+# labkit diagnose scored on the independent reference corpus (tests/refsim; issue 9's gate, see the
+# README's corpus section). It passes; it is not in `make test` because it takes 5-13 min here.
 discovery: dev
 	$(BIN)/python -m pytest -q -p no:cacheprovider -m discovery tests
 
