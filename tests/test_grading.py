@@ -309,20 +309,12 @@ def test_claimed_rmse_is_recomputed_from_the_fitted_parameters(variant, good):
     assert not grade_one(bob2, keys).outcomes[f"{M}.rmse_before"].passed
 
 
-def test_missing_fitted_parameters_and_no_improvement(variant, good):
+def test_missing_fitted_parameters_are_named(variant, good):
     _, keys = good
     bob = variant()
     classroom.drop_value(bob, M, "params_after")
     o = grade_one(bob, keys).outcomes[f"{M}.rmse_after"]
     assert o.reason.startswith("missing:") and "params_after" in o.reason
-    # an effect that changes nothing (a deadzone of 0 V): the recomputed error does not fall
-    bob2 = variant("bob2")
-    v = results.load(bob2 / "results.json")["lessons"][M]["values"]
-    classroom.set_value(bob2, M, "effect", "deadzone")
-    classroom.set_value(bob2, M, "params_after", {**v["params_before"], "u_dead": 0.0})
-    classroom.set_value(bob2, M, "rmse_after", v["rmse_before"])
-    o = grade_one(bob2, keys).outcomes[f"{M}.rmse_after"]
-    assert not o.passed and "not below rmse_before" in o.reason
 
 
 def test_a_load_file_that_is_not_json_is_named(variant):
@@ -355,13 +347,15 @@ def test_a_windup_file_without_a_usable_sample_time_is_graded_from_its_time_colu
     assert failing == {}
 
 
-def test_no_improvement_is_caught_for_every_effect_name(variant, good):
-    """Also for names after 'none' in the alphabet (stiction, position_ripple, ...)."""
+@pytest.mark.parametrize("effect, neutral", [("deadzone", "u_dead"), ("stiction", "dT_break")])
+def test_no_improvement_is_caught_for_every_effect_name(variant, good, effect, neutral):
+    """An effect that changes nothing (its parameter at 0): the recomputed error does not fall. Also for
+    names after 'none' in the alphabet (stiction, position_ripple, ...)."""
     _, keys = good
     bob = variant()
     v = results.load(bob / "results.json")["lessons"][M]["values"]
-    classroom.set_value(bob, M, "effect", "stiction")
-    classroom.set_value(bob, M, "params_after", {**v["params_before"], "dT_break": 0.0})
+    classroom.set_value(bob, M, "effect", effect)
+    classroom.set_value(bob, M, "params_after", {**v["params_before"], neutral: 0.0})
     classroom.set_value(bob, M, "rmse_after", v["rmse_before"])
     o = grade_one(bob, keys).outcomes[f"{M}.rmse_after"]
     assert not o.passed and "not below rmse_before" in o.reason

@@ -200,9 +200,21 @@ def test_an_encoder_coarser_than_declared_is_read_from_the_lattice():
 
     assert step.delta_bic == pytest.approx(rule.lattice_delta_bic(moving, 4.0, data.n))
     assert step.params["counts_per_rev"] == 360 and step.rmse == d.baseline.rmse   # no dynamics changed
+    assert step.from_lattice and step.accepted
     assert d.to_json()["chain"][0]["effect"] == "encoder_quantization"
     assert "read from the data's lattice" in d.explanation and "reaches only" not in d.explanation
     # the same run decoded x4 as declared: nothing to read, and encoder_quantization is an ordinary candidate
     full = diagnose(Data.from_frame(_x1_decoded(step=1)), candidates=["encoder_quantization", "delay"],
                     max_effects=1)
     assert full.verdict == "none" and {c.effect for c in full.candidates} == {"encoder_quantization", "delay"}
+
+
+def test_the_rounding_floor_of_a_counts_per_sample_speed():
+    # counts per sample: two independent roundings of q each, q^2/6, over the samples whose speed is not 0
+    lat = Data.from_frame(_clean(0.01, layout="lattice", duration=10.0))
+    q = 2 * math.pi / (lat.counts_per_rev * 0.01)
+    assert lat.sensor_floor() == pytest.approx(q / math.sqrt(6) * math.sqrt(np.mean(lat.omega != 0)), rel=1e-12)
+    assert 0.3 * q < lat.sensor_floor() <= q / math.sqrt(6)
+    # a measured (edge-timing) or derived speed: its noise is estimated, not known
+    assert Data.from_frame(_clean(0.01, layout="speed", duration=3.0)).sensor_floor() == 0.0
+    assert Data.from_frame(_clean(0.01, layout="angle", duration=3.0)).sensor_floor() == 0.0

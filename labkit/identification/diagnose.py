@@ -220,6 +220,8 @@ class Candidate:
     fit: FitResult
     delta_bic: float
     improvement: float          # relative RMSE reduction against the model it extends
+    #: read from the data's lattice (an encoder coarser than declared), not fitted: no dynamics changed
+    from_lattice: bool = False
 
     @property
     def rmse(self) -> float:
@@ -243,6 +245,9 @@ class Candidate:
 
     @property
     def accepted(self) -> bool:
+        """Passes the rule: a fitted addition by dBIC and RMSE gain, a lattice finding by its dBIC alone."""
+        if self.from_lattice:
+            return self.delta_bic < BIC_THRESHOLD
         return rule.passes(self.delta_bic, self.improvement)
 
 
@@ -612,7 +617,7 @@ def _lattice_step(data, model_fit, lattice: tuple[float, int, float]) -> Candida
                   notes=list(model_fit.notes) + [
                       f"{data.coarser_encoder}: all {moving} count changes are multiples of {factor:g} "
                       f"(dBIC {dbic:+.0f} against the declared encoder)"])
-    return Candidate(LATTICE_EFFECT, fit, dbic, 0.0)
+    return Candidate(LATTICE_EFFECT, fit, dbic, 0.0, from_lattice=True)
 
 
 def _ticking(names, bar: _Progress):
@@ -757,7 +762,7 @@ def _explain(base: FitResult, cands: list[Candidate], chain: list[Candidate], eq
                 f"{-100 * best.improvement:+.1f} % (dBIC {best.delta_bic:+.1f}, needs < -10 and >= 5 %), so the "
                 f"residuals ({base.rmse:.3g} {u}) are best read as noise.")
     first = chain[0]
-    if first.effect == LATTICE_EFFECT and first.improvement == 0.0:
+    if first.from_lattice:
         words = [f"The encoder is coarser than declared: {first.fit.notes[-1]}. This is read from the data's "
                  "lattice, not from a residual (the counter's phase cannot be followed when the shaft's angle "
                  "wanders by more than a count, so no fit of the counts can show it); it changes no dynamics"]
@@ -780,7 +785,7 @@ def _explain(base: FitResult, cands: list[Candidate], chain: list[Candidate], eq
         if c.effect in equivalents:
             text += " " + _tie_words(c.effect, final, equivalents[c.effect], alternatives[c.effect], noise,
                                      fitter)
-    if first.effect not in equivalents and first.improvement != 0.0:
+    if first.effect not in equivalents and not first.from_lattice:
         runner = next((o for o in cands if o.effect != first.effect), None)
         if runner is not None and runner.rmse > first.rmse:
             text += f" The runner-up, {runner.effect}, reaches only {runner.rmse:.3g} {u}."
