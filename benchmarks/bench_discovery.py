@@ -38,9 +38,9 @@ from refsim.score import effect_set, fitted_mass  # noqa: E402
 
 
 def diagnose_in_process(path: str) -> dict:
-    """``labkit.identification.diagnose.diagnose`` on ``load_measurement(path)``, as JSON."""
-    from labkit.identification.diagnose import diagnose
-    from labkit.identification.measurement import load_measurement
+    """``labkit.discovery.search.diagnose`` on ``load_measurement(path)``, as JSON."""
+    from labkit.discovery.search import diagnose
+    from labkit.measurement.files import load_measurement
 
     return diagnose(load_measurement(path)).to_json()
 
@@ -76,9 +76,9 @@ def score_one(args) -> dict:
 
 def score_mystery(k: int) -> list:
     """Diagnose ``make_mystery(effect, seed)`` for every catalogue effect and none, ``k`` seeds each."""
-    from labkit.identification.diagnose import diagnose
-    from labkit.identification.fit import Data
-    from labkit.identification.mystery import make_mystery
+    from labkit.discovery.search import diagnose
+    from labkit.measurement.data import Data
+    from labkit.discovery.mystery import make_mystery
     from refsim.effects import EFFECTS
 
     rows = []

@@ -14,7 +14,7 @@ building the class takes seconds, not hours), then times
   each must be reported in its own row, the other 290 must pass every item, and no cell of
   grades.csv may be a live formula;
 * the alternative the issue rules out: refitting each student's mystery file from scratch with
-  ``labkit.identification.diagnose`` (what grading the effect would cost without the answer keys), timed on a
+  ``labkit.discovery.search`` (what grading the effect would cost without the answer keys), timed on a
   few submissions and extrapolated to 300, with the ratio.
 
 Run: ``.venv/bin/python benchmarks/bench_grading.py [N]`` (default N = 300).
@@ -87,7 +87,7 @@ def make_hostile(subs: Path, outside: Path) -> dict[str, str]:
 
 def main() -> int:
     from labkit.instructor import classroom, grading
-    from labkit.identification.measurement import load_measurement
+    from labkit.measurement.files import load_measurement
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
@@ -196,14 +196,14 @@ def main() -> int:
             print(f"  {name:26s} {sec:6.2f} s  ({1e3 * sec / N:5.1f} ms per submission)")
 
         # 3. the alternative: refit the mystery effect from scratch (no answer keys)
-        from labkit.identification.diagnose import diagnose
+        from labkit.discovery.search import diagnose
 
         t0 = time.perf_counter()
         for k in range(N_REFIT):
             diagnose(load_measurement(subs / f"s{k:03d}" / "runs" / "mystery-07.csv"))
         t_refit = (time.perf_counter() - t0) / N_REFIT
         t07 = per["07-model-vs-measurement"] / N
-        print(f"lesson 07 per submission: against the key {1e3 * t07:.1f} ms, refitted with labkit.identification.diagnose "
+        print(f"lesson 07 per submission: against the key {1e3 * t07:.1f} ms, refitted with labkit.discovery.search "
               f"{t_refit:.1f} s (mean of {N_REFIT}) -> {t_refit / t07:.0f}x slower; "
               f"{N} refits would take ~{N * t_refit / 60:.0f} min")
 

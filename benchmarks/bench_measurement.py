@@ -23,7 +23,8 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from labkit.identification import idim, measurement  # noqa: E402
+from labkit.fitting import torque_input as idim  # noqa: E402
+from labkit.measurement import files as measurement
 
 
 def bench_read(n: int = 1_000_000) -> None:

@@ -14,7 +14,7 @@ Prints right/wrong per true effect set, per layout and per sample time, the fals
 no-effect files, the files refused (exit 2, with the one-line message) and the time per file.
 
 With ``--greedy`` the same files are also diagnosed by the alternative, one-at-a-time greedy
-search (:func:`labkit.identification.diagnose.diagnose_all`), in the same run, and both rates and
+search (:func:`labkit.discovery.search.diagnose_all`), in the same run, and both rates and
 times are printed side by side.
 """
 
@@ -46,7 +46,7 @@ def run_cli(path: Path) -> tuple[int, dict | None, str, float, float]:
 
 
 def run_greedy(path: Path) -> tuple[set, float]:
-    from labkit.identification.diagnose import diagnose_all
+    from labkit.discovery.search import diagnose_all
 
     w0 = time.perf_counter()
     try:
@@ -58,9 +58,9 @@ def run_greedy(path: Path) -> tuple[set, float]:
 
 def timing(seeds=(1, 2, 3)) -> None:
     """Wall and CPU time of one round and of the whole search on 3,000-sample runs (budget: 10 s, 30 s)."""
-    from labkit.identification.diagnose import diagnose, diagnose_all
-    from labkit.identification.fit import Data
-    from labkit.identification.mystery import make_mystery
+    from labkit.discovery.search import diagnose, diagnose_all
+    from labkit.measurement.data import Data
+    from labkit.discovery.mystery import make_mystery
 
     df, _ = make_mystery("delay", 0, n_samples=600)
     diagnose(Data.from_frame(df), max_effects=1)            # warm-up (numba compile cache)

@@ -50,13 +50,9 @@ EXCLUDED_OPERATORS = [
 
 
 def _rule_area() -> dict:
-    rule = ROOT / "labkit" / "identification" / "rule.py"
-    if rule.is_file():      # the diagnosis verdict rule as pure functions (issue 12)
-        tests = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "tests").glob("test_rule*.py"))
-        return {"module": "labkit/identification/rule.py", "functions": None,
-                "tests": tests or ["tests/test_diagnose.py"]}
-    return {"module": "labkit/identification/diagnose.py", "functions": ["_verdict", "_delta_bic", "_rank"],
-            "tests": ["tests/test_verdict_rule.py"]}
+    """The diagnosis verdict rule as pure functions (issue 12), in the discovery layer."""
+    tests = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "tests").glob("test_rule*.py"))
+    return {"module": "labkit/discovery/rule.py", "functions": None, "tests": tests or ["tests/test_diagnose.py"]}
 
 
 AREAS = {

@@ -618,8 +618,8 @@ def _interrupt(*a, **k):
 @pytest.mark.parametrize("argv, patch, words, motor", [
     (["simulate", "--out", "old.csv", "--force"], "labkit.motor.sim.simulate", "nothing was written", False),
     (GRADE, "labkit.instructor.grading.Grader.grade_folder", "grades.csv was not written", False),
-    (["diagnose", "step.csv"], "labkit.identification.diagnose.diagnose", "nothing was written", False),
-    (["mystery", "--out", "old.csv", "--force"], "labkit.identification.mystery.make_mystery", "nothing was written",
+    (["diagnose", "step.csv"], "labkit.discovery.search.diagnose", "nothing was written", False),
+    (["mystery", "--out", "old.csv", "--force"], "labkit.discovery.mystery.make_mystery", "nothing was written",
      False),
     (["step", "--port", "sim", "--out", "old.csv", "--force"], "labkit.hardware.runs._check_fault",
      "motor commanded to 0 V", True),

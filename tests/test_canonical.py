@@ -7,10 +7,11 @@ import pandas as pd
 import pytest
 
 from labkit import MotorModel, lab_motor
-from labkit.identification import canonical
-from labkit.identification.diagnose import diagnose
-from labkit.identification.fit import Data, FitResult
-from labkit.identification.mystery import excitation
+from labkit.discovery import names as canonical
+from labkit.discovery.search import diagnose
+from labkit.measurement.data import Data
+from labkit.fitting.output_error import FitResult
+from labkit.discovery.mystery import excitation
 from labkit.motor.effects import AsymmetricFriction, LoadTorque, Stiction
 from labkit.motor.sim import simulate_arrays
 

@@ -141,7 +141,7 @@ def test_separate_designs_a_run_and_writes_it_safely(mystery_file, tmp_path, cap
 
 
 def test_ctrl_c_says_what_was_interrupted_and_that_nothing_was_written(mystery_file, monkeypatch, capsys):
-    import labkit.identification.diagnose as diag
+    import labkit.discovery.search as diag
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from labkit import cli
-from labkit.identification.measurement import load_measurement
+from labkit.measurement.files import load_measurement
 from labkit.motor.params import lab_motor
 from test_serial_driver import FakeBoard, _needs_firmware, csv_rows
 

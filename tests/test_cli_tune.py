@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from labkit.cli import main
-from labkit.identification.experiments import step_test
-from labkit.identification.identify import identify_step
+from labkit.measurement.experiments import step_test
+from labkit.fitting.fopdt import identify_step
 from labkit.motor.params import lab_motor
 from labkit.control.tuning import imc_tuning
 

@@ -160,7 +160,7 @@ def test_leaving_the_with_block_leaves_zero_volts(rig):
 
 
 def test_recorder_writes_every_sample(rig, tmp_path):
-    from labkit.identification.measurement import load_measurement
+    from labkit.measurement.files import load_measurement
 
     m = rig.motor
     out = tmp_path / "runs" / "rec.csv"
@@ -266,7 +266,7 @@ def test_step_recording_holds_exactly_the_run(rig, tmp_path):
     """The step file ends with the run: the 0 V samples after it (the motor is stopped) are not in it,
     so identification does not mistake the stop for the step."""
     from labkit.hardware.runs import run_step
-    from labkit.identification.measurement import load_measurement
+    from labkit.measurement.files import load_measurement
 
     path = tmp_path / "runs" / "step.csv"
     got = run_step(rig.motor, 2.0, 10.0, at=0.5, duration=1.0, record=path)

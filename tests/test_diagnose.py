@@ -13,10 +13,12 @@ from contextlib import redirect_stdout
 import numpy as np
 import pytest
 
-from labkit.identification.diagnose import Diagnosis, diagnose, diagnose_all, reveal
+from labkit.discovery.diagnosis import Diagnosis
+from labkit.discovery.search import diagnose, diagnose_all
+from labkit.lessons.diagnosis_cells import reveal
 from labkit.motor.effects import CATALOGUE
-from labkit.identification.fit import Data
-from labkit.identification.mystery import make_mystery
+from labkit.measurement.data import Data
+from labkit.discovery.mystery import make_mystery
 
 SEEDS = (31, 32)
 
@@ -117,7 +119,8 @@ def test_torque_input_runs_are_searched_over_the_mechanical_effects_only():
     import pandas as pd
 
     from labkit.errors import ParameterError
-    from labkit.identification.diagnose import MECHANICAL, candidate_effects, is_torque_input
+    from labkit.discovery.fitters import MECHANICAL, candidate_effects
+    from labkit.measurement.data import is_torque_input
 
     frame = pd.DataFrame({"t": [0.0, 0.001], "torque": [0.1, 0.2], "theta": [0.0, 0.0]})
     frame.attrs["input"] = "torque"
@@ -130,7 +133,7 @@ def test_torque_input_runs_are_searched_over_the_mechanical_effects_only():
 
 
 def test_separating_input_finds_the_input_that_tells_two_fits_apart():
-    from labkit.identification.diagnose import separating_input
+    from labkit.discovery.separate import separating_input
 
     df, _ = make_mystery("deadzone", 35, n_samples=1500)
     d = diagnose(Data.from_frame(df), candidates=["deadzone", "stiction"], max_effects=1)
@@ -139,7 +142,7 @@ def test_separating_input_finds_the_input_that_tells_two_fits_apart():
     assert plan.t[1] - plan.t[0] == pytest.approx(0.01) and np.max(np.abs(plan.u)) <= 12.0
     assert plan.difference_rms == pytest.approx(np.sqrt(np.mean((plan.omega_a - plan.omega_b) ** 2)))
     # it is the best of its family, and better than the run that was recorded
-    from labkit.identification.separate import _predict, family
+    from labkit.discovery.separate import _predict, family
 
     fa, fb = d.candidate("deadzone").fit, d.candidate("stiction").fit
     others = [np.sqrt(np.mean((_predict(fa, d.data, t, u) - _predict(fb, d.data, t, u)) ** 2))

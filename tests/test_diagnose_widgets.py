@@ -5,7 +5,7 @@ import io
 import numpy as np
 import pytest
 
-from labkit.identification.mystery import make_mystery
+from labkit.discovery.mystery import make_mystery
 from labkit.lessons.diagnose_widgets import effect_explorer
 from labkit.progress import Progress
 

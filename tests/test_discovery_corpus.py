@@ -19,8 +19,8 @@ import json
 
 import pytest
 
-from labkit.identification.diagnose import diagnose
-from labkit.identification.measurement import load_measurement
+from labkit.discovery.search import diagnose
+from labkit.measurement.files import load_measurement
 from refsim.corpus import build, ci_specs
 from refsim.score import effect_set, fitted_mass
 

@@ -8,10 +8,14 @@ import pytest
 from labkit import MotorModel
 from labkit.motor.effects import create
 from labkit.errors import DataFileError
-from labkit.identification.fit import Data, Simulator, evaluate, fit_inverse_dynamics, fit_model, fit_with_effect
-from labkit.identification.mystery import make_mystery
+from labkit.measurement.data import Data
+from labkit.fitting.simulator import Simulator
+from labkit.fitting.output_error import evaluate, fit_model
+from labkit.fitting.inverse_dynamics import fit_inverse_dynamics
+from labkit.fitting.add_effect import fit_with_effect
+from labkit.discovery.mystery import make_mystery
 from labkit.motor.params import EMG30
-from labkit.identification.residuals import (Comparison, autocorrelation, cross_correlation, effective_samples, fit_percent,
+from labkit.fitting.residuals import (Comparison, autocorrelation, cross_correlation, effective_samples, fit_percent,
                               lattice_step, read_patterns, residual_table, rmse)
 from labkit.motor.sim import simulate_arrays
 
@@ -23,7 +27,7 @@ def plain():
 
 
 def _identifiable(p, ra):
-    """What speed data determine: static gain, time constant, friction voltage (labkit.identification.fit docstring)."""
+    """What speed data determine: static gain, time constant, friction voltage (labkit.fitting.output_error docstring)."""
     c = p["Ks"] ** 2 + p["B"] * ra
     return np.array([p["Ks"] / c, p["J"] * ra / c, p["Tc"] * ra / p["Ks"]])
 

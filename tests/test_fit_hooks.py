@@ -8,11 +8,14 @@ import pandas as pd
 import pytest
 
 from labkit.errors import ParameterError
-from labkit.identification import fit as fitmod
-from labkit.identification.fit import Data, Simulator, _Problem, _free_params, fit_model, motor_scales
-from labkit.identification.measurement import load_measurement
-from labkit.identification.mystery import make_mystery
-from labkit.identification.residuals import effective_samples
+from labkit.fitting import output_error as fitmod
+from labkit.measurement.data import Data
+from labkit.fitting.simulator import Simulator
+from labkit.fitting.output_error import _Problem, _free_params, fit_model
+from labkit.fitting.add_effect import fit_with_effect, motor_scales
+from labkit.measurement.files import load_measurement
+from labkit.discovery.mystery import make_mystery
+from labkit.fitting.residuals import effective_samples
 from labkit.motor.effects import REGISTRY, Delay, EncoderQuantization, PositionRipple, Stiction, ThermalDrift
 from labkit.motor.model import MotorModel
 from labkit.motor.params import EMG30
@@ -110,7 +113,7 @@ def test_fit_stages_are_separate_problems_in_order(plain):
 
     EncoderQuantization.fit_residual = spy
     try:
-        fitmod.fit_with_effect(plain, base, "encoder_quantization", max_nfev=3)
+        fit_with_effect(plain, base, "encoder_quantization", max_nfev=3)
     finally:
         EncoderQuantization.fit_residual = real
     first_interval = seen.index("interval")

@@ -101,8 +101,8 @@ def test_percent_gain_instead_of_physical_K_is_named(variant):
     bob = variant()
     grader = grading.Grader()
     path = bob / "runs" / "step-03.csv"
-    from labkit.identification.identify import step_632
-    from labkit.identification.measurement import load_measurement
+    from labkit.fitting.fopdt import step_632
+    from labkit.measurement.files import load_measurement
     df = load_measurement(path)
     classroom.set_value(bob, "03-step-test", "K", step_632(df.t, df.u, df.omega).K_percent)
     o = grader.grade_folder(bob).outcomes["03-step-test.K"]
@@ -384,13 +384,13 @@ def test_answer_key_folder_errors(tmp_path):
 
 def test_reconstructed_model_reproduces_the_fits_rmse():
     """The grader rebuilds the student's fitted models from their flat parameters; that must give
-    exactly the RMSE labkit.identification.fit reported (else the rmse items could not be graded). The shipped
-    example students did a real fit (labkit.identification.fit.fit_model / fit_with_effect after a diagnosis)."""
+    exactly the RMSE labkit.fitting.output_error reported (else the rmse items could not be graded). The shipped
+    example students did a real fit (labkit.fitting.output_error.fit_model / fit_with_effect after a diagnosis)."""
     folder = ROOT / "data" / "submissions" / "class" / "s01-ana"
     v = results.load(folder / "results.json")["lessons"][M]["values"]
     assert v["effect"] != "none"
-    from labkit.identification.fit import evaluate
-    from labkit.identification.measurement import load_measurement
+    from labkit.fitting.output_error import evaluate
+    from labkit.measurement.files import load_measurement
     df = load_measurement(folder / "runs" / "mystery-07.csv")
     assert evaluate(df, grading.model_from_params(v["params_after"], v["effect"]))["rmse"] == pytest.approx(
         v["rmse_after"], rel=1e-9)
@@ -650,7 +650,7 @@ def test_fast_reader_gives_exactly_what_the_lessons_loader_gives(tmp_path):
     import pandas as pd
 
     from labkit.instructor.grading_lessons import _fast_measurement
-    from labkit.identification.measurement import load_measurement
+    from labkit.measurement.files import load_measurement
 
     files = [p for p in (ROOT / "data").rglob("*.csv") if p.parent.name in ("runs", "mystery")
              and not p.name.startswith("windup")]

@@ -92,7 +92,7 @@ def delayed_step(tmp_path_factory):
     (file, {method: FOPDT} as the grader identifies it)."""
     from labkit import MotorModel, lab_motor
     from labkit.hardware.connect import open_motor
-    from labkit.identification.identify import identify_step
+    from labkit.fitting.fopdt import identify_step
     from labkit.instructor.grading_lessons import read_table
     from labkit.motor.effects import create
 

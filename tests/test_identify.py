@@ -9,11 +9,11 @@ import pytest
 from labkit.errors import ParameterError, SignalError
 from labkit.hardware.connect import open_motor
 from labkit.hardware.runs import run_step
-from labkit.identification.experiments import step_test, steady_state_test
-from labkit.identification.identify import (
+from labkit.measurement.experiments import step_test, steady_state_test
+from labkit.fitting.fopdt import (
     CO_SPAN, PV_SPAN, fit_fopdt, fit_steady_state, fopdt_step, identify_step, step_632, step_two_point,
 )
-from labkit.identification.measurement import load_measurement
+from labkit.measurement.files import load_measurement
 from labkit.motor.params import lab_motor
 
 PLANTS = [  # K [(rad/s)/V], tau [s], td [s]
@@ -234,7 +234,7 @@ def test_u_timing_is_detected(K, tau, td, Ts):
     Only without real dead time: a dead time of a period looks the same as the
     other convention, so then only the fit's K and tau are checked.
     """
-    from labkit.identification.identify import find_step
+    from labkit.fitting.fopdt import find_step
 
     t, u, w = encoder_record(K, tau, td, Ts, noise=0.1, seed=4)
     assert find_step(t, u, w).u_timing == "start"

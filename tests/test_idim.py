@@ -14,8 +14,9 @@ import pandas as pd
 import pytest
 
 from labkit.errors import DataFileError, ParameterError
-from labkit.identification.idim import fit_torque_model, fit_torque_with_effect, is_torque_input
-from labkit.identification.measurement import load_measurement
+from labkit.fitting.torque_input import fit_torque_model, fit_torque_with_effect
+from labkit.measurement.data import is_torque_input
+from labkit.measurement.files import load_measurement
 
 
 def force_run(M=2.0, B=20.0, Fc=10.0, dFc=0.0, F_load=0.0, dF_break=0.0, delay=0.0, n=12000, Ts=1e-3, seed=1):

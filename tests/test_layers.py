@@ -2,7 +2,8 @@
 
 Order (README, "Package layers"; each folder's ``__init__`` says the same)::
 
-    ground (errors, live) < motor < control < identification < hardware < lessons < instructor < cli
+    ground (errors, live) < motor < control < measurement < fitting < discovery < hardware < lessons
+    < instructor < cli
 
 Every ``import`` is read from the source with :mod:`ast`, including imports inside
 functions (a lazy import is still a dependency) and ``importlib.import_module("...")``
@@ -21,7 +22,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "labkit"
 
-LAYERS = ["ground", "motor", "control", "identification", "hardware", "lessons", "instructor", "cli"]
+LAYERS = ["ground", "motor", "control", "measurement", "fitting", "discovery", "hardware", "lessons", "instructor",
+          "cli"]
+#: the three layers that were ``identification/``: what a run recorded, fitting a model to it, finding what
+#: the model lacks
+IDENTIFICATION = ("labkit.measurement", "labkit.fitting", "labkit.discovery")
 GROUND = {"labkit.errors", "labkit.live", "labkit.progress", "labkit.safefiles"}
 #: ``labkit/__init__`` keeps the short names notebooks use, all from the motor layer.
 ROOT_PACKAGE_LAYER = "motor"
@@ -169,9 +174,19 @@ def test_no_import_cycle_between_modules():
 def test_identification_does_not_import_hardware_or_control():
     """Identification reads measurements; it needs neither a board nor a controller."""
     graph = import_graph()
+    seen = 0
     for name, deps in graph.items():
-        if name.startswith("labkit.identification"):
+        if name.startswith(IDENTIFICATION):
+            seen += 1
             assert [d for d, _ in deps if d.startswith(("labkit.hardware", "labkit.control"))] == [], name
+    assert seen >= 20                                  # all three layers were walked
+
+
+def test_data_is_defined_in_the_measurement_layer():
+    from labkit.fitting.output_error import fit_model  # noqa: F401  (the fit imports it from there)
+    from labkit.measurement.data import Data, TorqueData
+
+    assert Data.__module__ == TorqueData.__module__ == "labkit.measurement.data"
 
 
 # --------------------------------------------------------------------------- the checker can fail
@@ -193,12 +208,12 @@ def test_a_planted_upward_import_inside_a_function_is_caught(planted):
 
 def test_a_planted_relative_and_dynamic_import_are_caught(planted):
     ctl = planted / "control" / "tuning.py"
-    ctl.write_text(ctl.read_text() + "\nfrom ..identification import fit  # noqa\n")
+    ctl.write_text(ctl.read_text() + "\nfrom ..fitting import output_error  # noqa\n")
     sim = planted / "motor" / "sim.py"
     sim.write_text(sim.read_text() + "\nimport importlib\nimportlib.import_module('labkit.lessons.checks')\n")
     bad = layer_violations(planted)
     assert sorted(b.split(" ")[0] for b in bad) == ["labkit.control.tuning", "labkit.motor.sim"]
-    assert any("imports labkit.identification.fit" in b for b in bad)
+    assert any("imports labkit.fitting.output_error" in b for b in bad)
     assert any("imports labkit.lessons.checks" in b for b in bad)
 
 

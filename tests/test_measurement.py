@@ -9,7 +9,7 @@ import pytest
 
 from labkit import lab_motor, simulate
 from labkit.errors import DataFileError
-from labkit.identification.measurement import check_measurement, derive_speed, load_measurement, write_measurement
+from labkit.measurement.files import check_measurement, derive_speed, load_measurement, write_measurement
 
 
 def _text(rows=20, header="t,u,omega", cell=lambda i: f"{i * 0.01:.2f},1.0,{0.5 * i:.3f}", meta=""):

@@ -9,10 +9,11 @@ import pandas as pd
 import pytest
 
 from labkit.errors import DataFileError
-from labkit.identification.fit import Data, fit_model
-from labkit.identification.measurement import load_measurement
-from labkit.identification.motorfile import attach_motor, declared_motor, motor_from_json
-from labkit.identification.mystery import excitation
+from labkit.measurement.data import Data
+from labkit.fitting.output_error import fit_model
+from labkit.measurement.files import load_measurement
+from labkit.measurement.motorfile import attach_motor, declared_motor, motor_from_json
+from labkit.discovery.mystery import excitation
 from labkit.motor.model import MotorModel
 from labkit.motor.params import EMG30
 from labkit.motor.sim import simulate_arrays

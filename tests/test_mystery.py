@@ -9,8 +9,8 @@ import pytest
 
 from labkit.motor.effects import CATALOGUE, REGISTRY
 from labkit.errors import ParameterError
-from labkit.identification.measurement import load_measurement
-from labkit.identification.mystery import KEY_SCHEMA, make_mystery, sha256_of, write_mystery
+from labkit.measurement.files import load_measurement
+from labkit.discovery.mystery import KEY_SCHEMA, make_mystery, sha256_of, write_mystery
 
 REPO = Path(__file__).resolve().parents[1]
 

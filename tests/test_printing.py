@@ -1,6 +1,6 @@
 """Lesson text is wrapped between words, never inside one."""
 
-from labkit.identification.diagnose import RULE
+from labkit.discovery.rule import RULE
 from labkit.lessons.printing import WIDTH, wrap
 
 

@@ -11,7 +11,7 @@ from labkit.errors import DataFileError
 from labkit.hardware.connect import open_motor
 from labkit.hardware.runs import run_step
 from labkit.hardware.recorder import Recorder
-from labkit.identification.measurement import load_measurement
+from labkit.measurement.files import load_measurement
 
 
 def _load_quietly(path):

@@ -311,7 +311,7 @@ def test_corpus_composition():
 
 
 def test_build_is_deterministic_and_loadable(tmp_path):
-    from labkit.identification.measurement import load_measurement
+    from labkit.measurement.files import load_measurement
 
     spec = Spec("delay__speed_current__10ms__dd12v", ("delay",), "dd12v", "speed_current", 0.01, False)
     a, b = tmp_path / "a", tmp_path / "b"

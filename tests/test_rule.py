@@ -1,4 +1,4 @@
-"""The verdict rule of ``labkit diagnose`` (labkit.identification.rule), pinned number by number.
+"""The verdict rule of ``labkit diagnose`` (labkit.discovery.rule), pinned number by number.
 
 Each part of the rule has a test that fails when that part is changed: the sign of
 the parameter penalty, the 5 % RMSE gate, the -10 threshold, the simpler-first rule
@@ -12,9 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from labkit.identification import rule
-from labkit.identification.diagnose import Fitter, diagnose
-from labkit.identification.fit import Data
+from labkit.discovery import rule
+from labkit.discovery.fitters import Fitter
+from labkit.discovery.search import diagnose
+from labkit.measurement.data import Data
 
 
 @dataclass

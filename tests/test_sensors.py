@@ -14,11 +14,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from labkit.identification import sensors
-from labkit.identification.diagnose import diagnose
-from labkit.identification.fit import Data, fit_model
-from labkit.identification.measurement import derive_speed, load_measurement
-from labkit.identification.mystery import excitation
+from labkit.measurement import sensors
+from labkit.discovery.search import diagnose
+from labkit.measurement.data import Data
+from labkit.fitting.output_error import fit_model
+from labkit.measurement.files import derive_speed, load_measurement
+from labkit.discovery.mystery import excitation
 from labkit.motor.model import MotorModel
 from labkit.motor.params import EMG30
 from labkit.motor.sim import simulate_arrays
@@ -146,7 +147,7 @@ def test_a_long_run_is_decimated_with_a_note_and_the_full_rate_input_drives_the_
     fit = fit_model(data)
     assert any(n.startswith("decimated") for n in fit.notes)
     assert fit.rmse < 1.15 * 0.03                                   # the noise: nothing lost
-    # the friction voltage Tc Ra / Ks, which speed data determine (labkit.identification.fit docstring)
+    # the friction voltage Tc Ra / Ks, which speed data determine (labkit.fitting.output_error docstring)
     assert fit.params["Tc"] / fit.params["Ks"] == pytest.approx(EMG30.Tc / EMG30.Ks, rel=0.03)
 
 
@@ -168,7 +169,7 @@ def test_a_derived_speed_counts_one_independent_error_per_differentiator_window(
     # fit's effective size is that of one residual per window (N/51 at most), not of all 12,000
     data = Data.from_frame(_clean(0.001, layout="counts", duration=12.0))
     fit = fit_model(data)
-    from labkit.identification.residuals import effective_samples
+    from labkit.fitting.residuals import effective_samples
 
     assert fit.n_eff == pytest.approx(effective_samples(fit.residuals[::51]), rel=1e-12)
     assert 0.3 * data.n / 51 < fit.n_eff <= data.n / 51 + 1
@@ -196,7 +197,7 @@ def test_an_encoder_coarser_than_declared_is_read_from_the_lattice():
     step = d.chain[0]
     moving = int(np.count_nonzero(np.diff(data.encoder_counts())))
     assert moving > 100
-    from labkit.identification import rule
+    from labkit.discovery import rule
 
     assert step.delta_bic == pytest.approx(rule.lattice_delta_bic(moving, 4.0, data.n))
     assert step.params["counts_per_rev"] == 360 and step.rmse == d.baseline.rmse   # no dynamics changed

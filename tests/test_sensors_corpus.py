@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from labkit.identification.diagnose import diagnose
-from labkit.identification.fit import as_data
-from labkit.identification.measurement import load_measurement
+from labkit.discovery.search import diagnose
+from labkit.measurement.data import as_data
+from labkit.measurement.files import load_measurement
 
 CORPUS = Path(os.environ.get("LABKIT_CORPUS", "/nonexistent"))
 pytestmark = pytest.mark.skipif(not (CORPUS / "truth.json").is_file(),

@@ -6,7 +6,7 @@ import pytest
 
 from labkit.control.controller import PID
 from labkit.errors import ParameterError
-from labkit.identification.identify import fit_fopdt, fopdt_step
+from labkit.fitting.fopdt import fit_fopdt, fopdt_step
 from labkit.control.tuning import imc_tuning
 
 

@@ -1,4 +1,4 @@
-"""Layer 7, the ``labkit`` command line: one module per subcommand, each a thin shell around the layers below.
+"""Layer 9, the ``labkit`` command line: one module per subcommand, each a thin shell around the layers below.
 Expected mistakes print one line and exit 2; no traceback.
 May import: every layer below and the ground floor."""
 

@@ -22,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "The verdict is the first effect of the best chain, or none.",
     )
     p.add_argument("file", help="measurement CSV (t, u or torque, omega and/or theta/counts; see "
-                                "labkit.identification.measurement)")
+                                "labkit.measurement.files)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.add_argument("--with", dest="with_effects", action="append", default=[], metavar="A[,B...]",
                    help="start from the base model plus these effects (comma list, or repeat)")
@@ -133,8 +133,10 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace, counter: Counter) -> int:
     from labkit.errors import ParameterError
-    from labkit.identification.diagnose import diagnose, fitter_for, separating_input
-    from labkit.identification.measurement import load_measurement
+    from labkit.discovery.search import diagnose
+    from labkit.discovery.fitters import fitter_for
+    from labkit.discovery.separate import separating_input
+    from labkit.measurement.files import load_measurement
 
     with_effects = [n for text in args.with_effects for n in _names(text, "--with")]
     candidates = _names(args.candidates, "--candidates") if args.candidates else None

@@ -37,7 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from labkit.motor.effects import CATALOGUE
     from labkit.errors import ParameterError
-    from labkit.identification.mystery import write_mystery
+    from labkit.discovery.mystery import write_mystery
 
     for name in args.effect.split(","):
         if name.strip() not in (*CATALOGUE, "none", "random"):

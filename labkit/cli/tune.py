@@ -38,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _load(path: str):
-    from labkit.identification.measurement import load_measurement
+    from labkit.measurement.files import load_measurement
 
     df = load_measurement(path)
     if "u" not in df.columns:
@@ -52,7 +52,7 @@ def _load(path: str):
 
 
 def run(args: argparse.Namespace) -> int:
-    from labkit.identification.identify import identify_step
+    from labkit.fitting.fopdt import identify_step
     from labkit.control.tuning import imc_tuning
 
     if args.tau_cl is not None and not (math.isfinite(args.tau_cl) and 0 < args.tau_cl <= 100):

@@ -104,7 +104,7 @@ def imc_tuning(K=None, tau: float | None = None, td: float = 0.0, *, tau_cl: flo
     ----------
     K : float or FOPDT
         Process gain  [(rad/s)/V] (physical units, not the percent gain); or a
-        fitted model (:class:`labkit.identification.identify.FOPDT`), whose ``K, tau, td`` are used.
+        fitted model (:class:`labkit.fitting.fopdt.FOPDT`), whose ``K, tau, td`` are used.
     tau : float
         Process time constant  [s].
     td : float
@@ -127,7 +127,7 @@ def imc_tuning(K=None, tau: float | None = None, td: float = 0.0, *, tau_cl: flo
         model = K
         K, tau, td = model.K, model.tau, model.td
     if K is None or tau is None:
-        raise ParameterError("pass K [(rad/s)/V] and tau [s], or a fitted FOPDT model from labkit.identification.identify.")
+        raise ParameterError("pass K [(rad/s)/V] and tau [s], or a fitted FOPDT model from labkit.fitting.fopdt.")
     K = _positive("K", K, "(rad/s)/V")
     tau = _positive("tau", tau, "s")
     td = _positive("td", td, "s", allow_zero=True)

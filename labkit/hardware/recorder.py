@@ -1,7 +1,7 @@
 """Where a run's samples go: a CSV file written line by line, and a live plot.
 
 The file is the course's measurement format (read by
-``labkit.identification.measurement.load_measurement``): leading ``# key: value`` metadata
+``labkit.measurement.files.load_measurement``): leading ``# key: value`` metadata
 lines, a header row, then one row per sample::
 
     # sample_time: 0.05

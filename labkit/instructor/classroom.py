@@ -47,7 +47,7 @@ def _export(st: Student, lesson: str, values: dict, files) -> None:
 # --- the lessons, as the notebooks do them ---------------------------------------------
 def lesson_02(st: Student, rng: np.random.Generator) -> None:
     """02-inertia: the student's own load (measured masses and sizes), a 12 V step, J = tau (Ks^2+B Ra)/Ra."""
-    from labkit.identification.experiments import step_test, tau_63
+    from labkit.measurement.experiments import step_test, tau_63
     from labkit.motor.inertia import Load, estimate_inertia, motor_inertia
     from labkit.motor.model import MotorModel
     from labkit.motor.params import EMG30, lab_motor
@@ -79,8 +79,8 @@ def lesson_03_04(st: Student, rng: np.random.Generator) -> None:
     """03-step-test and 04-imc-tuning: the paper's 2 -> 10 V step recorded from the simulated kit at
     50 ms (as notebook 03 does), K and tau by the 63.2 % method, IMC gains by Eq. (7) with tau_cl = tau."""
     from labkit.hardware.connect import open_motor
-    from labkit.identification.identify import step_632
-    from labkit.identification.measurement import load_measurement
+    from labkit.fitting.fopdt import step_632
+    from labkit.measurement.files import load_measurement
     from labkit.control.tuning import imc_tuning
 
     runs = st.folder / RUNS
@@ -125,8 +125,8 @@ def lesson_06(st: Student, rng: np.random.Generator) -> None:
     from labkit.control.controller import PID
     from labkit.hardware.connect import open_kit
     from labkit.hardware.runs import run_pi_steps, run_step
-    from labkit.identification.identify import identify_step
-    from labkit.identification.measurement import load_measurement
+    from labkit.fitting.fopdt import identify_step
+    from labkit.measurement.files import load_measurement
     from labkit.motor.params import lab_motor
     from labkit.control.tuning import imc_tuning
 
@@ -158,9 +158,9 @@ def lesson_07(st: Student, rng: np.random.Generator, *, diagnose: bool = True) -
     truth as their fit, with its RMSE computed the same way; the grader's work is the same.
     """
     from labkit.motor.effects import REGISTRY
-    from labkit.identification.fit import evaluate
-    from labkit.identification.measurement import load_measurement
-    from labkit.identification.mystery import write_mystery
+    from labkit.fitting.output_error import evaluate
+    from labkit.measurement.files import load_measurement
+    from labkit.discovery.mystery import write_mystery
 
     runs = st.folder / RUNS
     runs.mkdir(parents=True, exist_ok=True)
@@ -173,8 +173,9 @@ def lesson_07(st: Student, rng: np.random.Generator, *, diagnose: bool = True) -
                                                 f"(student {st.student_id})")
     df = load_measurement(data_file)
     if diagnose:
-        from labkit.identification.diagnose import diagnose as run_diagnosis
-        from labkit.identification.fit import fit_model, fit_with_effect
+        from labkit.discovery.search import diagnose as run_diagnosis
+        from labkit.fitting.output_error import fit_model
+        from labkit.fitting.add_effect import fit_with_effect
 
         base = fit_model(df)
         answer = run_diagnosis(df, baseline=base).verdict
@@ -315,8 +316,8 @@ def _apply(kind: str, st: Student) -> None:
     f = st.folder
     if kind.startswith("wrong"):
         wrong_value(f, "02-inertia", "J_load", 1e4)
-        from labkit.identification.identify import step_632
-        from labkit.identification.measurement import load_measurement
+        from labkit.fitting.fopdt import step_632
+        from labkit.measurement.files import load_measurement
 
         df = load_measurement(f / RUNS / "step-03.csv")
         set_value(f, "03-step-test", "K", step_632(df.t, df.u, df.omega).K_percent)

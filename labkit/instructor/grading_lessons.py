@@ -26,18 +26,18 @@ TOLERANCES: dict[str, Tolerance] = {}
 
 # --- reading data files -------------------------------------------------------------
 def _fast_measurement(path: Path):
-    """The same DataFrame as :func:`labkit.identification.measurement.load_measurement`, parsed by pandas' C reader
+    """The same DataFrame as :func:`labkit.measurement.files.load_measurement`, parsed by pandas' C reader
     (about 5x faster on a 3000-line file), or ``None`` when the file is not plainly well formed
     (units in the header, a non-numeric or empty cell, ...): then the caller uses
     ``load_measurement`` itself, for its exact error message. Checks are
-    :func:`labkit.identification.measurement.check_measurement`, the loader's own; the metadata lines are parsed
+    :func:`labkit.measurement.files.check_measurement`, the loader's own; the metadata lines are parsed
     with the loader's own rules. ``tests/test_grading.py`` checks the two agree."""
     import io
     import re
 
     import pandas as pd
 
-    from labkit.identification.measurement import check_measurement, read_metadata
+    from labkit.measurement.files import check_measurement, read_metadata
 
     try:
         text = path.read_text(encoding="utf-8-sig")
@@ -60,9 +60,9 @@ def _fast_measurement(path: Path):
 
 
 def read_table(path: Path, required=("t", "u", "omega")):
-    """A measurement file as :func:`labkit.identification.measurement.load_measurement` (the loader the lessons use)
+    """A measurement file as :func:`labkit.measurement.files.load_measurement` (the loader the lessons use)
     reads it, with the ``required`` columns checked."""
-    from labkit.identification.measurement import load_measurement
+    from labkit.measurement.files import load_measurement
 
     df = _fast_measurement(path)
     if df is None:
@@ -88,7 +88,7 @@ def grade_inertia(ctx: LessonContext) -> dict[str, Outcome]:
     """J_load from the student's load file (parts as measured), J_estimated from the time
     constant of the student's step file, J_motor = J_estimated - J_load (paper, Sect. 2)."""
     from labkit.errors import ParameterError
-    from labkit.identification.experiments import tau_63
+    from labkit.measurement.experiments import tau_63
     from labkit.motor.inertia import Load, estimate_inertia
     from labkit.motor.params import EMG30
 
@@ -122,7 +122,7 @@ TOLERANCES.update({
 
 
 def _step_identification(ctx: LessonContext):
-    from labkit.identification.identify import identify_step
+    from labkit.fitting.fopdt import identify_step
 
     path, rel = ctx.data_file()
     ident = ctx.grader.cached("identify_step", path, lambda p: identify_step(read_table(p)))
@@ -320,7 +320,7 @@ def _pi_run_rmse(path: Path) -> float:
 def grade_hardware_run(ctx: LessonContext) -> dict[str, Outcome]:
     """K, tau from the kit's step file; Kc, Ti by Eq. (7) with tau_cl = tau; the RMSE between the
     recorded on-board PI run and its simulation (lab kit model, the run's own gains)."""
-    from labkit.identification.identify import identify_step
+    from labkit.fitting.fopdt import identify_step
     from labkit.control.tuning import imc_tuning
 
     step_path, step_rel = ctx.data_file(index=0)
@@ -344,8 +344,8 @@ def grade_hardware_run(ctx: LessonContext) -> dict[str, Outcome]:
 #: Accepted error of each fitted effect parameter against the answer key: ``(rtol, atol)``
 #: (``atol`` in the parameter's unit; ``None``: relative to the effect's magnitude, see below).
 #: Set from labkit's own diagnosis of 5 mystery files per effect (seeds 100-104, 3000 samples,
-#: ``labkit.identification.diagnose``; checked on seeds 200-204: all within), about 1.5x the largest error seen, because a fit from speed alone
-#: cannot separate some parameters (labkit.identification.fit, "identifiability"): voltage- and time-like
+#: ``labkit.discovery.search``; checked on seeds 200-204: all within), about 1.5x the largest error seen, because a fit from speed alone
+#: cannot separate some parameters (labkit.fitting.output_error, "identifiability"): voltage- and time-like
 #: parameters come out within 1 %, torque-like ones up to ~25 % low (they trade off with Tc
 #: and B), the current limit ~40 % low, the thermal gain up to 2x high.
 EFFECT_PARAM_TOLERANCES: dict[str, tuple[float, float]] = {
@@ -385,7 +385,7 @@ def model_from_params(params: dict, effect: str | None):
     """The motor model a fit's flat ``params`` describe (base: Ks, J, B, Tc [, Ra]; plus the effect's).
 
     Base parameters not in ``params`` keep the EMG30 datasheet values, as in
-    :func:`labkit.identification.fit.fit_inverse_dynamics` (Ra, La fixed from the datasheet).
+    :func:`labkit.fitting.inverse_dynamics.fit_inverse_dynamics` (Ra, La fixed from the datasheet).
     """
     from labkit.motor.effects import REGISTRY, create
     from labkit.motor.model import MotorModel
@@ -456,7 +456,7 @@ def grade_model_vs_measurement(ctx: LessonContext) -> dict[str, Outcome]:
     """The hidden effect and its parameters against the instructor's answer key (matched to the
     student's mystery file by SHA-256, not refitted); the RMSE before and after recomputed by
     simulating the student's fitted models on their file."""
-    from labkit.identification.fit import evaluate
+    from labkit.fitting.output_error import evaluate
 
     key, path, rel = _key_for(ctx)
     out: dict[str, Outcome] = {}

@@ -133,11 +133,11 @@ def handout(class_csv, out_dir, keys_dir, *, class_seed: int | None = None, effe
         Seed of the whole class (default: drawn at random and saved in ``keys_dir/handout.json``);
         each student's seed is :func:`student_seed` of it.
     effect : str
-        Passed to :func:`labkit.identification.mystery.write_mystery`.
+        Passed to :func:`labkit.discovery.mystery.write_mystery`.
 
     A student who already has a mystery file keeps it (nothing is overwritten).
     """
-    from labkit.identification.mystery import write_mystery
+    from labkit.discovery.mystery import write_mystery
 
     ids = read_class_list(class_csv)
     out, keys = Path(out_dir), Path(keys_dir)

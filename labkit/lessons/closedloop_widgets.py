@@ -20,8 +20,8 @@ import numpy as np
 
 from labkit.control.closedloop import simulate_closed_loop, steps
 from labkit.control.controller import ANTI_WINDUP_MODES
-from labkit.identification.experiments import step_test
-from labkit.identification.identify import fit_fopdt, step_632
+from labkit.measurement.experiments import step_test
+from labkit.fitting.fopdt import fit_fopdt, step_632
 from labkit.lessons.sliders import lesson_slider
 from labkit.live import LiveFigure, new_figure
 from labkit.motor.model import as_model

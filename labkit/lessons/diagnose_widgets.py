@@ -12,8 +12,11 @@ import ipywidgets as W
 import numpy as np
 from matplotlib.figure import Figure
 
-from labkit.identification.fit import FitResult, Simulator, as_data, fit_model, fit_with_effect
-from labkit.identification.residuals import Comparison, autocorrelation
+from labkit.fitting.output_error import FitResult, fit_model
+from labkit.fitting.simulator import Simulator
+from labkit.measurement.data import as_data
+from labkit.fitting.add_effect import fit_with_effect
+from labkit.fitting.residuals import Comparison, autocorrelation
 from labkit.live import LiveFigure
 from labkit.motor.effects import CATALOGUE
 from labkit.progress import Progress
@@ -23,7 +26,7 @@ FIGSIZE = (9.0, 6.0)
 
 
 class _CountingSimulator(Simulator):
-    """A :class:`~labkit.identification.fit.Simulator` that reports each simulation to ``on_run()``."""
+    """A :class:`~labkit.fitting.simulator.Simulator` that reports each simulation to ``on_run()``."""
 
     on_run = staticmethod(lambda: None)
 
@@ -38,7 +41,7 @@ def effect_explorer(data, baseline: FitResult | None = None, *, effects=CATALOGU
 
     Parameters
     ----------
-    data : path, DataFrame or :class:`labkit.identification.fit.Data`
+    data : path, DataFrame or :class:`labkit.measurement.data.Data`
         The measurement.
     baseline : FitResult, optional
         The fitted base model (default: fitted here, the explorer's first fit).

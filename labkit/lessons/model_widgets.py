@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from labkit.identification.experiments import tau_63
+from labkit.measurement.experiments import tau_63
 from labkit.lessons.sliders import lesson_slider
 from labkit.live import LiveFigure, new_figure
 from labkit.motor.params import MotorParams, lab_motor

@@ -1,7 +1,7 @@
 """The four file layouts, written as measurement CSV files with ``# key: value`` metadata.
 
 The writer is this module's own (the format is the contract of
-``labkit/identification/measurement.py``: leading ``# key: value`` lines, then a header row and
+``labkit/measurement/files.py``: leading ``# key: value`` lines, then a header row and
 comma-separated samples); no labkit code is used to write the corpus.
 """
 

@@ -104,7 +104,7 @@ class Effect:
         """A copy with some parameters changed."""
         return type(self)(**{**self.values, **values})
 
-    #: Fitting hooks (used by :mod:`labkit.identification.fit`; the generic fitter knows no effect).
+    #: Fitting hooks (used by :mod:`labkit.fitting.output_error`; the generic fitter knows no effect).
     #: ``fit_stages``: for an effect fitted on its own output rather than the speed (the encoder's
     #: counts), the stages of that fit as ``(stage name, least-squares options)``; empty: the speed.
     fit_stages: ClassVar[tuple] = ()
@@ -118,7 +118,7 @@ class Effect:
     def start_range(cls, p: Param, scales: dict) -> tuple[float, float]:
         """Range of starting values of ``p`` on the motor at hand: ``p.typical`` (set for the EMG30
         bench) times ``scales[p.unit]``, the ratio of this motor's size in that unit to the EMG30's
-        (see :func:`labkit.identification.fit.effect_starts`), kept inside ``p.bounds``."""
+        (see :func:`labkit.fitting.add_effect.effect_starts`), kept inside ``p.bounds``."""
         f = scales.get(p.unit, 1.0)
         lo, hi = sorted((p.typical[0] * f, p.typical[1] * f))
         return max(lo, p.bounds[0]), min(hi, p.bounds[1])

@@ -33,7 +33,7 @@ class LoadTorque(Effect):
     than the Coulomb friction turns the shaft. A load *smaller* than the friction is exactly
     an asymmetric Coulomb friction (forward ``T_c - T_load``, reverse ``T_c + T_load``) in
     every run, and ``labkit diagnose`` then calls it ``asymmetric_friction``
-    (:mod:`labkit.identification.canonical`); only a load that back-drives the shaft is
+    (:mod:`labkit.discovery.names`); only a load that back-drives the shaft is
     named a load.
 
     Confirm on the bench
@@ -96,9 +96,9 @@ class PositionRipple(Effect):
         Param("T_cos", "N m", 0.0, (-0.5, 0.5), (-0.04, 0.04), "cosine amplitude of the ripple torque"),
         Param("ripple_n", "1/rev", 1.0, (1.0, 16.0), (1.0, 2.0), "ripple periods per output-shaft turn"),
     )
-    #: discrete choices tried by the fit instead of a continuous search (see labkit.identification.fit)
+    #: discrete choices tried by the fit instead of a continuous search (see labkit.fitting.output_error)
     choices = {"ripple_n": (1.0, 2.0, 3.0, 4.0)}
-    #: the ripple is evaluated at the shaft angle, which the encoder measures (see labkit.identification.fit)
+    #: the ripple is evaluated at the shaft angle, which the encoder measures (see labkit.fitting.output_error)
     uses_angle = True
 
     @classmethod

@@ -74,7 +74,7 @@ class EncoderQuantization(Effect):
         Param("latch_offset", "s", 0.0, (-0.01, 0.01), (-5e-4, 5e-4),
               "time from the logged sample instant to the counter read"),
     )
-    #: parameters set from the data, not fitted (see labkit.identification.fit)
+    #: parameters set from the data, not fitted (see labkit.fitting.output_error)
     fixed = ("counts_per_rev",)
     #: fitted on the encoder counts rather than the speed, in two stages (see :meth:`fit_residual`);
     #: ``max_nfev`` None: the caller's budget. Stage 2 takes small steps: the angle is very sensitive.

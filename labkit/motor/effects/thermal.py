@@ -62,7 +62,7 @@ class ThermalDrift(Effect):
         Param("ks_drop", "1", KS_DROP, (0.0, 1.0), (KS_DROP, KS_DROP),
               "relative fall of the torque constant per relative rise of the resistance (held)"),
     )
-    #: held at :data:`KS_DROP`, not fitted (see labkit.identification.fit): speed data cannot separate
+    #: held at :data:`KS_DROP`, not fitted (see labkit.fitting.output_error): speed data cannot separate
     #: it from ``thermal_gain``
     fixed = ("ks_drop",)
 

@@ -99,7 +99,7 @@ def effective_samples(e, max_lag: int = 1) -> float:
     tail beyond ``L`` is continued geometrically with ratio ``rho_1``
     (``2 rho_L rho_1 / (1 - rho_1)``). For ``max_lag = 1`` this is exactly the AR(1)
     correction ``N (1 - rho1) / (1 + rho1)`` used for the information criterion of
-    :mod:`labkit.identification.diagnose`; a larger ``max_lag`` also counts
+    :mod:`labkit.discovery.search`; a larger ``max_lag`` also counts
     correlation an AR(1) model misses (e.g. the smoothing window of a derived speed).
     """
     e = np.asarray(e, dtype=float)

@@ -17,7 +17,13 @@ import numpy as np
 import pandas as pd
 
 from labkit.errors import ParameterError
-from labkit.identification.fit import Data, FitResult, Simulator
+from labkit.measurement.data import Data, as_data, is_torque_input
+from labkit.motor.effects import CATALOGUE, REGISTRY
+from labkit.fitting.add_effect import fit_with_effect
+from labkit.fitting.output_error import FitResult, fit_model
+from labkit.fitting.simulator import Simulator
+from labkit.discovery.diagnosis import Diagnosis
+from labkit.discovery.fitters import check_excitation
 
 #: amplitudes of the family, as fractions of the input limit
 LEVELS = (0.15, 0.3, 0.5, 0.75, 1.0)
@@ -100,3 +106,63 @@ def design(data: Data, fit_a: FitResult, fit_b: FitResult, a: str, b: str, *, du
         if best is None or d > best.difference_rms:
             best = Plan(t, u, a, b, wa, wb, d, noise, desc)
     return best
+
+
+# ----------------------------------------------------------------------------- separating two explanations
+
+def separating_input(source, a: str, b: str, *, duration_s: float | None = None, limit: float | None = None,
+                     sim=None):
+    """Design an input ``(t, u)`` under which the fitted models "with ``a``" and "with ``b``" differ most.
+
+    Parameters
+    ----------
+    source : Diagnosis, or data (path, DataFrame, Data)
+        A diagnosis (the two models are taken from the step of its search where both were tried), or a
+        measurement (the base model is fitted and each effect added to it).
+    a, b : str
+        The two effect names.
+    duration_s : float, optional
+        Length of the designed run [s] (default: that of the measurement, within 2-10 s).
+    limit : float, optional
+        Largest input magnitude [V] (torque input: [N m]); default the supply voltage (torque input:
+        the largest torque of the run).
+
+    Returns
+    -------
+    labkit.discovery.separate.Plan
+        ``t`` [s], ``u``, the predicted speeds of both models, their RMS difference [rad/s], the
+        noise [rad/s], the ratio of the two, and which input of the family won.
+    """
+    for name in (a, b):
+        if name not in REGISTRY:
+            raise ParameterError(f"--separate: unknown effect {name!r}; use names from {list(CATALOGUE)!r}.")
+    if a == b:
+        raise ParameterError(f"--separate needs two different effects, got {a!r} twice.")
+    if isinstance(source, Diagnosis):
+        data = source.data
+        if is_torque_input(data):
+            raise ParameterError("--separate designs a voltage input by simulating the two models; this run is "
+                                 "torque-input (fitted by inverse dynamics, no simulation): not supported.")
+        fa, fb = _pair_fits(source, a, b)
+    else:
+        data = as_data(source)
+        check_excitation(data)
+        sim = sim or Simulator(data)
+        base = fit_model(data, sim=sim)
+        fa, fb = (fit_with_effect(data, base, n, sim=sim) for n in (a, b))
+    return design(data, fa, fb, a, b, duration_s=duration_s, limit=limit,
+                  torque=is_torque_input(data))
+
+
+def _pair_fits(d: Diagnosis, a: str, b: str) -> tuple[FitResult, FitResult]:
+    """The fits of the models "with ``a``" and "with ``b``": the best chain and its swap when one of them
+    is in the chain, else the two round-1 candidates."""
+    for x, y, flip in ((a, b, False), (b, a, True)):
+        swaps = d.alternatives.get(x, {})
+        if y in swaps:
+            pair = (d.chain[-1].fit, swaps[y])
+            return pair[::-1] if flip else pair
+    fits = {c.effect: c.fit for c in d.candidates}
+    if a in fits and b in fits:
+        return fits[a], fits[b]
+    raise ParameterError(f"{a!r} and {b!r} were not both tried in this diagnosis; tried: {list(fits)!r}.")

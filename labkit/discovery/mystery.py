@@ -80,7 +80,7 @@ def draw_effect(name: str, rng: np.random.Generator, motor: MotorParams) -> tupl
     sign = 1.0 if rng.random() < 0.5 else -1.0
     if name == "load_torque":
         # 1.3-2.5 times the Coulomb friction, so that it turns the shaft at 0 V: a load below the friction
-        # is the same model as an asymmetric friction (labkit.identification.canonical), no run can tell
+        # is the same model as an asymmetric friction (labkit.discovery.names), no run can tell
         values["T_load"] = sign * motor.Tc * float(rng.uniform(1.3, 2.5))
     elif name == "asymmetric_friction":
         # one direction has 1.6-3x the Coulomb and 2.5-5x the viscous friction of the other
@@ -324,7 +324,7 @@ def write_mystery(out, effect: str = "random", seed: int = 0, *, key_out=None, c
     matching its key); both are written to temporary files and renamed into place
     (the key first, then the CSV), so an interrupted run leaves the old pair or the new one.
     """
-    from labkit.identification.measurement import write_measurement
+    from labkit.measurement.files import write_measurement
     from labkit.safefiles import atomic_path, check_output
 
     out = Path(os.fspath(out))

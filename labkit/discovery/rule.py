@@ -9,7 +9,7 @@ For a model with ``k`` fitted parameters and residual sum of squares ``SSE``, th
 Bayesian information criterion with Gaussian errors is ``BIC = N ln(SSE/N) + k ln N``
 (Schwarz, 1978). Output-error residuals are correlated, so ``N`` is replaced by the
 effective sample size ``N_eff = N (1 - rho1) / (1 + rho1)``
-(:func:`labkit.identification.residuals.effective_samples`). Adding effects to a model
+(:func:`labkit.fitting.residuals.effective_samples`). Adding effects to a model
 changes it by::
 
     dBIC = N_eff ln(SSE_new / SSE_old) + (k_new - k_old) ln(N_eff)        (delta_bic)

@@ -46,10 +46,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import pandas as pd
 
 from labkit.errors import DataFileError, ParameterError
-from labkit.identification.residuals import effective_samples
+from labkit.measurement.data import TorqueData, as_torque_data, is_torque_input  # noqa: F401
+from labkit.fitting.residuals import effective_samples
 
 #: Effects this fitter can add (mechanical ones).
 TORQUE_EFFECTS = ("asymmetric_friction", "load_torque", "stiction", "position_ripple", "delay")
@@ -60,77 +60,12 @@ MAX_DELAY = 0.1
 
 
 @dataclass
-class TorqueData:
-    """A torque- (or force-) input run as arrays: ``tau`` [N m | N], ``theta`` [rad | m]."""
-
-    t: np.ndarray
-    tau: np.ndarray
-    theta: np.ndarray
-    sample_time: float
-    axis: str = "rotary"
-    source: str = "data"
-    theta_source: str = "measured"
-    notes: list = field(default_factory=list)
-
-    @property
-    def n(self) -> int:
-        return self.t.size
-
-    @property
-    def units(self) -> dict:
-        return _UNITS[self.axis]
-
-
-_UNITS = {
-    "rotary": {"tau": "N m", "J": "kg m^2", "B": "N m s/rad", "Tc": "N m", "dTc": "N m", "dB": "N m s/rad",
-               "T_load": "N m", "dT_break": "N m", "T_sin": "N m", "T_cos": "N m", "ripple_n": "1/rev",
-               "t_delay": "s", "theta": "rad"},
-    "linear": {"tau": "N", "M": "kg", "B": "N s/m", "Tc": "N", "dTc": "N", "dB": "N s/m", "T_load": "N",
-               "dT_break": "N", "t_delay": "s", "theta": "m"},
-}
-
-
-def is_torque_input(data) -> bool:
-    """Whether a measurement (path, DataFrame, :class:`TorqueData`) is driven by torque/force."""
-    if isinstance(data, TorqueData):
-        return True
-    if isinstance(data, pd.DataFrame):
-        return data.attrs.get("input") == "torque" or "torque" in data.columns or "force" in data.columns
-    if hasattr(data, "u") and hasattr(data, "omega"):
-        return False
-    from labkit.identification.measurement import load_measurement
-
-    return load_measurement(data).attrs["input"] == "torque"
-
-
-def as_torque_data(data) -> TorqueData:
-    """A :class:`TorqueData` from a path, a measurement DataFrame (input ``torque``) or itself."""
-    if isinstance(data, TorqueData):
-        return data
-    from labkit.identification.measurement import check_measurement, load_measurement
-
-    df = data if isinstance(data, pd.DataFrame) else load_measurement(data)
-    if "speed_sensor" not in df.attrs:
-        df = check_measurement(df)
-    src = str(df.attrs.get("source", "data"))
-    if df.attrs.get("input") != "torque":
-        raise DataFileError(f"{src}: the inverse-dynamics fit needs a torque- or force-input run (column "
-                            "'torque' [N m] or, with '# axis: linear', 'force' [N]); this run's input is 'u' [V]: "
-                            "use labkit.identification.fit.fit_model.")
-    t = df["t"].to_numpy(dtype=float)
-    return TorqueData(t=t, tau=df["torque"].to_numpy(dtype=float), theta=df["theta"].to_numpy(dtype=float),
-                      sample_time=float(df.attrs.get("sample_time", np.median(np.diff(t)))),
-                      axis=str(df.attrs.get("axis", "rotary")), source=src,
-                      theta_source=str(df.attrs.get("theta_source", "measured")))
-
-
-@dataclass
 class TorqueFitResult:
-    """An IDIM-LS fit: the same fields a diagnosis reads from :class:`labkit.identification.fit.FitResult`.
+    """An IDIM-LS fit: the same fields a diagnosis reads from :class:`labkit.fitting.output_error.FitResult`.
 
     ``rmse`` [N m | N] is the RMS of the torque residual over the ``n`` compared samples, ``sse``
     its sum of squares, ``k`` the fitted parameters, ``n_eff`` the effective samples
-    (:func:`labkit.identification.residuals.effective_samples`), ``relative_error``
+    (:func:`labkit.fitting.residuals.effective_samples`), ``relative_error``
     ``||tau - tau_hat|| / ||tau||`` (Janot et al. 2019).
     """
 

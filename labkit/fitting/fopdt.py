@@ -32,7 +32,7 @@ lines in open loop); :func:`find_step` tells them apart from the data
 (``u_timing="auto"``) or takes ``u_timing="start"``/``"end"``.
 
 The steady-state test (the paper's second identification test, Sect. 2) is
-:func:`labkit.identification.experiments.steady_state_test` + :func:`fit_steady_state`: speed against voltage is a
+:func:`labkit.measurement.experiments.steady_state_test` + :func:`fit_steady_state`: speed against voltage is a
 straight line only above the friction threshold ``Ks |U| / Ra > Tc``.
 """
 

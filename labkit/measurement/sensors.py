@@ -135,7 +135,7 @@ def per_sample_speed(t, theta) -> np.ndarray:
 def sense_like(data, out: dict, *, counts_effect: bool = False) -> None:
     """Pass simulated outputs ``out`` (at the sample times) through ``data``'s speed sensor, in place.
 
-    ``data`` is a :class:`labkit.identification.fit.Data`; ``counts_effect`` says a
+    ``data`` is a :class:`labkit.measurement.data.Data`; ``counts_effect`` says a
     fitted effect already reproduces the encoder counter (``encoder_quantization``),
     whose speed is then already a counts-per-sample speed.
     """
@@ -150,7 +150,7 @@ def independent_stride(data) -> int:
     """Samples between nearly independent speed errors [samples]: the differentiator's window for a derived
     speed (each derived sample shares all but one angle sample with its neighbour, so the lag-1
     correlation of its noise is near 1 whatever the angle noise is), else 1. The effective sample
-    size of a residual (:func:`labkit.identification.residuals.effective_samples`) is taken on every
+    size of a residual (:func:`labkit.fitting.residuals.effective_samples`) is taken on every
     ``stride``-th sample."""
     if getattr(data, "speed_sensor", "measured") != "derived":
         return 1

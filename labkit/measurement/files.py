@@ -35,14 +35,14 @@ Format (CSV, comma separated)::
   ``counts`` is there, ``theta = 2 pi counts / counts_per_rev``; with a speed only,
   ``theta`` is its integral (``theta_source``).
 * What the speed column is, ``df.attrs["speed_sensor"]`` (see
-  :mod:`labkit.identification.sensors`): ``"counts per sample"`` when its values lie
+  :mod:`labkit.measurement.sensors`): ``"counts per sample"`` when its values lie
   on the lattice ``2 pi / (cpr T_s)``, ``"derived"`` (from the angle) or ``"measured"``.
   The encoder resolution is the ``# counts_per_rev:`` line, else inferred from the
   lattice of the speed (or of the angle's change per sample), else absent;
   ``counts_per_rev_source`` says which, and a lattice coarser than the declared one
   gives ``effective_counts_per_rev``.
 * Motor: ``# Ra:``, ``# La:`` and optionally ``# Ks:``, ``# J:``, ``# B:``, ``# Tc:``,
-  ``# gear_ratio:`` declare it (:mod:`labkit.identification.motorfile`); the unit checks
+  ``# gear_ratio:`` declare it (:mod:`labkit.measurement.motorfile`); the unit checks
   compare with it (the EMG30's limits only when nothing is declared; a torque input only
   against a declared motor).
 * ``# axis: linear`` (or columns ``force`` [N], ``x`` [m], ``v`` [m/s]): a linear axis; the
@@ -70,8 +70,8 @@ import pandas as pd
 
 from labkit.errors import DataFileError
 from labkit.safefiles import DATA_MAX_BYTES, read_text
-from labkit.identification import sensors
-from labkit.identification.sensors import _savgol_window, derive_speed  # noqa: F401  (derive_speed: public here too)
+from labkit.measurement import sensors
+from labkit.measurement.sensors import _savgol_window, derive_speed  # noqa: F401  (derive_speed: public here too)
 
 #: Units labkit expects per column.
 COLUMN_UNITS = {
@@ -387,7 +387,7 @@ _DERIVED_KEYS = ("omega_source", "theta_source", "speed_sensor", "counts_per_rev
 
 
 def _finish(df: pd.DataFrame, meta: dict, source: str, row_lines: np.ndarray, row_word: str = "line") -> pd.DataFrame:
-    from labkit.identification.motorfile import declared_motor
+    from labkit.measurement.motorfile import declared_motor
 
     t = df["t"].to_numpy()
     steps = np.diff(t)
@@ -462,7 +462,7 @@ def _check_magnitudes(df: pd.DataFrame, source: str, v_supply: float, motor, axi
 
 
 def _speed_sensor(df: pd.DataFrame, meta: dict, source: str, dt: float) -> None:
-    """Decide what the speed column is (:mod:`labkit.identification.sensors`), derive what is missing."""
+    """Decide what the speed column is (:mod:`labkit.measurement.sensors`), derive what is missing."""
 
     declared = "counts_per_rev" in meta
     lattice = None
