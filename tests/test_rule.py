@@ -92,33 +92,46 @@ def S(letters: str) -> frozenset:
     return frozenset(NAMES[x] for x in letters)
 
 
-class StandInFit:
-    """Just what the search reads from a FitResult."""
+#: one white-noise realisation, the stand-in fits' residual shape (scaled to their RMSE)
+WHITE = np.random.default_rng(7).standard_normal(3000)
 
-    def __init__(self, effects, sse, k, n):
+
+class StandInFit:
+    """Just what the search reads from a FitResult. Its model's speed is ``sin(t)``, its residual of RMS
+    ``rmse`` white noise or (``follows``) a square wave in step with the input."""
+
+    def __init__(self, effects, sse, k, n, follows=False):
         self.effects = tuple(effects)
         self.sse, self.k, self.n, self.n_eff = float(sse), k, n, float(n)
         self.rmse = math.sqrt(self.sse / n)
         self.fit_percent = 50.0
         self.params, self.stderr = {}, {}
         self.model = None
-        self.prediction = {"omega": np.full(n, self.rmse)}
+        shape = np.sign(_input(n)) if follows else WHITE[:n] / np.sqrt(np.mean(WHITE[:n] ** 2))
+        self.prediction = {"omega": np.sin(np.arange(n) * 0.01)}     # the model's speed
+        self.residuals = self.rmse * shape                            # data minus model
 
 
-def search(table, n=3000):
+def _input(n):
+    period = min(600, n // 2)
+    return np.where(np.arange(n) % period < period // 2, 6.0, -6.0)
+
+
+def search(table, n=3000, follows=()):
     """labkit's beam search with a fitter whose fits are looked up in ``table`` (effect set -> (sse, k));
-    a set not in the table fits no better than the model it extends (one parameter more)."""
+    a set not in the table fits no better than the model it extends (one parameter more). The fits of the
+    effect sets in ``follows`` leave a residual that follows the input; the others, white noise."""
 
     def add(data, base, name, sim=None):
         effects = base.effects + (name,)
         sse, k = table.get(frozenset(effects), (base.sse, base.k + 1))
-        return StandInFit(effects, sse, k, n)
+        return StandInFit(effects, sse, k, n, frozenset(effects) in follows)
 
     def fit(data, model=None, **kw):
-        return StandInFit((), *table[frozenset()], n)
+        return StandInFit((), *table[frozenset()], n, frozenset() in follows)
 
-    t = np.arange(3000) * 0.01
-    data = Data(t=t, u=np.where(np.arange(3000) % 600 < 300, 6.0, -6.0), omega=np.sin(t), source="stand-in")
+    t = np.arange(n) * 0.01
+    data = Data(t=t, u=_input(n), omega=np.sin(t), source="stand-in")
     return diagnose(data, candidates=list(NAMES.values()), fitter=Fitter(fit=fit, add=add, simulator=lambda d: None))
 
 

@@ -15,6 +15,7 @@ from labkit.fitting.output_error import FitResult
 from labkit.discovery import names, rule
 from labkit.discovery.rule import BIC_THRESHOLD, RULE
 from labkit.discovery.fitters import DEFAULT_FITTER, Fitter
+from labkit.discovery.unexplained import UNEXPLAINED, ResidualCheck
 
 @dataclass
 class Candidate:
@@ -64,6 +65,16 @@ def _clean(d: dict) -> dict:
     return {k: _num(v) for k, v in d.items()}
 
 
+def _current(fit) -> dict:
+    """``{"rmse_current": A}`` for a fit that compared a logged current too, else ``{}``."""
+    v = getattr(fit, "current_rmse", None)
+    return {} if v is None else {"rmse_current": _num(v)}
+
+
+def _clean_entry(d: dict) -> dict:
+    return {k: (_num(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v) for k, v in d.items()}
+
+
 @dataclass
 class Diagnosis:
     """The result of :func:`diagnose`.
@@ -75,7 +86,8 @@ class Diagnosis:
     candidates : list of Candidate
         Round 1: each effect added to the baseline, ranked by the rule (best first).
     verdict : str
-        First effect of the best chain, or ``"none"``.
+        First effect of the best chain; else ``"unexplained"`` when the residual is not the noise (no
+        effect of the candidates explains what is left), or ``"none"`` when it is.
     explanation : str
         Why, in words (and which explanations the run cannot tell apart).
     chain : list of Candidate
@@ -89,6 +101,12 @@ class Diagnosis:
         For an effect ``e`` of the chain, the fitted models with another effect in place of ``e``.
     noise : float
         Speed noise estimate [rad/s].
+    residual : ResidualCheck
+        The final model's residual against the noise floor of each channel: ``unexplained`` is it
+        when it is not the noise (then the verdict is ``"unexplained"`` if no effect passed).
+    contradicts : dict
+        Declared motor values (``# J:``) the final fit moves beyond their uncertainty:
+        ``{key: {"declared", "fitted", "stderr", "unit"}}`` (empty when none).
     fits : int
         Number of model fits the search made.
     unit : str
@@ -109,6 +127,15 @@ class Diagnosis:
     noise: float = float("nan")
     fits: int = 0
     unit: str = "rad/s"
+    #: the final model's residual against the data's noise (labkit.discovery.unexplained)
+    residual: ResidualCheck | None = field(default=None, repr=False)
+    #: declared motor values the final fit moves beyond their uncertainty (labkit.discovery.declared)
+    contradicts: dict[str, dict] = field(default_factory=dict)
+
+    @property
+    def unexplained(self) -> ResidualCheck | None:
+        """The final residual when it is not the noise (the model still fails), else None."""
+        return self.residual if self.residual is not None and not self.residual.consistent else None
 
     @property
     def best(self) -> Candidate | None:
@@ -130,13 +157,18 @@ class Diagnosis:
         """The ``labkit diagnose --json`` object (no NaN: non-finite numbers are ``None``)."""
         return {
             "baseline": {"rmse": _num(self.baseline.rmse), "fit_percent": _num(self.baseline.fit_percent),
-                         "params": _clean(self.baseline.params)},
+                         **_current(self.baseline), "params": _clean(self.baseline.params)},
             "candidates": [{"effect": c.effect, "rmse": _num(c.rmse), "fit_percent": _num(c.fit_percent),
-                            "delta_bic": _num(c.delta_bic), "params": _clean(c.params)} for c in self.candidates],
+                            **_current(c.fit), "delta_bic": _num(c.delta_bic), "params": _clean(c.params)}
+                           for c in self.candidates],
             "verdict": self.verdict,
             "chain": [{"effect": c.effect, "rmse": _num(c.rmse), "fit_percent": _num(c.fit_percent),
-                       "delta_bic": _num(c.delta_bic), "params": _clean(c.params)} for c in self.chain],
+                       **_current(c.fit), "delta_bic": _num(c.delta_bic), "params": _clean(c.params)}
+                      for c in self.chain],
             "equivalents": {k: list(v) for k, v in self.equivalents.items()},
+            "unexplained": self.unexplained.to_json() if self.unexplained is not None else None,
+            "residual": self.residual.summary() if self.residual is not None else None,
+            "contradicts": {k: _clean_entry(v) for k, v in self.contradicts.items()},
         }
 
     def table(self):
@@ -160,11 +192,18 @@ class Diagnosis:
 
     def report(self) -> str:
         """Human-readable ranked table, the chain as a staircase of RMSE, verdict and explanation."""
-        lines = [f"{'effect':22s} {'RMSE [' + self.unit + ']':>12s} {'fit %':>7s} {'dBIC':>10s} {'RMSE change':>12s}",
-                 f"{'(baseline)':22s} {self.baseline.rmse:12.4g} {self.baseline.fit_percent:7.2f} {0.0:10.1f} "
-                 f"{'':>12s}"]
+        cur = getattr(self.baseline, "current_rmse", None) is not None
+
+        def amps(fit) -> str:
+            v = getattr(fit, "current_rmse", None)
+            return "" if not cur else (f" {v:12.4g}" if v is not None else f" {'':12s}")
+
+        lines = [f"{'effect':22s} {'RMSE [' + self.unit + ']':>12s}" + (f" {'RMSE i [A]':>12s}" if cur else "")
+                 + f" {'fit %':>7s} {'dBIC':>10s} {'RMSE change':>12s}",
+                 f"{'(baseline)':22s} {self.baseline.rmse:12.4g}{amps(self.baseline)} {self.baseline.fit_percent:7.2f} "
+                 f"{0.0:10.1f} {'':>12s}"]
         for c in self.candidates:
-            lines.append(f"{c.effect:22s} {c.rmse:12.4g} {c.fit_percent:7.2f} {c.delta_bic:10.1f} "
+            lines.append(f"{c.effect:22s} {c.rmse:12.4g}{amps(c.fit)} {c.fit_percent:7.2f} {c.delta_bic:10.1f} "
                          f"{-100 * c.improvement:+11.1f}%")
         lines.append("")
         lines.append("chain (RMSE staircase):" if self.chain else "chain: none (no addition passes the rule)")
@@ -178,6 +217,8 @@ class Diagnosis:
         lines.append("")
         lines.append(f"verdict: {self.verdict}")
         lines.append(self.explanation)
+        if self.residual is not None:
+            lines.append(("unexplained: " if self.unexplained is not None else "residual: ") + self.residual.words())
         for c in self.chain:
             lines.append(f"fitted {c.effect}: " + _fitted_params(c))
         lines.append(f"rule: {self.rule}")
@@ -204,15 +245,22 @@ def _fitted_params(c: Candidate) -> str:
 
 
 def explain(base: FitResult, cands: list[Candidate], chain: list[Candidate], equivalents: dict,
-             alternatives: dict, noise: float, fitter: Fitter = DEFAULT_FITTER) -> str:
+             alternatives: dict, noise: float, fitter: Fitter = DEFAULT_FITTER,
+             residual: ResidualCheck | None = None) -> str:
     u = fitter.unit
+    left = residual is not None and not residual.consistent
     if not cands:
+        if left:
+            return f"No candidate effects left to try, and {residual.words()}: some physics is missing from the model."
         return "No candidate effects left to try."
     if not chain:
         best = cands[0]
-        return (f"No candidate pays for its extra parameters: the best, {best.effect}, changes the RMSE by "
-                f"{-100 * best.improvement:+.1f} % (dBIC {best.delta_bic:+.1f}, needs < -10 and >= 5 %), so the "
-                f"residuals ({base.rmse:.3g} {u}) are best read as noise.")
+        text = (f"No candidate pays for its extra parameters: the best, {best.effect}, changes the RMSE by "
+                f"{-100 * best.improvement:+.1f} % (dBIC {best.delta_bic:+.1f}, needs < -10 and >= 5 %)")
+        if left:
+            return (text + f". Yet the residual is not the noise: {residual.words()}. Some physics is missing "
+                           f"that none of the candidates describes (verdict {UNEXPLAINED}, not none).")
+        return text + f", so the residuals ({base.rmse:.3g} {u}) are best read as noise."
     first = chain[0]
     if first.from_lattice:
         words = [f"The encoder is coarser than declared: {first.fit.notes[-1]}. This is read from the data's "
@@ -241,6 +289,9 @@ def explain(base: FitResult, cands: list[Candidate], chain: list[Candidate], equ
         runner = next((o for o in cands if o.effect != first.effect), None)
         if runner is not None and runner.rmse > first.rmse:
             text += f" The runner-up, {runner.effect}, reaches only {runner.rmse:.3g} {u}."
+    if left:
+        text += (f" After the chain {residual.words()}: the chain helps, but some physics is still missing "
+                 "that none of the candidates describes.")
     return text
 
 

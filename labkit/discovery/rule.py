@@ -40,6 +40,37 @@ changes that are all multiples of ``factor`` under the declared encoder::
     dBIC = -2 n_moving ln(factor) + ln N                                  (lattice_delta_bic)
 
 and it is accepted on the same threshold, ``dBIC < -10``.
+
+Is anything left? The residual against the noise
+------------------------------------------------
+After the search, the final model's residual is judged channel by channel (speed; current when
+logged) by :mod:`labkit.discovery.unexplained` on two numbers:
+
+* the **level**, ``ratio``: its RMS over the noise floor the sensor alone leaves (a counts-per-sample
+  speed's rounding ``q / sqrt(6)``, an angle's rounding through the differentiator, a measured
+  speed's or a current's own noise);
+* the **whiteness**: whether it follows the input. A correct model's residual is coloured by
+  disturbances and can sit well above the sensor floor, but it is independent of the input; missing
+  physics is a function of it. For each family of functions of the input through the fitted model
+  (direction, speed, voltage, current, acceleration, angle, time windows, reversals) a partial F-test
+  asks whether it predicts the residual beyond the residual's own last three values; ``log10_p`` is
+  the log10 of its p-value times the number of families (Bonferroni), ``r2`` the adjusted partial
+  R^2 (the share of the unpredicted residual the family explains).
+
+A family is **followed** when ``log10_p < LOG10_P_MAX`` and ``r2 > R2_MIN``  (follows_input)
+A channel's residual **is the noise** unless ``ratio > NOISE_RATIO`` and it follows a family (residual_is_noise)
+
+If any channel's residual is not the noise, the model still fails: the verdict is ``unexplained``
+when no effect passed (never ``none``), and the chain's first effect otherwise, with ``unexplained``
+set beside it.
+
+A declared value contradicts the data
+-------------------------------------
+A value the file declares (``# J:``) and does not hold (``# fixed:``) that the final fit moves by
+more than ``DECLARED_Z`` of its standard errors **and** more than ``DECLARED_REL`` of the declared
+value is reported as contradicted (:func:`contradicts`): a declared value is itself a measurement,
+known to about 10 % (datasheet tolerances; lesson 02's inertia from the geometry), so a fit that
+moves it further is evidence that the model, or the value, is wrong.
 """
 
 from __future__ import annotations
@@ -54,12 +85,31 @@ OCCAM_MARGIN = 10.0
 #: smallest relative RMSE reduction that counts as a diagnosis (5 %).
 MIN_IMPROVEMENT = 0.05
 
+#: the level above which a residual is not the noise: its RMS over the RMS noise floor.
+NOISE_RATIO = 2.0
+#: a family of functions of the input is followed when the log10 of its (Bonferroni) p-value is below this ...
+LOG10_P_MAX = -6.0
+#: ... and it explains more than this share of the unpredicted residual (adjusted partial R^2).
+R2_MIN = 0.02
+#: an episode: somewhere the residual's RMS over EPISODE_S seconds is this many times its typical level.
+EPISODE_RATIO = 4.0
+#: the window of the episode test [s]
+EPISODE_S = 0.5
+#: a declared value is contradicted when the fit moves it by more than this many standard errors ...
+DECLARED_Z = 3.0
+#: ... and by more than this fraction of the declared value (a declared value is known to about 10 %).
+DECLARED_REL = 0.10
+
 RULE = ("an effect is added when dBIC = N_eff ln(SSE_new/SSE_old) + dk ln(N_eff) < -10 and the RMSE falls "
         ">= 5 %; models are ranked by dBIC, a simpler one within 10 of the best first (N_eff = N (1 - rho1)/"
         "(1 + rho1)); the verdict is the first effect of the best chain of accepted additions that also passes "
         "against each smaller model of its effects, else none; an encoder coarser than declared is read from the "
         "data's lattice (dBIC = -2 n_moving ln(factor) + ln N < -10); a load below the Coulomb friction is named "
-        "asymmetric_friction, the same model")
+        "asymmetric_friction, the same model; the final residual is the noise unless its RMS is > 2x the noise floor "
+        "and it follows the input (some function of the input through the model predicts it beyond its own past: "
+        "partial F-test, Bonferroni p < 1e-6, adjusted partial R^2 > 0.02): then the model still fails, and the "
+        "verdict is unexplained when no effect passed (never none); a declared value the fit moves by > 3 standard "
+        "errors and > 10 % is contradicted")
 
 
 class Scored(Protocol):
@@ -158,3 +208,33 @@ def equivalent(difference_rms: float, noise_std: float, sse_a: float, sse_b: flo
     """
     evidence = abs(n_eff * math.log(max(sse_a, 1e-300) / max(sse_b, 1e-300)))
     return difference_rms < noise_std and evidence < OCCAM_MARGIN
+
+
+def follows_input(log10_p: float, r2: float) -> bool:
+    """True when a residual follows a family of functions of the input: ``log10_p < LOG10_P_MAX`` (the
+    log10 of the family's partial F-test p-value, Bonferroni-corrected) and ``r2 > R2_MIN`` (its adjusted
+    partial R^2)."""
+    return log10_p < LOG10_P_MAX and r2 > R2_MIN
+
+
+def is_episode(episode: float) -> bool:
+    """True when the residual's largest local RMS over :data:`EPISODE_S` is at least ``EPISODE_RATIO``
+    times its typical local RMS where the shaft moves."""
+    return episode >= EPISODE_RATIO
+
+
+def residual_is_noise(ratio: float, log10_p: float, r2: float, episode: float = 1.0) -> bool:
+    """True when a channel's residual is consistent with the noise: not (``ratio > NOISE_RATIO`` and
+    (it follows the input, :func:`follows_input` of its strongest family's ``log10_p`` and ``r2``, or it
+    has an episode, :func:`is_episode`)). ``ratio`` is the RMS residual over the RMS noise floor; a NaN
+    ratio counts as noise (nothing to judge)."""
+    return not (ratio > NOISE_RATIO and (follows_input(log10_p, r2) or is_episode(episode)))
+
+
+def contradicts(declared: float, fitted: float, stderr: float) -> bool:
+    """True when a fit moves a declared value beyond its uncertainty: ``|fitted - declared|`` above
+    :data:`DECLARED_Z` standard errors ``stderr`` and above :data:`DECLARED_REL` of ``|declared|``
+    (all in the parameter's unit; a NaN standard error counts as unknown, i.e. 0)."""
+    gap = abs(fitted - declared)
+    se = stderr if math.isfinite(stderr) else 0.0
+    return gap > DECLARED_Z * se and gap > DECLARED_REL * abs(declared)

@@ -78,6 +78,8 @@ from labkit.discovery.names import equivalent_effects, one_name
 from labkit.discovery.diagnosis import Candidate, Diagnosis, explain
 from labkit.discovery.fitters import Fitter, candidate_effects, check_excitation, fitter_for
 from labkit.discovery.rule import BIC_THRESHOLD
+from labkit.discovery.unexplained import UNEXPLAINED, check_residual
+from labkit.discovery.declared import contradiction_words, contradictions
 
 #: Default beam width and largest number of effects in a chain.
 BEAM_WIDTH = 3
@@ -187,7 +189,8 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
     names = candidate_effects(data, candidates, present)
     floor = data.sensor_floor() if hasattr(data, "sensor_floor") else 0.0
     # a coarser encoder than declared is read from the data's lattice, not from a residual
-    lattice = _lattice_evidence(data) if LATTICE_EFFECT in names else None
+    coarse = _lattice_evidence(data)
+    lattice = coarse if LATTICE_EFFECT in names else None
     if lattice is not None:
         names = [n for n in names if n != LATTICE_EFFECT]
     bar = _Progress(progress, 1 + _planned(len(names), beam_width, max_effects))
@@ -264,16 +267,23 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
         step = _lattice_step(data, baseline, lattice)
         chain, cands = [step] + chain, [step] + cands
         tried = [[step]] + tried
-    verdict = chain[0].effect if chain else "none"
+    # is anything left? the final model's residual against the data's own noise (labkit.discovery.unexplained)
+    # an encoder coarser than declared that no step of the model accounts for is left unexplained too
+    unresolved = coarse if lattice is None and LATTICE_EFFECT not in tuple(final.effects) else None
+    residual = check_residual(data, final, getattr(data, "effective_counts_per_rev", None) if lattice else None,
+                              coarser=None if unresolved is None else (data.effective_counts_per_rev, unresolved[2]))
+    verdict = chain[0].effect if chain else ("none" if residual.consistent else UNEXPLAINED)
+    contradicted = contradictions(data, final)
     # the unit of the compared output: the fit's own when it says (N on a linear axis), else the fitter's
     fitter = replace(fitter, unit=getattr(baseline, "units", {}).get("rmse", fitter.unit))
-    explanation = explain(baseline, cands, chain, equivalents, alternatives, noise, fitter)
+    explanation = explain(baseline, cands, chain, equivalents, alternatives, noise, fitter, residual)
     if floor > 0:
         explanation += (f" (RMSE changes are counted above the speed sensor's own rounding, {floor:.3g} {fitter.unit} "
                         "RMS, which no model can explain: the speed is whole counts per sample.)")
+    explanation += contradiction_words(contradicted)
     return Diagnosis(baseline, cands, verdict, explanation, time.perf_counter() - t0, data=data, chain=chain,
                      equivalents=equivalents, tried=tried, alternatives=alternatives, noise=noise, fits=bar.done,
-                     unit=fitter.unit)
+                     unit=fitter.unit, residual=residual, contradicts=contradicted)
 
 
 #: the effect the data's lattice can show by itself (a counter coarser than the declared encoder)

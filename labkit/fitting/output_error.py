@@ -243,8 +243,11 @@ class FitResult:
     speed_sensor: str = "measured"
     #: centre of the Ks prior [V s/rad] (None: no prior, the current was measured)
     ks_prior: float | None = None
-    #: parameters held at their value, not fitted (a load's equivalent friction has ``dB = 0``)
+    #: parameters held at their value, not fitted (a load's equivalent friction has ``dB = 0``; the file's
+    #: ``# fixed:`` keys)
     held: tuple = ()
+    #: RMS of the current residual [A] when the current is logged (the fit weighs it against its own noise)
+    current_rmse: float | None = None
 
     @property
     def effects(self) -> tuple[str, ...]:
@@ -379,10 +382,14 @@ def _finish(data: Data, sim: Simulator, problem: _Problem, x: np.ndarray, res, m
     except np.linalg.LinAlgError:
         se = np.full(k, np.nan)
     params, stderr, units = {}, {}, {}
+    free_names = {f.name for f in problem.free}
     for f, v, si in zip(problem.free, values, se):
         params[f.name] = float(v)
         stderr[f.name] = float(si)
         units[f.name] = f.unit
+    for key in data.fixed:
+        if key not in params:       # held at the declared value ('# fixed:'), not fitted
+            params[key], stderr[key], units[key] = float(getattr(model.params, key)), 0.0, UNITS[key]
     for e_ in model.effects:
         for p in e_.parameters:
             if p.name not in params:
@@ -406,7 +413,8 @@ def _finish(data: Data, sim: Simulator, problem: _Problem, x: np.ndarray, res, m
                      fit_percent=fit_percent(data.omega, out["omega"]), sse=float(np.dot(e, e)), n=n, k=k,
                      n_eff=n_eff, residuals=e, prediction=out, method=method, notes=notes, nfev=nfev,
                      seconds=seconds, motor_source=data.motor_source, speed_sensor=data.speed_sensor,
-                     ks_prior=problem.ks_prior)
+                     ks_prior=problem.ks_prior, held=tuple(k for k in data.fixed if k not in free_names),
+                     current_rmse=rmse(data.i, out["i"]) if data.i is not None else None)
 
 
 def _sensor_words(data: Data) -> str:
@@ -435,7 +443,9 @@ def fit_model(data, model: MotorModel | None = None, *, base_free: tuple[str, ..
         the EMG30), started from the inverse-dynamics fit.
     base_free : tuple of str
         Base parameters to fit; default ``Ks, J, B, Tc`` (+ ``Ra`` when the current
-        is measured).
+        is measured). Keys the data hold (``data.fixed``, the file's ``# fixed:`` line) are never
+        fitted: they keep their declared values in every start, and the result lists them in
+        ``params`` (standard error 0) and ``held``.
     fit_effects : bool or tuple of names
         Fit the effects' parameters (all, none, or those of the named effects).
         Parameters an effect lists as ``fixed`` or ``choices`` are never fitted.
@@ -472,6 +482,12 @@ def fit_model(data, model: MotorModel | None = None, *, base_free: tuple[str, ..
             starts = [model, MotorModel(data.motor), MotorModel(p.replace(J=p.J * 2))]
     if starts is None:
         starts = [model]
+    if data.fixed:
+        # '# fixed: J, Ra': the declared values, held in every fit (labkit.measurement.motorfile.fixed_keys)
+        base_free = tuple(k for k in base_free if k not in data.fixed)
+        held = {k: float(getattr(data.motor, k)) for k in data.fixed}
+        model = MotorModel(model.params.replace(**held), model.effects)
+        starts = [MotorModel(s.params.replace(**held), s.effects) for s in starts]
     free = _free_params(model, base_free, fit_effects)
     if data.i is not None:
         ks_prior = None

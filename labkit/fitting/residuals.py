@@ -360,9 +360,14 @@ def plot_overlay(ax, c: Comparison, others: dict | None = None) -> dict:
     return lines
 
 
-def plot_residuals(axes, c: Comparison) -> dict:
+def plot_residuals(axes, c: Comparison, where: list[dict] | None = None) -> dict:
     """Residual panels: time, speed, sign of speed, angle, voltage, acceleration,
-    autocorrelation and input cross-correlation (at least 8 axes). Returns artists by panel."""
+    autocorrelation and input cross-correlation (at least 8 axes). Returns artists by panel.
+
+    ``where`` (the ``where`` entries of :class:`labkit.discovery.unexplained.ResidualCheck`: where the
+    residual is not the noise) shades those regions on their panels (:func:`mark_where`); the shaded
+    artists are returned under ``"where"``.
+    """
     axes = list(np.ravel(axes))
     e = c.e
     art = {}
@@ -400,4 +405,47 @@ def plot_residuals(axes, c: Comparison) -> dict:
     ax.axhspan(-xb, xb, color="C1", alpha=0.2)
     ax.set_xlabel("lag [samples] (input before residual > 0)")
     ax.set_ylabel("cross-corr. with u")
+    if where:
+        art["where"] = mark_where(axes, c, where)
     return art
+
+
+#: the panel of :func:`plot_residuals` each ``where`` pattern is drawn on
+WHERE_PANELS = {"time": 0, "reversal": 0, "speed": 1, "speed_squared": 1, "voltage": 2, "current": 2,
+                "acceleration": 3, "direction": 4, "angle": 5}
+
+
+def mark_where(axes, c: Comparison, where: list[dict]) -> list:
+    """Shade on the residual panels of :func:`plot_residuals` the regions where the residual is not the
+    noise: a ``time`` range, the windows around ``reversal`` s, a ``speed``, ``voltage`` or ``acceleration``
+    range (both signs: the ranges are of magnitudes), and a note on the panel of a pattern without a
+    range (``direction``, ``speed_squared``, ``angle``, ``current``); each labelled with its share of the
+    excess squared error. Returns the artists."""
+    axes = list(np.ravel(axes))
+    out = []
+    for w in where:
+        p = w.get("pattern")
+        if p not in WHERE_PANELS:
+            continue
+        ax = axes[WHERE_PANELS[p]]
+        label = f"{p}: {100 * float(w.get('share', 0.0)):.0f} % of the excess"
+        if p == "time":
+            out.append(ax.axvspan(w["from"], w["to"], color="C3", alpha=0.15, label=label))
+        elif p == "reversal":
+            moving = np.abs(c.yhat) > 0.02 * max(float(np.max(np.abs(c.yhat))), 1e-12)
+            sgn = np.sign(c.yhat) * moving
+            idx = np.flatnonzero(sgn != 0)
+            flips = idx[1:][sgn[idx[1:]] != sgn[idx[:-1]]] if idx.size > 1 else []
+            for j, k in enumerate(flips):
+                out.append(ax.axvspan(c.t[k] - w["within"], c.t[k] + w["within"], color="C4", alpha=0.2,
+                                      label=label if j == 0 else None))
+        elif p in ("speed", "voltage", "acceleration") and "from" in w:
+            for sign in (1.0, -1.0):
+                lo, hi = sorted((sign * w["from"], sign * w["to"]))
+                out.append(ax.axvspan(lo, hi, color="C3", alpha=0.15, label=label if sign > 0 else None))
+        else:
+            out.append(ax.text(0.02, 0.95, label, transform=ax.transAxes, va="top", fontsize="x-small",
+                               color="C3"))
+            continue
+        ax.legend(loc="lower right", fontsize="x-small")
+    return out

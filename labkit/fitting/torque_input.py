@@ -156,6 +156,12 @@ def _prepare(d: TorqueData, cutoff_hz: float | None) -> _Prepared:
     return p
 
 
+def prepared(data, cutoff_hz: float | None = None) -> _Prepared:
+    """The filtered signals of a torque-input run, as every fit of it uses them: speed ``w``,
+    acceleration ``a``, position ``th``, the ``moving`` samples regressed, the cut-off ``fc`` [Hz]."""
+    return _prepare(as_torque_data(data), cutoff_hz)
+
+
 def _columns(p: _Prepared, effects: tuple, ripple_n: float) -> tuple[list[str], list[np.ndarray]]:
     """Regressor columns ``tau = sum_j theta_j W_j`` (before the parallel filter)."""
     w, a = p.w, p.a

@@ -180,7 +180,7 @@ def lesson_07(st: Student, rng: np.random.Generator, *, diagnose: bool = True) -
         base = fit_model(df)
         answer = run_diagnosis(df, baseline=base).verdict
         before, rmse_before = dict(base.params), base.rmse
-        if answer == "none":
+        if answer not in REGISTRY:        # "none", or "unexplained": no effect of the catalogue named
             effect_params, rmse_after, after = {}, base.rmse, dict(base.params)
         else:
             final = fit_with_effect(df, base, answer)

@@ -1,5 +1,6 @@
-"""Lesson 07's diagnosis cells: :func:`reveal` (the tool's answer, only after the student's) and
-:func:`plot_chain` (the RMSE staircase of the best chain)."""
+"""Lesson 07's diagnosis cells: :func:`reveal` (the tool's answer, only after the student's),
+:func:`plot_chain` (the RMSE staircase of the best chain) and :func:`unexplained_regions` (where a fitted
+model's residual is not the noise, for the residual plots)."""
 
 from __future__ import annotations
 
@@ -7,13 +8,16 @@ import numpy as np
 
 from labkit.discovery.diagnosis import Diagnosis
 from labkit.discovery.search import diagnose
+from labkit.discovery.unexplained import UNEXPLAINED, check_residual
+from labkit.measurement.data import as_data
 from labkit.motor.effects import CATALOGUE
 
 
 def reveal(answer, data, diagnosis: Diagnosis | None = None) -> Diagnosis | None:
     """Show the tool's diagnosis, but only once the student has committed to an answer.
 
-    ``answer`` is the student's effect name (or ``"none"``). With the ``...``
+    ``answer`` is the student's effect name (or ``"none"``, or ``"unexplained"``: something outside the
+    catalogue). With the ``...``
     placeholder nothing is revealed (a cross is printed) and ``None`` returned.
     Otherwise the ranked table and verdict are printed, with whether the
     student's answer agrees with the tool (the tool can be wrong too: the
@@ -23,8 +27,9 @@ def reveal(answer, data, diagnosis: Diagnosis | None = None) -> Diagnosis | None
         print("✗ No answer yet: set MY_ANSWER to the effect you think is hidden (or 'none'), then run this "
               "cell again to see what labkit diagnose says.")
         return None
-    if not isinstance(answer, str) or (answer not in CATALOGUE and answer != "none"):
-        print(f"✗ {answer!r} is not an effect name; use one of {list(CATALOGUE)!r} or 'none'.")
+    if not isinstance(answer, str) or (answer not in CATALOGUE and answer not in ("none", UNEXPLAINED)):
+        print(f"✗ {answer!r} is not an effect name; use one of {list(CATALOGUE)!r}, 'none' or "
+              f"{UNEXPLAINED!r} (something outside the catalogue).")
         return None
     d = diagnosis or diagnose(data)
     print(d.report())
@@ -48,3 +53,10 @@ def plot_chain(ax, diagnosis: Diagnosis) -> None:
         ax.annotate(f"{-100 * c.improvement:+.0f} %\ndBIC {c.delta_bic:+.0f}", (j, c.rmse), ha="center",
                     va="bottom", fontsize="x-small")
     ax.set(ylabel="RMSE [rad/s]", title="error along the chain (verdict: " + diagnosis.verdict + ")")
+
+
+def unexplained_regions(data, fit) -> list[dict]:
+    """Where ``fit``'s residual on ``data`` is not the noise: the ``where`` entries of
+    :func:`labkit.discovery.unexplained.check_residual` (empty when the residual is the noise), for
+    ``plot_residuals(axes, c, where=...)``. It names patterns and ranges, never an effect."""
+    return check_residual(as_data(data), fit).where

@@ -50,6 +50,8 @@ class Data:
     motor: MotorParams | None = None
     motor_source: str = "EMG30 datasheet values (no motor declared)"
     motor_keys: tuple = ()
+    #: declared motor keys held at their values in every fit (the file's ``# fixed: J, Ra`` line)
+    fixed: tuple = ()
     notes: list = field(default_factory=list)
     input_t: np.ndarray | None = None
     input_u: np.ndarray | None = None
@@ -84,7 +86,7 @@ class Data:
         decimated (see :func:`decimate`), with a note in ``notes``.
         """
         from labkit.measurement.files import check_measurement
-        from labkit.measurement.motorfile import declared_motor
+        from labkit.measurement.motorfile import declared_motor, fixed_keys
 
         if "omega_source" not in df.attrs or "input" not in df.attrs or "speed_sensor" not in df.attrs:
             df = check_measurement(df)
@@ -104,6 +106,7 @@ class Data:
         attrs = dict(df.attrs)
         attrs["counts_per_rev"], attrs["v_supply"] = cpr, v_supply
         motor, motor_source, motor_keys = declared_motor(attrs, source=str(df.attrs.get("source", "data")))
+        fixed = fixed_keys(attrs, motor_keys, source=str(df.attrs.get("source", "data")))
         data = cls(t=col("t"), u=col("u"), omega=col("omega"), theta=col("theta"), counts=counts,
                    i=col("i"), sample_time=float(df.attrs.get("sample_time", np.median(np.diff(col("t"))))),
                    counts_per_rev=cpr, v_supply=v_supply, source=str(df.attrs.get("source", "data")),
@@ -111,7 +114,7 @@ class Data:
                    theta_source=str(df.attrs.get("theta_source", "measured")),
                    counts_per_rev_source=str(df.attrs.get("counts_per_rev_source", "declared")),
                    effective_counts_per_rev=df.attrs.get("effective_counts_per_rev"),
-                   motor=motor, motor_source=motor_source, motor_keys=motor_keys)
+                   motor=motor, motor_source=motor_source, motor_keys=motor_keys, fixed=fixed)
         return decimate(data, MAX_SAMPLES if max_samples is None else max_samples, progress=progress)
 
     def encoder_counts(self) -> np.ndarray:
@@ -214,7 +217,7 @@ def decimate(data: Data, max_samples: int = MAX_SAMPLES, progress=None) -> Data:
                source=data.source, speed_sensor=data.speed_sensor, theta_source=data.theta_source,
                counts_per_rev_source=data.counts_per_rev_source, motor=data.motor,
                effective_counts_per_rev=data.effective_counts_per_rev,
-               motor_source=data.motor_source, motor_keys=data.motor_keys, notes=list(data.notes) + [note],
+               motor_source=data.motor_source, motor_keys=data.motor_keys, fixed=data.fixed, notes=list(data.notes) + [note],
                input_t=data.input_t, input_u=data.input_u)
     if progress is not None:
         progress(1, 1, note)

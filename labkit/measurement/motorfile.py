@@ -11,7 +11,11 @@ A measurement file may declare its motor in its header (units as on
     # Tc: 0.05         [N m]      (optional)
     # gear_ratio: 60   [-]        (optional)
 
-or the user passes ``--motor FILE.json`` (a JSON object with any of the
+A line ``# fixed: J, Ra`` (any declared keys, comma- or space-separated) holds those values in
+every fit (:func:`fixed_keys`): the fit treats them as known, and a run the model then cannot
+follow shows where it fails instead of moving the value quietly.
+
+Or the user passes ``--motor FILE.json`` (a JSON object with any of the
 ``MotorParams`` fields, e.g. written by ``json.dump(params.as_dict(), f)``).
 Declared values fix ``Ra`` and ``La`` and start (and centre the prior of) the
 others. When nothing is declared the EMG30 values of
@@ -141,3 +145,48 @@ def attach_motor(df, motor: MotorParams, name: str = "motor JSON file"):
     out.attrs["motor"] = motor
     out.attrs["motor_file"] = name
     return out
+
+
+def fixed_keys(meta: dict, declared: tuple, source: str = "data") -> tuple[str, ...]:
+    """The motor keys a file's ``# fixed: J, Ra`` line holds at their declared values (``()`` without one).
+
+    Parameters
+    ----------
+    meta : dict
+        Metadata (``df.attrs`` or the header's ``# key: value`` lines; keys lower-case).
+    declared : tuple of str
+        The keys the file (or a JSON motor) declares (the third item of :func:`declared_motor`).
+    source : str
+        Name of the file, for error messages.
+
+    Returns
+    -------
+    tuple of str
+        The keys in :data:`MOTOR_KEYS` spelling, in the order written, each once.
+
+    Raises
+    ------
+    labkit.errors.DataFileError
+        A key that is not a motor key, or one the file does not declare (a held value must be given).
+    """
+    raw = _lookup(meta, "fixed")
+    if raw is None:
+        return ()
+    if isinstance(raw, (tuple, list)):
+        words = [str(w) for w in raw]
+    else:
+        words = [w for w in str(raw).replace(",", " ").split() if w]
+    spelling = {k.lower(): k for k in MOTOR_KEYS}
+    out = []
+    for w in words:
+        key = spelling.get(w.strip().lower())
+        if key is None:
+            raise DataFileError(f"{source}: '# fixed:' names {w!r}, which is not a motor parameter; "
+                                f"hold any of {list(MOTOR_KEYS)!r}, e.g. '# fixed: J, Ra'.")
+        if key not in declared:
+            raise DataFileError(f"{source}: '# fixed:' holds {key!r}, but the file declares no value for it; "
+                                f"add a line '# {key}: <value in {UNITS[key]}>' (e.g. '# {key}: "
+                                f"{getattr(EMG30, key)!r}') or remove {key!r} from '# fixed:'.")
+        if key not in out:
+            out.append(key)
+    return tuple(out)
