@@ -44,7 +44,8 @@ def test_diagnose_json_is_one_object_of_the_documented_shape(mystery_file, capsy
     out = capsys.readouterr().out
     assert out.count("\n") == 1
     j = json.loads(out)
-    assert set(j) == {"baseline", "candidates", "verdict", "chain", "equivalents"}
+    assert set(j) == {"baseline", "candidates", "verdict", "chain", "equivalents", "unexplained", "residual",
+                      "contradicts"}
     assert set(j["baseline"]) == {"rmse", "fit_percent", "params"}
     assert set(j["baseline"]["params"]) == {"Ks", "J", "B", "Tc"}
     assert len(j["candidates"]) == 10
@@ -66,6 +67,7 @@ def test_diagnose_json_is_one_object_of_the_documented_shape(mystery_file, capsy
     assert j["chain"][0]["delta_bic"] < -10
     assert j["chain"][0]["params"]["T_load"] < -j["chain"][0]["params"]["Tc"]
     assert j["equivalents"] == {}
+    assert j["unexplained"] is None and j["contradicts"] == {} and j["residual"]["consistent"] is True
 
 
 def test_diagnose_prints_a_ranked_table_a_staircase_and_a_verdict_with_a_reason(mystery_file, capsys):
@@ -82,6 +84,22 @@ def test_diagnose_prints_a_ranked_table_a_staircase_and_a_verdict_with_a_reason(
     assert "lowers the RMSE from" in out and "rule:" in out and "T_load =" in out
     # asymmetric_friction was not a candidate: delay is a runner-up that really is worse
     assert "The runner-up, delay, reaches only" in out
+
+
+def test_leaving_the_hidden_effect_out_says_the_model_still_fails_and_where(mystery_file, capsys):
+    # the file hides a load that turns the shaft at 0 V; neither candidate can explain it
+    assert main(["diagnose", str(mystery_file), "--candidates", "delay,stiction", "--max-effects", "1",
+                 "--json"]) == 0
+    j = json.loads(capsys.readouterr().out)
+    assert j["verdict"] == "unexplained" and j["chain"] == []
+    left = j["unexplained"]
+    assert left["ratio"] > 5 and left["where"] and {"pattern", "share"} <= set(left["where"][0])
+    assert all(0 <= w["share"] <= 1 for w in left["where"])
+    assert main(["diagnose", str(mystery_file), "--candidates", "delay,stiction", "--max-effects", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "verdict: unexplained" in out
+    assert f"the model still fails: the error is {left['ratio']:.3g}x the noise" in out
+    assert "verdict unexplained, not none" in out
 
 
 def test_a_tie_is_said_in_words_not_as_a_runner_up(tmp_path, capsys):

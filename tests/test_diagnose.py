@@ -74,7 +74,8 @@ def test_json_has_exactly_the_documented_shape():
     df, _ = make_mystery("deadzone", 35, n_samples=1500)
     d = diagnose(Data.from_frame(df), candidates=["deadzone", "load_torque", "delay"])
     j = d.to_json()
-    assert set(j) == {"baseline", "candidates", "verdict", "chain", "equivalents"}
+    assert set(j) == {"baseline", "candidates", "verdict", "chain", "equivalents", "unexplained", "residual",
+                      "contradicts"}
     assert set(j["baseline"]) == {"rmse", "fit_percent", "params"}
     assert set(j["baseline"]["params"]) == {"Ks", "J", "B", "Tc"}
     assert [c["effect"] for c in j["candidates"]][0] == "deadzone"
@@ -84,6 +85,9 @@ def test_json_has_exactly_the_documented_shape():
     assert j["candidates"][0]["params"]["u_dead"] > 0
     assert j["verdict"] == "deadzone"
     assert [c["effect"] for c in j["chain"]] == ["deadzone"] and j["equivalents"] == {}
+    # the chain explains the run: nothing is left unexplained, no declared value is contradicted
+    assert j["unexplained"] is None and j["contradicts"] == {}
+    assert j["residual"]["consistent"] is True and set(j["residual"]["channels"]) == {"speed"}
     # the chain's step is the first round's fit, refitted from its best extension: the same to 1e-6
     first, step = j["candidates"][0], j["chain"][0]
     assert step["effect"] == first["effect"] and set(step) == set(first)

@@ -254,3 +254,59 @@ def test_improvement_above_the_sensor_floor():
     assert rule.improvement(2.0, 2.5, 2.1) == 1.0
     # nothing above the floor to explain: no improvement
     assert rule.improvement(2.0, 2.1, 2.1) == 0.0 and rule.improvement(1.0, 2.0, 2.1) == 0.0
+
+
+# ----------------------------------------------------------------------------- is anything left?
+
+def test_a_family_is_followed_when_significant_and_sized():
+    assert rule.follows_input(-6.01, 0.021)
+    assert not rule.follows_input(-6.0, 0.5)        # the p-value must be below 1e-6, strictly
+    assert not rule.follows_input(-50.0, 0.02)      # and it must explain more than 2 %, strictly
+    assert not rule.follows_input(-5.0, 0.9)
+    assert (rule.LOG10_P_MAX, rule.R2_MIN) == (-6.0, 0.02)
+
+
+def test_an_episode_is_four_times_the_typical_level():
+    assert rule.is_episode(4.0) and rule.is_episode(12.0)
+    assert not rule.is_episode(3.99)
+    assert rule.EPISODE_RATIO == 4.0 and rule.EPISODE_S == 0.5
+
+
+def test_a_residual_is_noise_unless_above_the_floor_and_structured():
+    follows = dict(log10_p=-20.0, r2=0.3)
+    assert not rule.residual_is_noise(1.51, **follows)
+    assert rule.residual_is_noise(1.5, **follows)              # the level must be above 1.5x, strictly
+    assert rule.residual_is_noise(50.0, -5.0, 0.3)             # far above the floor, but following nothing
+    assert not rule.residual_is_noise(50.0, -5.0, 0.3, 4.0)    # ... unless it has an episode
+    assert rule.residual_is_noise(1.4, -5.0, 0.3, 10.0)        # an episode at the floor is noise
+    assert rule.residual_is_noise(float("nan"), **follows)     # nothing to judge
+    assert rule.NOISE_RATIO == 1.5
+
+
+def test_rule_text_says_the_numbers_the_rule_uses():
+    for words in ("> 1.5x the noise floor", "p < 1e-6", "R^2 > 0.02", "4x its typical level",
+                  "verdict is unexplained", "never none", "> 3 standard errors and > 10 %"):
+        assert words in rule.RULE, words
+    assert (rule.DECLARED_Z, rule.DECLARED_REL) == (3.0, 0.10)
+
+
+def test_nothing_passes_but_the_residual_follows_the_input_gives_unexplained():
+    table = {S(""): (3000.0, 4), S("a"): (2990.0, 5), S("b"): (2800.0, 5), S("c"): (3000.0, 5)}
+    follows = {S(""), S("a"), S("b"), S("c")}
+    d = search(table, follows=follows)
+    assert d.verdict == "unexplained" and d.chain == []
+    j = d.to_json()
+    assert j["verdict"] == "unexplained" and j["unexplained"]["ratio"] > rule.NOISE_RATIO
+    assert [w["pattern"] for w in j["unexplained"]["where"]][:1] in (["direction"], ["voltage"], ["speed"])
+    assert "Yet the residual is not the noise: the model still fails" in d.explanation
+    # the same fits with a white residual: none
+    assert search(table).verdict == "none" and search(table).to_json()["unexplained"] is None
+
+
+def test_a_chain_that_leaves_a_structured_residual_keeps_its_verdict_and_says_so():
+    table = {S(""): (3000.0, 4), S("a"): (1000.0, 5), S("b"): (2990.0, 5), S("c"): (2995.0, 5)}
+    d = search(table, follows={S("a"), S("ab"), S("ac")})
+    assert d.verdict == NAMES["a"] and names(d.chain) == "a"
+    assert d.unexplained is not None and d.to_json()["unexplained"]["where"]
+    assert "After the chain the model still fails" in d.explanation
+    assert search(table).unexplained is None

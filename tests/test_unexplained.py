@@ -177,8 +177,8 @@ def test_a_brake_between_9_and_15_s_is_found_there():
     assert where["time"]["from"] == pytest.approx(9.0, abs=0.3) and where["time"]["to"] == pytest.approx(15.0, abs=0.3)
     assert where["time"]["share"] > 0.9 and where["time"]["samples"] == pytest.approx(0.2, abs=0.02)
     assert c.words().startswith(f"the model still fails: the error is {c.ratio:.3g}x the noise")
-    assert f"{100 * where['time']['share']:.0f} % of it between 9.0 s and 15.0 s" in c.words() or \
-        "of it between 8." in c.words()
+    tw = where["time"]
+    assert f"{100 * tw['share']:.0f} % of it between {tw['from']:.1f} s and {tw['to']:.1f} s" in c.words()
 
 
 def test_a_level_at_the_floor_is_noise_even_if_it_follows_the_input():

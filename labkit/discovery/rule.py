@@ -57,8 +57,18 @@ logged) by :mod:`labkit.discovery.unexplained` on two numbers:
   the log10 of its p-value times the number of families (Bonferroni), ``r2`` the adjusted partial
   R^2 (the share of the unpredicted residual the family explains).
 
-A family is **followed** when ``log10_p < LOG10_P_MAX`` and ``r2 > R2_MIN``  (follows_input)
-A channel's residual **is the noise** unless ``ratio > NOISE_RATIO`` and it follows a family (residual_is_noise)
+* the **episodes**: a correct model's residual is stationary where the shaft moves (noise and
+  disturbances are as large in one stretch of the run as in another); physics that acts now and then
+  (a shaft that sticks, a brake, a sagging supply) is not. ``episode`` is the residual's largest RMS
+  over ``EPISODE_S`` seconds over its median such RMS where the shaft moves.
+
+A family is **followed** when ``log10_p < LOG10_P_MAX`` and ``r2 > R2_MIN``        (follows_input)
+There is an **episode** when ``episode >= EPISODE_RATIO``                          (is_episode)
+A channel's residual **is the noise** unless ``ratio > NOISE_RATIO`` and it follows a family or has an
+episode                                                                           (residual_is_noise)
+
+An encoder coarser than declared that no step of the model accounts for (read from the lattice as
+above, when ``encoder_quantization`` is not a candidate) also leaves a residual that is not the noise.
 
 If any channel's residual is not the noise, the model still fails: the verdict is ``unexplained``
 when no effect passed (never ``none``), and the chain's first effect otherwise, with ``unexplained``
@@ -85,8 +95,9 @@ OCCAM_MARGIN = 10.0
 #: smallest relative RMSE reduction that counts as a diagnosis (5 %).
 MIN_IMPROVEMENT = 0.05
 
-#: the level above which a residual is not the noise: its RMS over the RMS noise floor.
-NOISE_RATIO = 2.0
+#: the level above which a residual can be missing physics: its RMS over the RMS noise floor (below it, what
+#: is left is too small to show on a plot, whatever structure a test could find in it).
+NOISE_RATIO = 1.5
 #: a family of functions of the input is followed when the log10 of its (Bonferroni) p-value is below this ...
 LOG10_P_MAX = -6.0
 #: ... and it explains more than this share of the unpredicted residual (adjusted partial R^2).
@@ -105,11 +116,11 @@ RULE = ("an effect is added when dBIC = N_eff ln(SSE_new/SSE_old) + dk ln(N_eff)
         "(1 + rho1)); the verdict is the first effect of the best chain of accepted additions that also passes "
         "against each smaller model of its effects, else none; an encoder coarser than declared is read from the "
         "data's lattice (dBIC = -2 n_moving ln(factor) + ln N < -10); a load below the Coulomb friction is named "
-        "asymmetric_friction, the same model; the final residual is the noise unless its RMS is > 2x the noise floor "
+        "asymmetric_friction, the same model; the final residual is the noise unless its RMS is > 1.5x the noise floor "
         "and it follows the input (some function of the input through the model predicts it beyond its own past: "
-        "partial F-test, Bonferroni p < 1e-6, adjusted partial R^2 > 0.02): then the model still fails, and the "
-        "verdict is unexplained when no effect passed (never none); a declared value the fit moves by > 3 standard "
-        "errors and > 10 % is contradicted")
+        "partial F-test, Bonferroni p < 1e-6, adjusted partial R^2 > 0.02) or somewhere over 0.5 s it is >= 4x its "
+        "typical level (an episode): then the model still fails, and the verdict is unexplained when no effect "
+        "passed (never none); a declared value the fit moves by > 3 standard errors and > 10 % is contradicted")
 
 
 class Scored(Protocol):
