@@ -273,7 +273,7 @@ def test_an_episode_is_four_times_the_typical_level():
 
 
 def test_a_residual_is_noise_unless_above_the_floor_and_structured():
-    follows = dict(log10_p=-20.0, r2=0.3)
+    follows = dict(log10_p=-8.0, r2=0.3)       # follows the input, not overwhelmingly
     assert not rule.residual_is_noise(1.51, **follows)
     assert rule.residual_is_noise(1.5, **follows)              # the level must be above 1.5x, strictly
     assert rule.residual_is_noise(50.0, -5.0, 0.3)             # far above the floor, but following nothing
@@ -281,10 +281,15 @@ def test_a_residual_is_noise_unless_above_the_floor_and_structured():
     assert rule.residual_is_noise(1.4, -5.0, 0.3, 10.0)        # an episode at the floor is noise
     assert rule.residual_is_noise(float("nan"), **follows)     # nothing to judge
     assert rule.NOISE_RATIO == 1.5
+    # at the floor, only an overwhelming dependence on the input counts: p < 1e-12 and R^2 > 5 %, strictly
+    assert not rule.residual_is_noise(1.0, -12.01, 0.051)
+    assert rule.residual_is_noise(1.0, -12.0, 0.5)
+    assert rule.residual_is_noise(1.0, -90.0, 0.05)
+    assert (rule.STRONG_LOG10_P, rule.STRONG_R2) == (-12.0, 0.05)
 
 
 def test_rule_text_says_the_numbers_the_rule_uses():
-    for words in ("> 1.5x the noise floor", "p < 1e-6", "R^2 > 0.02", "4x its typical level",
+    for words in ("> 1.5x the noise floor", "p < 1e-6", "R^2 > 0.02", "4x its typical level", "> 5 % of it with p < 1e-12",
                   "verdict is unexplained", "never none", "> 3 standard errors and > 10 %"):
         assert words in rule.RULE, words
     assert (rule.DECLARED_Z, rule.DECLARED_REL) == (3.0, 0.10)

@@ -181,13 +181,26 @@ def test_a_brake_between_9_and_15_s_is_found_there():
     assert f"{100 * tw['share']:.0f} % of it between {tw['from']:.1f} s and {tw['to']:.1f} s" in c.words()
 
 
-def test_a_level_at_the_floor_is_noise_even_if_it_follows_the_input():
+def test_a_level_at_the_floor_is_noise_even_if_it_follows_the_input_a_little():
     rng = np.random.default_rng(10)
     t, u, w, theta = run()
-    e = 0.6 * (w > 0) + rng.standard_normal(N)
+    e = 0.4 * (w > 0) + rng.standard_normal(N)       # 3 % of the residual follows the direction
     c = U.check([chan(e, 1.0)], U.model_features(t, u, w, theta), t=t, u=u, omega=w, theta=theta)
     assert c.ratio < rule.NOISE_RATIO and c.consistent
-    assert rule.follows_input(c.strongest("speed").log10_p, c.strongest("speed").r2)
+    d = c.strongest("speed")
+    assert rule.follows_input(d.log10_p, d.r2) and d.r2 < rule.STRONG_R2
+
+
+def test_an_error_hidden_under_a_noisy_sensor_is_not_the_noise():
+    # the rounding of a fast counts-per-sample speed is larger than the error, but the input explains
+    # a tenth of the residual with overwhelming evidence
+    rng = np.random.default_rng(13)
+    t, u, w, theta = run()
+    e = 0.7 * (w > 0) + rng.standard_normal(N)
+    c = U.check([chan(e, 1.0)], U.model_features(t, u, w, theta), t=t, u=u, omega=w, theta=theta)
+    assert c.ratio < rule.NOISE_RATIO and not c.consistent
+    d = c.strongest("speed")
+    assert d.log10_p < rule.STRONG_LOG10_P and d.r2 > rule.STRONG_R2
 
 
 def test_one_failing_channel_is_enough():

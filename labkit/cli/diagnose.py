@@ -19,7 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "of the catalogue (a beam search, width 3, up to 4 effects): each effect is added, "
                     "everything refitted, and the addition kept only when an information criterion that "
                     "charges for extra parameters falls by more than 10 and the RMSE by at least 5 %. "
-                    "The verdict is the first effect of the best chain, or none.",
+                    "The verdict is the first effect of the best chain; else 'unexplained' when the final "
+                    "residual is not the data's noise (it follows the input or has episodes), or none.",
     )
     p.add_argument("file", help="measurement CSV (t, u or torque, omega and/or theta/counts; see "
                                 "labkit.measurement.files)")

@@ -65,7 +65,9 @@ logged) by :mod:`labkit.discovery.unexplained` on two numbers:
 A family is **followed** when ``log10_p < LOG10_P_MAX`` and ``r2 > R2_MIN``        (follows_input)
 There is an **episode** when ``episode >= EPISODE_RATIO``                          (is_episode)
 A channel's residual **is the noise** unless ``ratio > NOISE_RATIO`` and it follows a family or has an
-episode                                                                           (residual_is_noise)
+episode, or (at any level) a family explains it overwhelmingly, ``log10_p < STRONG_LOG10_P`` and
+``r2 > STRONG_R2`` (counts per sample at 1 ms: the rounding is larger than the error it hides)
+                                                                                  (residual_is_noise)
 
 An encoder coarser than declared that no step of the model accounts for (read from the lattice as
 above, when ``encoder_quantization`` is not a candidate) also leaves a residual that is not the noise.
@@ -102,6 +104,10 @@ NOISE_RATIO = 1.5
 LOG10_P_MAX = -6.0
 #: ... and it explains more than this share of the unpredicted residual (adjusted partial R^2).
 R2_MIN = 0.02
+#: a residual at any level that follows the input this overwhelmingly (log10 p below) ...
+STRONG_LOG10_P = -12.0
+#: ... and explains more than this share is not the noise either (a slow error under a noisy sensor's rounding).
+STRONG_R2 = 0.05
 #: an episode: somewhere the residual's RMS over EPISODE_S seconds is this many times its typical level.
 EPISODE_RATIO = 4.0
 #: the window of the episode test [s]
@@ -119,7 +125,7 @@ RULE = ("an effect is added when dBIC = N_eff ln(SSE_new/SSE_old) + dk ln(N_eff)
         "asymmetric_friction, the same model; the final residual is the noise unless its RMS is > 1.5x the noise floor "
         "and it follows the input (some function of the input through the model predicts it beyond its own past: "
         "partial F-test, Bonferroni p < 1e-6, adjusted partial R^2 > 0.02) or somewhere over 0.5 s it is >= 4x its "
-        "typical level (an episode): then the model still fails, and the verdict is unexplained when no effect "
+        "typical level (an episode), or at any level the input explains > 5 % of it with p < 1e-12: then the model still fails, and the verdict is unexplained when no effect "
         "passed (never none); a declared value the fit moves by > 3 standard errors and > 10 % is contradicted")
 
 
@@ -237,9 +243,11 @@ def is_episode(episode: float) -> bool:
 def residual_is_noise(ratio: float, log10_p: float, r2: float, episode: float = 1.0) -> bool:
     """True when a channel's residual is consistent with the noise: not (``ratio > NOISE_RATIO`` and
     (it follows the input, :func:`follows_input` of its strongest family's ``log10_p`` and ``r2``, or it
-    has an episode, :func:`is_episode`)). ``ratio`` is the RMS residual over the RMS noise floor; a NaN
-    ratio counts as noise (nothing to judge)."""
-    return not (ratio > NOISE_RATIO and (follows_input(log10_p, r2) or is_episode(episode)))
+    has an episode, :func:`is_episode`)), and not overwhelmingly following the input whatever its level
+    (``log10_p < STRONG_LOG10_P`` and ``r2 > STRONG_R2``: a noisy sensor can hide a slow error under its
+    rounding). ``ratio`` is the RMS residual over the RMS noise floor; a NaN ratio counts as noise."""
+    strong = log10_p < STRONG_LOG10_P and r2 > STRONG_R2
+    return not ((ratio > NOISE_RATIO and (follows_input(log10_p, r2) or is_episode(episode))) or strong)
 
 
 def contradicts(declared: float, fitted: float, stderr: float) -> bool:

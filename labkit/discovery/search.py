@@ -41,9 +41,17 @@ the baseline itself, which wins when no addition passes) that also passes the ru
 against every smaller model of its own effects the search fitted: an effect that
 helps only by the 2 % another path's fit left over is not kept (so a chain is never
 "base + A + B + C" when "base + B" alone fits within 5 %). ``verdict`` is its first
-effect, or ``"none"``. One-at-a-time greedy search (:func:`diagnose_all`) can take a
+effect, else ``"unexplained"`` or ``"none"`` (below). One-at-a-time greedy search (:func:`diagnose_all`) can take a
 first effect after which nothing passes, while another first step leads to a
 chain of several accepted effects; the beam keeps such first steps alive.
+
+What is left
+------------
+After the search, the final model's residual is judged against the data's own noise
+(:mod:`labkit.discovery.unexplained`, the decision in :func:`labkit.discovery.rule.residual_is_noise`):
+when it is not the noise, ``Diagnosis.unexplained`` says how far above the floor and where, and the
+verdict is ``"unexplained"`` if no effect passed (``"none"`` only when nothing remains). Declared motor
+values the final fit contradicts are in ``Diagnosis.contradicts`` (:mod:`labkit.discovery.declared`).
 
 When the run cannot decide
 --------------------------
@@ -163,8 +171,9 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
     Returns
     -------
     Diagnosis
-        Baseline, round-1 candidates ranked by the rule, the best chain, verdict (its first effect or
-        ``"none"``), equivalents and an explanation.
+        Baseline, round-1 candidates ranked by the rule, the best chain, verdict (its first effect, else
+        ``"unexplained"`` when the residual is not the noise, or ``"none"``), equivalents, what is left
+        unexplained, contradicted declared values and an explanation.
 
     Raises
     ------

@@ -37,8 +37,9 @@ share of the **excess squared error** ``x_k = sum_c (e_ck^2 - sigma_ck^2) / mean
   that holds the most excess beyond its share of the samples (the largest-sum interval of
   ``x_k - mean(x)``, samples ordered by the variable); ``share`` is the fraction of the excess inside
   it, ``samples`` the fraction of the run's samples it covers;
-* ``reversal``: the samples within ``within`` [s] of a change of the direction of motion (``share``
-  and ``samples`` as above);
+* ``reversal``: the samples within ``within`` [s] after the model's motion changes (a start from rest,
+  a stop, a reversal; ``changes`` of them, ``reversals`` of which reverse the direction; ``share`` and
+  ``samples`` as above);
 * ``direction``, ``speed_squared`` (``omega |omega|`` with ``omega``), ``angle`` (``sin, cos k theta``):
   ``share`` is the fraction of the excess a least-squares fit of the speed residual on the family
   explains (less one noise variance per column); ``direction`` also gives the mean error each way,
@@ -70,8 +71,6 @@ UNEXPLAINED = "unexplained"
 AR_LAGS = 4
 #: units of the ranges of the region patterns (a rotary axis; a linear one: m/s, m/s^2)
 UNITS = {"time": "s", "speed": "rad/s", "voltage": "V", "current": "A", "acceleration": "rad/s^2"}
-#: half-width of the window around a reversal of the direction [s] (at least 3 samples)
-REVERSAL_S = 0.1
 #: at most this many patterns are reported
 WHERE_MAX = 4
 #: the families of :func:`model_features` and the pattern each one is reported as
@@ -230,6 +229,12 @@ def _reversals(t: np.ndarray, w: np.ndarray, moving: np.ndarray) -> np.ndarray:
     return idx[1:][sgn[idx[1:]] != sgn[idx[:-1]]]
 
 
+def _changes(w: np.ndarray, moving: np.ndarray) -> np.ndarray:
+    """Indices where the state of motion (forwards, backwards, at rest) changes: starts, stops, reversals."""
+    state = np.where(moving, np.sign(w), 0.0)
+    return np.flatnonzero(np.diff(state) != 0) + 1
+
+
 def _moving(w: np.ndarray) -> np.ndarray:
     return np.abs(w) > 0.02 * max(float(np.max(np.abs(w))) if w.size else 0.0, 1e-12)
 
@@ -243,8 +248,8 @@ def model_features(t, u, omega, theta=None, current=None) -> dict[str, np.ndarra
     ``speed`` (8 quantile bins of ``omega``), ``voltage`` (8 bins of ``u``), ``current`` (8 bins of the
     model's current), ``acceleration`` (``domega/dt`` and 6 bins of it), ``angle`` (``sin, cos k theta``,
     ``k`` = 1-4), ``time`` (8 windows of the run, each with an offset, a torque against the motion
-    ``sgn(omega)`` and a gain ``omega``), ``reversal`` (within :data:`REVERSAL_S` of a change of
-    direction, one column per new direction).
+    ``sgn(omega)`` and a gain ``omega``), ``reversal`` (the time since the model's motion last changed,
+    a start, a stop or a reversal, in :data:`SINCE_BINS`, one set per new state of motion).
 
     Parameters
     ----------
@@ -280,17 +285,22 @@ def model_features(t, u, omega, theta=None, current=None) -> dict[str, np.ndarra
 SINCE_BINS = (0.0, 0.05, 0.15, 0.4, 1.0)
 
 
-def _since_change(t: np.ndarray, w: np.ndarray, moving: np.ndarray) -> np.ndarray:
-    """Indicators of the time since the model's state of motion (forwards, backwards, at rest) last changed,
-    in :data:`SINCE_BINS`, one set per state: breakaway, stopping and reversing leave their error there."""
-    state = np.where(moving, np.sign(w), 0.0)
-    change = np.flatnonzero(np.diff(state) != 0) + 1
+def _since(t: np.ndarray, w: np.ndarray, moving: np.ndarray) -> np.ndarray:
+    """Time since the model's state of motion last changed [s] (``inf`` before the first change)."""
+    change = _changes(w, moving)
     last = np.full(t.size, -np.inf)
     if change.size:
         idx = np.searchsorted(change, np.arange(t.size), side="right") - 1
         ok = idx >= 0
         last[ok] = t[change[idx[ok]]]
-    since = t - last
+    return t - last
+
+
+def _since_change(t: np.ndarray, w: np.ndarray, moving: np.ndarray) -> np.ndarray:
+    """Indicators of the time since the model's state of motion (forwards, backwards, at rest) last changed,
+    in :data:`SINCE_BINS`, one set per state: breakaway, stopping and reversing leave their error there."""
+    state = np.where(moving, np.sign(w), 0.0)
+    since = _since(t, w, moving)
     cols = []
     for s in (1.0, -1.0, 0.0):
         here = state == s
@@ -481,13 +491,11 @@ def where(found: list[str], t, u, omega, e, sigma, *, excess=None, theta=None, c
                 continue
             entry.update(_region(x, total, np.abs(np.asarray(v, dtype=float))))
         elif p == "reversal":
-            flips = _reversals(t, w, moving)
-            half = max(REVERSAL_S, 3 * float(np.median(np.diff(t))))
-            near = np.zeros(t.size, dtype=bool)
-            for k in flips:
-                near |= np.abs(t - t[k]) <= half
-            entry.update(share=float(np.sum(x[near]) / total), samples=float(np.mean(near)), within=half,
-                         reversals=int(flips.size))
+            changes = _changes(w, moving)
+            within = max(SINCE_BINS[-2], 3 * float(np.median(np.diff(t))))
+            near = _since(t, w, moving) < within
+            entry.update(share=float(np.sum(x[near]) / total), samples=float(np.mean(near)), within=within,
+                         changes=int(changes.size), reversals=int(_reversals(t, w, moving).size))
         elif p == "direction":
             fwd, back = (w > 0) & moving, (w < 0) & moving
             entry.update(share=_explained(e, s2, np.column_stack([fwd, back]).astype(float), total),
@@ -605,8 +613,8 @@ def _where_words(w: dict) -> str:
         return (f"{pct} of it at {what} from {_fmt(w['from'])} to {_fmt(w['to'])} {unit} "
                 f"({100 * w['samples']:.0f} % of the samples)")
     if p == "reversal":
-        return (f"{pct} of it within {w['within']:.2g} s of the {w['reversals']} reversals of the direction "
-                f"({100 * w['samples']:.0f} % of the samples)")
+        return (f"{pct} of it in the {w['within']:.2g} s after the shaft starts, stops or reverses "
+                f"({w['changes']} times, {w['reversals']} of them reversals; {100 * w['samples']:.0f} % of the samples)")
     if p == "direction":
         return (f"{pct} of it a mean error that differs with the direction ({w['forward_mean']:+.3g} {unit} "
                 f"forwards, {w['backward_mean']:+.3g} backwards)")

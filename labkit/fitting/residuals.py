@@ -417,7 +417,8 @@ WHERE_PANELS = {"time": 0, "reversal": 0, "speed": 1, "speed_squared": 1, "volta
 
 def mark_where(axes, c: Comparison, where: list[dict]) -> list:
     """Shade on the residual panels of :func:`plot_residuals` the regions where the residual is not the
-    noise: a ``time`` range, the windows around ``reversal`` s, a ``speed``, ``voltage`` or ``acceleration``
+    noise: a ``time`` range, the windows after each start, stop or ``reversal``, a ``speed``, ``voltage`` or
+    ``acceleration``
     range (both signs: the ranges are of magnitudes), and a note on the panel of a pattern without a
     range (``direction``, ``speed_squared``, ``angle``, ``current``); each labelled with its share of the
     excess squared error. Returns the artists."""
@@ -432,12 +433,11 @@ def mark_where(axes, c: Comparison, where: list[dict]) -> list:
         if p == "time":
             out.append(ax.axvspan(w["from"], w["to"], color="C3", alpha=0.15, label=label))
         elif p == "reversal":
+            # the windows after each start, stop or reversal of the model's motion
             moving = np.abs(c.yhat) > 0.02 * max(float(np.max(np.abs(c.yhat))), 1e-12)
-            sgn = np.sign(c.yhat) * moving
-            idx = np.flatnonzero(sgn != 0)
-            flips = idx[1:][sgn[idx[1:]] != sgn[idx[:-1]]] if idx.size > 1 else []
-            for j, k in enumerate(flips):
-                out.append(ax.axvspan(c.t[k] - w["within"], c.t[k] + w["within"], color="C4", alpha=0.2,
+            state = np.where(moving, np.sign(c.yhat), 0.0)
+            for j, k in enumerate(np.flatnonzero(np.diff(state) != 0) + 1):
+                out.append(ax.axvspan(c.t[k], c.t[k] + w["within"], color="C4", alpha=0.2,
                                       label=label if j == 0 else None))
         elif p in ("speed", "voltage", "acceleration") and "from" in w:
             for sign in (1.0, -1.0):
