@@ -127,3 +127,19 @@ def test_fixed_is_read_whatever_the_spelling(tmp_path):
     path = write_measurement(df, tmp_path / "m.csv", {**df.attrs, "J": 8e-4, "Ks": 0.5, "fixed": "j ks"})
     data = as_data(load_measurement(path))
     assert data.fixed == ("J", "Ks")
+
+
+def test_a_torque_input_run_says_it_cannot_hold_values(tmp_path, capsys):
+    import numpy as np
+
+    t = np.arange(2000) * 1e-3
+    tau = 0.2 * np.sign(np.sin(2 * np.pi * t))
+    theta = np.cumsum(np.cumsum(tau - 0.05 * np.sign(np.sin(2 * np.pi * t))) * 1e-3) * 1e-3
+    path = tmp_path / "torque.csv"
+    rows = "\n".join(f"{a:.6g},{b:.6g},{c:.8g}" for a, b, c in zip(t, tau, theta))
+    path.write_text(f"# J: 0.001\n# fixed: J\nt,torque,theta\n{rows}\n", encoding="utf-8")
+    with pytest.raises(DataFileError, match="this run's input is a torque"):
+        diagnose(load_measurement(path))
+    assert main(["diagnose", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "remove the '# fixed:' line" in err and err.count("\n") == 1

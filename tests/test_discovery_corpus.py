@@ -7,7 +7,10 @@ writer; fixed seeds), then diagnosed in-process, as ``labkit diagnose FILE --jso
 * the right effect set on at least 95 % of the rotary files; on this small set (13 files) that
   is at most one miss;
 * no false positive on the no-effect files;
-* the force-input linear axis: verdict ``asymmetric_friction``, mass within 5 %.
+* the force-input linear axis: verdict ``asymmetric_friction``, mass within 5 %;
+* ``unexplained`` null on the no-effect files, and leave-one-out (issue 17): each single-effect file
+  diagnosed without its effect gets ``unexplained`` in at least 90 % of the files, and never another
+  effect with ``unexplained`` null.
 
 The diagnosed set is ``{c["effect"] for c in chain}`` when the JSON has a ``chain``, else
 ``{verdict} - {"none"}``. ``benchmarks/bench_discovery.py`` scores the full corpus.
@@ -35,19 +38,26 @@ def corpus(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def diagnosed(corpus):
-    """file -> (true set, diagnosed set or the error text) for the rotary files."""
+def diagnosed_json(corpus):
+    """file -> the diagnosis JSON (or the error text) of the rotary files."""
     folder, truth = corpus
     out = {}
     for name, entry in sorted(truth.items()):
         if entry["axis"] != "rotary":
             continue
         try:
-            got = effect_set(diagnose(load_measurement(folder / name)).to_json())
+            out[name] = diagnose(load_measurement(folder / name)).to_json()
         except Exception as exc:  # noqa: BLE001 - a refusal counts as a miss, with its message
-            got = f"{type(exc).__name__}: {exc}"
-        out[name] = (set(entry["effects"]), got)
+            out[name] = f"{type(exc).__name__}: {exc}"
     return out
+
+
+@pytest.fixture(scope="module")
+def diagnosed(corpus, diagnosed_json):
+    """file -> (true set, diagnosed set or the error text) for the rotary files."""
+    _, truth = corpus
+    return {name: (set(truth[name]["effects"]), js if isinstance(js, str) else effect_set(js))
+            for name, js in diagnosed_json.items()}
 
 
 def _table(rows: dict) -> str:
@@ -87,3 +97,37 @@ def test_force_input_linear_axis(corpus):
     m = fitted_mass(js)
     assert m is not None, "no fitted mass (params M, mass, m or J) in the diagnosis JSON"
     assert abs(m / entry["mass"] - 1) <= 0.05, f"mass {m} kg, true {entry['mass']} kg"
+
+
+#: an effect's equivalence class (labkit.discovery.names: a load below the friction is an asymmetry)
+CLASS = {"asymmetric_friction": {"asymmetric_friction", "load_torque"},
+         "load_torque": {"asymmetric_friction", "load_torque"}}
+
+
+def test_no_false_alarm_on_no_effect_files(corpus, diagnosed_json):
+    _, truth = corpus
+    none_files = {n: js for n, js in diagnosed_json.items() if not truth[n]["effects"]}
+    alarms = {n: js if isinstance(js, str) else js["unexplained"] for n, js in none_files.items()
+              if isinstance(js, str) or js["unexplained"] is not None}
+    assert not alarms, f"unexplained set on files without an effect: {alarms}"
+
+
+def test_leaving_the_true_effect_out_says_the_model_still_fails(corpus):
+    """Issue 17, "Done when": each single-effect file diagnosed without its effect (and the effect's
+    equivalents): at least 90 % get unexplained, none a verdict outside the class with unexplained null."""
+    from labkit.discovery.fitters import candidate_effects
+
+    folder, truth = corpus
+    rows = {}
+    for name, entry in sorted(truth.items()):
+        if entry["axis"] != "rotary" or len(entry["effects"]) != 1:
+            continue
+        (e,) = entry["effects"]
+        df = load_measurement(folder / name)
+        js = diagnose(df, candidates=[c for c in candidate_effects(df) if c not in CLASS.get(e, {e})]).to_json()
+        rows[name] = (e, js["verdict"], js["unexplained"] is not None)
+    missed = {n: r for n, r in rows.items() if not r[2]}
+    wrong = {n: r for n, r in missed.items() if r[1] not in CLASS.get(r[0], {r[0]}) | {"none"}}
+    assert len(rows) >= 10
+    assert len(missed) <= int(0.1 * len(rows)), f"{len(missed)} of {len(rows)} without unexplained: {missed}"
+    assert not wrong, f"a wrong effect named with unexplained null: {wrong}"

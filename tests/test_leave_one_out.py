@@ -54,3 +54,28 @@ def test_a_run_without_an_effect_leaves_nothing_unexplained(runs):
     j = d.to_json()
     assert j["verdict"] == "none" and j["unexplained"] is None, d.report()
     assert j["residual"]["consistent"] is True
+
+
+def test_a_fast_counts_per_sample_speed_is_tested_on_its_10_ms_means(tmp_path):
+    # at 1 ms, a 4000-count encoder's per-sample rounding (1.6 rad/s steps) is a function of the held speed
+    # itself: per sample, functions of the input 'explain' it; its 10 ms means, where it cancels, do not
+    from dataclasses import replace
+
+    import numpy as np
+
+    from labkit.discovery import unexplained as U
+    from labkit.fitting.output_error import fit_model
+    from labkit.measurement.data import as_data
+
+    (name, _), = build_one(Spec("lattice-a__speed__1ms__dd12v", (), "dd12v", "speed", 0.001, True),
+                           tmp_path).items()
+    data = as_data(load_measurement(tmp_path / name))
+    fit = fit_model(data)
+    check = U.check_residual(data, fit)
+    assert check.consistent and check.strongest("speed").log10_p > -3
+    (speed,) = U.channels_of(data, fit)
+    assert speed.block == 10
+    per_sample = replace(speed, block=1)
+    feats = U.model_features(data.t, data.u, fit.prediction["omega"], fit.prediction["theta"], fit.prediction["i"])
+    lattice = U.input_dependence(per_sample.thinned(per_sample.e), {k: per_sample.thinned(v) for k, v in feats.items()})
+    assert lattice[0].log10_p < -12 and np.isfinite(lattice[0].F)

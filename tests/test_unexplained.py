@@ -268,3 +268,50 @@ def test_json_of_the_check():
     s = c.summary()
     # the strongest family by its test: the direction, or the speed's bins that also hold it
     assert s["consistent"] is False and s["channels"]["speed"]["follows"] in ("direction", "speed")
+
+
+# ----------------------------------------------------------------------------- lesson 07's residual plots
+
+def test_the_residual_plots_shade_where_the_model_fails():
+    from matplotlib.patches import Patch
+    from matplotlib.text import Text
+
+    from labkit.fitting.residuals import Comparison, plot_residuals
+    from labkit.live import new_figure
+
+    t, u, w, theta = run()
+    c = Comparison(t, u, w + 0.1, w, theta)
+    where = [{"pattern": "time", "share": 0.8, "from": 9.0, "to": 15.0},
+             {"pattern": "speed", "share": 0.5, "from": 0.0, "to": 2.0, "samples": 0.1},
+             {"pattern": "reversal", "share": 0.4, "within": 0.15, "changes": 3, "reversals": 2},
+             {"pattern": "direction", "share": 0.3, "forward_mean": 0.1, "backward_mean": -0.1},
+             {"pattern": "lattice?", "share": 0.1}]
+    fig, axes = new_figure(2, 4, figsize=(13, 6))
+    art = plot_residuals(axes, c, where=where)
+    marks = art["where"]
+    spans = [a for a in marks if isinstance(a, Patch)]
+
+    def xrange(a):
+        xs = [x for x, _ in a.get_path().transformed(a.get_patch_transform()).vertices] \
+            if not hasattr(a, "get_width") else [a.get_x(), a.get_x() + a.get_width()]
+        return pytest.approx(min(xs)), pytest.approx(max(xs))
+
+    assert xrange(spans[0]) == (9.0, 15.0)
+    assert sum(1 for a in marks if isinstance(a, Text)) == 1              # the direction is a note
+    assert "80 % of the excess" in axes.ravel()[0].get_legend().get_texts()[0].get_text()
+    assert sorted((float(lo.expected), float(hi.expected)) for lo, hi in map(xrange, spans[1:3])) == \
+        [(-2.0, 0.0), (0.0, 2.0)]
+    assert len(spans) > 3                                                  # one window per change of motion
+    assert plot_residuals(axes, c).get("where") is None
+
+
+def test_unexplained_regions_of_a_base_fit_on_a_hidden_load():
+    from labkit.discovery.mystery import make_mystery
+    from labkit.fitting.output_error import fit_model
+    from labkit.lessons.diagnosis_cells import unexplained_regions
+
+    df, _ = make_mystery("load_torque", 31, n_samples=1500)
+    regions = unexplained_regions(df, fit_model(df))
+    assert regions and all(set(r) >= {"pattern", "share"} for r in regions)
+    df, _ = make_mystery("none", 31, n_samples=1500)
+    assert unexplained_regions(df, fit_model(df)) == []

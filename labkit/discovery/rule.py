@@ -55,12 +55,14 @@ logged) by :mod:`labkit.discovery.unexplained` on two numbers:
   (direction, speed, voltage, current, acceleration, angle, time windows, reversals) a partial F-test
   asks whether it predicts the residual beyond the residual's own last three values; ``log10_p`` is
   the log10 of its p-value times the number of families (Bonferroni), ``r2`` the adjusted partial
-  R^2 (the share of the unpredicted residual the family explains).
+  R^2 (the share of the unpredicted residual the family explains). (A counts-per-sample speed is
+  tested on its 10 ms means, where its rounding cancels.)
 
 * the **episodes**: a correct model's residual is stationary where the shaft moves (noise and
   disturbances are as large in one stretch of the run as in another); physics that acts now and then
   (a shaft that sticks, a brake, a sagging supply) is not. ``episode`` is the residual's largest RMS
-  over ``EPISODE_S`` seconds over its median such RMS where the shaft moves.
+  over ``EPISODE_S`` seconds over its median such RMS where the shaft moves (not for the torque residual
+  of a torque-input run, whose differentiated-position noise grows with the motion).
 
 A family is **followed** when ``log10_p < LOG10_P_MAX`` and ``r2 > R2_MIN``        (follows_input)
 There is an **episode** when ``episode >= EPISODE_RATIO``                          (is_episode)

@@ -1,8 +1,8 @@
 """What the model still cannot explain: is the final residual the data's own noise, and if not, where is it?
 
 After the search (:func:`labkit.discovery.search.diagnose`) the final model's residual is judged
-by :func:`check_residual` on two questions (the decision is
-:func:`labkit.discovery.rule.residual_is_noise`):
+by :func:`check_residual`, channel by channel (the speed; the current when logged), on three numbers
+(the decision is :func:`labkit.discovery.rule.residual_is_noise`):
 
 **The level: is the error above what the sensors alone leave?** Each channel's noise floor, per
 sample (:func:`speed_floor`, :func:`current_floor`):
@@ -15,8 +15,9 @@ sample (:func:`speed_floor`, :func:`current_floor`):
 * a measured speed and a logged current: their noise, from the sample-to-sample roughness
   (:meth:`labkit.measurement.data.Data.noise_std`).
 
-``ratio = sqrt( sum_c sum_k e_ck^2 / sigma_c^2 / sum_c N_c )``: the error over the floor, both
-channels together when the current is logged, each against its own noise, as the fit weighs them.
+``ratio`` is the channel's RMS error over its RMS floor (:attr:`Channel.ratio`); the reported level
+of the run is ``sqrt( sum_c sum_k e_ck^2 / sigma_c^2 / sum_c N_c )`` (:func:`level`), both channels
+together, each against its own noise, as the fit weighs them.
 
 **The whiteness: does the residual follow the input?** A correct model's residual is not white on
 a real bench: a disturbance torque, the gear's irregularity, a sensor's smoothing colour it, and it
@@ -25,12 +26,20 @@ it cannot do is follow the input: the disturbance does not know what the input w
 the other half of the residual test of system identification (Ljung 1999, Sect. 16.6: residuals
 uncorrelated with past inputs), made nonlinear: :func:`input_dependence` asks, family by family,
 whether functions of the input through the fitted model (:func:`model_features`: its simulated speed,
-direction, acceleration, current, angle, the input voltage, windows of time, reversals) predict the
-residual beyond what the residual's own past predicts (a partial F-test, Bonferroni over the
-families). Missing physics leaves a residual that is a function of the input; a disturbance does not.
+direction, acceleration, current, angle, the input voltage, windows of time, the time since a start,
+stop or reversal) predict the residual beyond what the residual's own past predicts (a partial
+F-test, Bonferroni over the families). Missing physics leaves a residual that is a function of the
+input; a disturbance does not. A derived speed is tested on every (window / 2)-th sample (its
+neighbours share all but one angle sample); a counts-per-sample speed on its means over
+:data:`COUNTS_BLOCK_S` (its rounding, at a held speed a function of that speed, cancels in them).
 
-**Where.** Each family the residual follows (the strongest first) becomes a ``where`` entry, with the
-share of the **excess squared error** ``x_k = sum_c (e_ck^2 - sigma_ck^2) / mean(sigma_c^2)`` it holds:
+**The episodes.** Noise and disturbances are as large in one stretch of a run as in another where the
+shaft moves; physics that acts now and then (a shaft that sticks, a brake, a sagging supply) is not
+(:func:`episodes`: the largest local RMS over the typical one).
+
+**Where.** Each family the residual follows becomes a ``where`` entry (an episode makes ``time`` one),
+with the share of the **excess squared error** ``x_k = sum_c (e_ck^2 - sigma_ck^2) / mean(sigma_c^2)``
+it holds, the most telling first:
 
 * ``time`` [s], ``speed`` (``|omega|`` [rad/s]), ``voltage`` (``|u|`` [V]), ``current`` (``|i|`` [A]),
   ``acceleration`` (``|domega/dt|`` [rad/s^2]): the range ``from``-``to`` of the variable (the model's)
@@ -43,11 +52,14 @@ share of the **excess squared error** ``x_k = sum_c (e_ck^2 - sigma_ck^2) / mean
 * ``direction``, ``speed_squared`` (``omega |omega|`` with ``omega``), ``angle`` (``sin, cos k theta``):
   ``share`` is the fraction of the excess a least-squares fit of the speed residual on the family
   explains (less one noise variance per column); ``direction`` also gives the mean error each way,
-  ``angle`` the periods per turn.
+  ``angle`` the periods per turn;
+* ``resolution``: the data's encoder is coarser than the model assumes (read from the lattice by the
+  search; ``declared``, ``seen`` counts/rev).
 
 Torque-input runs (:mod:`labkit.fitting.torque_input`) have one channel, the torque residual of the
 inverse-dynamics fit on the moving samples, whose floor comes from the residual itself
-(:func:`torque_floor`).
+(:func:`torque_floor`) and which has no episode test (it carries the differentiated position's noise,
+which grows with the motion).
 
 All functions are pure: arrays (or a measurement and its fit) in, numbers out.
 """
@@ -71,6 +83,10 @@ UNEXPLAINED = "unexplained"
 AR_LAGS = 4
 #: units of the ranges of the region patterns (a rotary axis; a linear one: m/s, m/s^2)
 UNITS = {"time": "s", "speed": "rad/s", "voltage": "V", "current": "A", "acceleration": "rad/s^2"}
+#: a counts-per-sample speed is tested on its means over this long [s]: the sum of its rounding errors over
+#: m samples telescopes to one rounding, so the means keep a model error (which acts over tens of ms, the
+#: course's 10 ms sample time) and lose the rounding, which at a held speed repeats with that speed
+COUNTS_BLOCK_S = 0.01
 #: at most this many patterns are reported
 WHERE_MAX = 4
 #: the families of :func:`model_features` and the pattern each one is reported as
@@ -81,14 +97,26 @@ PATTERNS = ("direction", "speed_squared", "speed", "voltage", "current", "accele
 @dataclass(frozen=True)
 class Channel:
     """One compared output: its residual ``e`` (data minus model) and its noise floor ``sigma`` per
-    sample, in ``unit``; ``stride`` samples between nearly independent residuals (a derived speed's
-    differentiator window, else 1)."""
+    sample, in ``unit``. How the whiteness test takes it: every ``stride``-th sample (a derived speed's
+    neighbours share all but one angle sample), or the means of ``block`` samples (a counts-per-sample
+    speed's rounding, a function of the speed itself, cancels in them); ``stationary`` False when a
+    correct model's residual is not as large in one stretch as in another (no episode test)."""
 
     name: str                 # "speed", "current" or "torque"
     unit: str
     e: np.ndarray
     sigma: np.ndarray
     stride: int = 1
+    block: int = 1
+    stationary: bool = True
+
+    def thinned(self, x: np.ndarray) -> np.ndarray:
+        """``x`` (the residual or a feature column, samples first) as the whiteness test takes it."""
+        x = np.asarray(x, dtype=float)
+        if self.block > 1:
+            n = (x.shape[0] // self.block) * self.block
+            x = x[:n].reshape((n // self.block, self.block) + x.shape[1:]).mean(axis=1)
+        return x[::max(1, int(self.stride))]
 
     @property
     def ratio(self) -> float:
@@ -187,9 +215,14 @@ def channels_of(data, fit, counts_per_rev: float | None = None) -> list[Channel]
     e = np.asarray(data.omega, dtype=float) - np.asarray(pred["omega"], dtype=float) if e is None else \
         np.asarray(e, dtype=float)
     # a derived speed's neighbours share all but one angle sample: the test takes every (window / 2)-th,
-    # whose remaining overlap its autoregression absorbs
+    # whose remaining overlap its autoregression absorbs; a counts-per-sample speed's rounding depends on
+    # the speed (at a held speed it repeats), but its sum over m samples telescopes to one rounding: the
+    # test takes means over COUNTS_BLOCK_S
+    block = 1
+    if getattr(data, "speed_sensor", "measured") == "counts per sample":
+        block = max(1, int(round(COUNTS_BLOCK_S / float(data.sample_time))))
     out = [Channel("speed", "rad/s", e, speed_floor(data, pred["omega"], counts_per_rev),
-                   max(1, independent_stride(data) // 2))]
+                   max(1, independent_stride(data) // 2), block)]
     sig_i = current_floor(data)
     if sig_i is not None and "i" in pred:
         out.append(Channel("current", "A", np.asarray(data.i, dtype=float) - np.asarray(pred["i"], dtype=float),
@@ -650,10 +683,9 @@ def check(chans: list[Channel], features: dict[str, np.ndarray], *, t, u, omega,
     ts = float(np.median(np.diff(t))) if t.size > 1 else 1.0
     moving = _moving(np.asarray(omega, dtype=float))
     for c in chans:
-        st = max(1, int(c.stride))
-        deps[c.name] = input_dependence(c.e[::st], {k: v[::st] for k, v in features.items()})
+        deps[c.name] = input_dependence(c.thinned(c.e), {k: c.thinned(v) for k, v in features.items()})
         strong = [d for d in deps[c.name] if rule.follows_input(d.log10_p, d.r2)]
-        eps[c.name] = episodes(c.e, ts, moving)
+        eps[c.name] = episodes(c.e, ts, moving) if c.stationary else (1.0, 0)
         top = strong[0] if strong else None
         if not rule.residual_is_noise(c.ratio, top.log10_p if top else 0.0, top.r2 if top else 0.0,
                                       eps[c.name][0]):
@@ -714,7 +746,9 @@ def _torque_check(data, fit) -> ResidualCheck:
     p = idim.prepared(data)
     m = p.moving
     e = np.asarray(fit.residuals, dtype=float)[: int(m.sum())]
-    chan = Channel("torque", data.units["tau"], e, np.full(e.size, torque_floor(e, data.sample_time, p.fc)))
+    # the residual carries the differentiated position's noise, which grows with the motion: not stationary
+    chan = Channel("torque", data.units["tau"], e, np.full(e.size, torque_floor(e, data.sample_time, p.fc)),
+                   stationary=False)
     units = {"speed": "m/s", "acceleration": "m/s^2"} if data.axis == "linear" else {}
     theta = p.th[m] if data.axis == "rotary" else None
     t, w = data.t[m], p.w[m]

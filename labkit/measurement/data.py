@@ -292,8 +292,23 @@ def as_torque_data(data) -> TorqueData:
         raise DataFileError(f"{src}: the inverse-dynamics fit needs a torque- or force-input run (column "
                             "'torque' [N m] or, with '# axis: linear', 'force' [N]); this run's input is 'u' [V]: "
                             "use labkit.fitting.output_error.fit_model.")
+    _refuse_fixed(df.attrs, src)
     t = df["t"].to_numpy(dtype=float)
     return TorqueData(t=t, tau=df["torque"].to_numpy(dtype=float), theta=df["theta"].to_numpy(dtype=float),
                       sample_time=float(df.attrs.get("sample_time", np.median(np.diff(t)))),
                       axis=str(df.attrs.get("axis", "rotary")), source=src,
                       theta_source=str(df.attrs.get("theta_source", "measured")))
+
+
+def _refuse_fixed(attrs: dict, source: str) -> None:
+    """A torque-input run cannot hold declared values (``# fixed:``): its inverse-dynamics fit takes every
+    mechanical parameter from one linear torque balance. Say so rather than ignore the line."""
+    from labkit.measurement.motorfile import declared_motor, fixed_keys
+
+    _, _, declared = declared_motor(dict(attrs), source=source)
+    held = fixed_keys(attrs, declared, source)
+    if held:
+        raise DataFileError(f"{source}: '# fixed: {', '.join(held)}' holds declared values in the fits of a "
+                            "voltage-input run, but this run's input is a torque: its inverse-dynamics fit "
+                            "(labkit.fitting.torque_input) solves J, B and Tc from the torque balance together; "
+                            "remove the '# fixed:' line.")
