@@ -84,8 +84,9 @@ AR_LAGS = 4
 #: units of the ranges of the region patterns (a rotary axis; a linear one: m/s, m/s^2)
 UNITS = {"time": "s", "speed": "rad/s", "voltage": "V", "current": "A", "acceleration": "rad/s^2"}
 #: a counts-per-sample speed is tested on its means over this long [s]: the sum of its rounding errors over
-#: m samples telescopes to one rounding, so the means keep a model error (which acts over tens of ms, the
-#: course's 10 ms sample time) and lose the rounding, which at a held speed repeats with that speed
+#: m samples telescopes to one rounding, so the means keep a model error and lose the rounding, which at a
+#: held speed repeats with that speed. 10 ms is well below the time scales a missing effect acts on (the
+#: paper's motor: a 150 ms time constant, sampled at 50 ms), so only runs sampled faster are averaged
 COUNTS_BLOCK_S = 0.01
 #: at most this many patterns are reported
 WHERE_MAX = 4
