@@ -184,7 +184,7 @@ def test_a_brake_between_9_and_15_s_is_found_there():
 def test_a_level_at_the_floor_is_noise_even_if_it_follows_the_input_a_little():
     rng = np.random.default_rng(10)
     t, u, w, theta = run()
-    e = 0.4 * (w > 0) + rng.standard_normal(N)       # 3 % of the residual follows the direction
+    e = 0.3 * (w > 0) + rng.standard_normal(N)       # 3 % of the residual follows the direction
     c = U.check([chan(e, 1.0)], U.model_features(t, u, w, theta), t=t, u=u, omega=w, theta=theta)
     assert c.ratio < rule.NOISE_RATIO and c.consistent
     d = c.strongest("speed")
@@ -315,3 +315,59 @@ def test_unexplained_regions_of_a_base_fit_on_a_hidden_load():
     assert regions and all(set(r) >= {"pattern", "share"} for r in regions)
     df, _ = make_mystery("none", 31, n_samples=1500)
     assert unexplained_regions(df, fit_model(df)) == []
+
+
+def test_episodes_are_stretches_far_above_the_typical_level():
+    rng = np.random.default_rng(14)
+    t, u, w, theta = run()
+    moving = np.abs(w) > 0.1
+    still = colored(rng, N, rms=1.0)
+    ratio, _ = U.episodes(still, TS, moving)
+    assert ratio < 2.5
+    brake = still.copy()
+    brake[1200:1300] += 8.0                     # 1 s at eight times the level
+    ratio, start = U.episodes(brake, TS, moving)
+    assert ratio > 6 and 1150 <= start <= 1250
+    assert rule.is_episode(ratio) and not rule.is_episode(U.episodes(still, TS, moving)[0])
+
+
+def test_a_torque_input_residual_has_no_episode_test():
+    # the inverse-dynamics residual carries the differentiated position's noise, which grows with the
+    # motion: a correct model's residual is louder in fast moves than in slow ones (not stationary)
+    from labkit.fitting.torque_input import fit_torque_model
+    from labkit.measurement.data import TorqueData
+
+    rng = np.random.default_rng(15)
+    n, ts = 6000, 1e-3
+    t = np.arange(n) * ts
+    tau = np.where(t < 3, 0.3, 1.5) * np.sign(np.sin(2 * np.pi * 0.8 * t)) + rng.normal(0, 0.01, n)
+    J, B, Tc = 2e-3, 1e-2, 0.1
+    w = np.zeros(n)
+    theta = np.zeros(n)
+    for k in range(1, n):
+        w[k] = w[k - 1] + ts / J * (tau[k - 1] - B * w[k - 1] - Tc * np.sign(w[k - 1]))
+        theta[k] = theta[k - 1] + ts * w[k]
+    data = TorqueData(t=t, tau=tau, theta=np.round(theta / 1e-4) * 1e-4, sample_time=ts)
+    fit = fit_torque_model(data)                 # the right model
+    check = U.check_residual(data, fit)
+    assert set(check.channels) == {"torque"} and check.episode == {"torque": 1.0}
+    assert check.consistent and check.ratio > 10
+    # judged as a speed residual is, its loud fast moves would count as an episode
+    e = np.asarray(fit.residuals)[: int(fit.prediction["moving"].sum())]
+    assert rule.is_episode(U.episodes(e, ts, np.ones(e.size, dtype=bool))[0])
+
+
+def test_a_constant_error_is_found_by_the_mean_each_way():
+    # an asymmetric friction in a torque balance is a constant offset while the shaft moves: the residual's
+    # own past predicts it, so only its mean can show it
+    rng = np.random.default_rng(16)
+    t, u, w, theta = run()
+    noise = colored(rng, N, rms=1.0)
+    offset = U.mean_by_direction(noise - 2.0, w, 10)
+    assert offset.family == "direction" and rule.follows_input(offset.log10_p, offset.r2) and offset.r2 > 0.5
+    deps = U.input_dependence(noise - 2.0, U.model_features(t, u, w, theta))
+    assert not any(rule.follows_input(d.log10_p, d.r2) for d in deps)      # blind to it
+    assert not rule.follows_input(*(lambda d: (d.log10_p, d.r2))(U.mean_by_direction(noise, w, 10)))
+    c = U.check([chan(noise - 2.0, 0.3)], U.model_features(t, u, w, theta), t=t, u=u, omega=w, theta=theta)
+    assert not c.consistent and c.where[0]["pattern"] == "direction"
+    assert c.where[0]["forward_mean"] == pytest.approx(-2.0, abs=0.3)

@@ -56,7 +56,8 @@ logged) by :mod:`labkit.discovery.unexplained` on two numbers:
   asks whether it predicts the residual beyond the residual's own last three values; ``log10_p`` is
   the log10 of its p-value times the number of families (Bonferroni), ``r2`` the adjusted partial
   R^2 (the share of the unpredicted residual the family explains). (A counts-per-sample speed is
-  tested on its 10 ms means, where its rounding cancels.)
+  tested on its 10 ms means, where its rounding cancels; the residual's mean each way of motion,
+  which its own past predicts, is tested apart with its long-run covariance, family ``direction``.)
 
 * the **episodes**: a correct model's residual is stationary where the shaft moves (noise and
   disturbances are as large in one stretch of the run as in another); physics that acts now and then

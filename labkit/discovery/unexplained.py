@@ -29,7 +29,10 @@ whether functions of the input through the fitted model (:func:`model_features`:
 direction, acceleration, current, angle, the input voltage, windows of time, the time since a start,
 stop or reversal) predict the residual beyond what the residual's own past predicts (a partial
 F-test, Bonferroni over the families). Missing physics leaves a residual that is a function of the
-input; a disturbance does not. A derived speed is tested on every (window / 2)-th sample (its
+input; a disturbance does not. A constant error (a load; an asymmetric friction in a torque balance)
+is invisible to a test that predicts the residual from its own past, so the mean each way of motion
+is tested apart (:func:`mean_by_direction`, a Wald test with the residual's long-run covariance).
+A derived speed is tested on every (window / 2)-th sample (its
 neighbours share all but one angle sample); a counts-per-sample speed on its means over
 :data:`COUNTS_BLOCK_S` (its rounding, at a held speed a function of that speed, cancels in them).
 
@@ -74,8 +77,8 @@ import numpy as np
 from labkit.discovery import rule
 
 __all__ = ["UNEXPLAINED", "Channel", "Dependence", "ResidualCheck", "speed_floor", "current_floor",
-           "torque_floor", "channels_of", "model_features", "input_dependence", "where", "level", "check",
-           "check_residual"]
+           "torque_floor", "channels_of", "model_features", "input_dependence", "mean_by_direction", "episodes",
+           "where", "level", "check", "check_residual"]
 
 #: the verdict when no effect passes but the residual is not the noise
 UNEXPLAINED = "unexplained"
@@ -423,6 +426,54 @@ def input_dependence(e, features: dict[str, np.ndarray], lags: int = AR_LAGS) ->
     return out
 
 
+def mean_by_direction(e, omega, n_families: int = 1) -> Dependence | None:
+    """Is the residual's mean, moving forwards and moving backwards, away from zero? (family ``direction``)
+
+    A constant error (a load, an asymmetric friction in a torque balance) is invisible to
+    :func:`input_dependence`, whose null model predicts the residual from its own past. Here the two
+    means are regressed directly, and their Wald statistic uses the long-run (Newey-West, Bartlett)
+    covariance of the residual, with the lag at which its autocorrelation falls below 0.05 as the
+    bandwidth ``L``; it is compared with F(2, N / (2 L + 1) - 2), the effective number of independent
+    samples. ``log10_p`` is Bonferroni-corrected by ``n_families``; ``r2`` is the share of the residual's
+    mean square the two means take (less the chance share, 2 / N). None when the shaft does not move
+    both ways... or does not move.
+    """
+    from scipy import stats
+
+    e = np.asarray(e, dtype=float)
+    w = np.asarray(omega, dtype=float)
+    moving = _moving(w)
+    X = np.column_stack([(w > 0) & moving, (w < 0) & moving]).astype(float)
+    X = X[:, X.any(axis=0)]
+    n = e.size
+    if X.shape[1] == 0 or n < 30:
+        return None
+    coef = np.linalg.lstsq(X, e, rcond=None)[0]
+    r = e - X @ coef
+    rc = r - r.mean()
+    c0 = float(rc @ rc)
+    lag = 1
+    cap = max(2, n // 4)
+    while lag < cap and c0 > 0 and float(rc[lag:] @ rc[:-lag]) / c0 >= 0.05:
+        lag += 1
+    g = X * r[:, None]
+    S = g.T @ g
+    for j in range(1, lag + 1):
+        G = g[j:].T @ g[:-j]
+        S += (1.0 - j / (lag + 1)) * (G + G.T)
+    inv = np.linalg.pinv(X.T @ X)
+    V = inv @ S @ inv
+    W = float(coef @ np.linalg.pinv(V) @ coef)
+    p = X.shape[1]
+    dof = n / (2 * lag + 1) - p
+    if dof < 2:
+        return None
+    log10_p = min(0.0, float(stats.f.logsf(W / p, p, dof)) / math.log(10.0) + math.log10(max(1, n_families)))
+    ee = float(e @ e)
+    r2 = (1.0 - float(r @ r) / ee if ee > 0 else 0.0) - p / n
+    return Dependence("direction", W / p, log10_p, float(r2), p)
+
+
 # ----------------------------------------------------------------------------- episodes
 
 def episodes(e: np.ndarray, sample_time: float, moving: np.ndarray, window_s: float = None) -> tuple[float, int]:
@@ -685,6 +736,9 @@ def check(chans: list[Channel], features: dict[str, np.ndarray], *, t, u, omega,
     moving = _moving(np.asarray(omega, dtype=float))
     for c in chans:
         deps[c.name] = input_dependence(c.thinned(c.e), {k: c.thinned(v) for k, v in features.items()})
+        offset = mean_by_direction(c.e, omega, len(features) + 1)
+        if offset is not None:
+            deps[c.name] = sorted(deps[c.name] + [offset], key=lambda d: (d.log10_p, -d.F))
         strong = [d for d in deps[c.name] if rule.follows_input(d.log10_p, d.r2)]
         eps[c.name] = episodes(c.e, ts, moving) if c.stationary else (1.0, 0)
         top = strong[0] if strong else None
