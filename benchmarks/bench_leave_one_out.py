@@ -13,7 +13,9 @@ For every rotary or linear file:
   and its equivalence class (:data:`CLASS`: a load below the friction is an asymmetric friction).
 
 Each diagnosis is saved as JSON in ``--results`` (default ``CORPUS_DIR/leave-one-out``) and reused when
-the script runs again (so it can be stopped and resumed). Printed:
+the script runs again (so it can be stopped and resumed), with the final fit's prediction and the data
+(``.npz``, voltage-input runs) so that a changed residual rule can be judged again without refitting.
+Printed:
 
 * per effect ``E`` (its single-effect files, then the two-effect files apart): ``unexplained`` set,
   verdict ``unexplained``, verdict in ``E``'s class, verdict in the class of the effects the full run
@@ -89,7 +91,9 @@ def run_one(args) -> dict:
         cands = [c for c in candidate_effects(df) if c not in effect_class(left_out)]
     t0 = time.perf_counter()
     try:
-        js, err = diagnose(df, candidates=cands).to_json(), None
+        d = diagnose(df, candidates=cands)
+        js, err = d.to_json(), None
+        _save_arrays(d, dest.with_suffix(".npz"))
     except Exception as exc:  # noqa: BLE001 - a refusal is a row with its message
         js, err = None, f"{type(exc).__name__}: {str(exc).splitlines()[0][:160]}"
     row = {"file": Path(path).name, "left_out": left_out, "json": js, "error": err,
@@ -97,6 +101,29 @@ def run_one(args) -> dict:
     dest.parent.mkdir(parents=True, exist_ok=True)
     dest.write_text(json.dumps(row))
     return row
+
+
+def _save_arrays(d, path: Path) -> None:
+    """The final fit's prediction and the data it was compared with (to judge a changed rule later
+    without refitting); voltage-input runs only."""
+    import numpy as np
+
+    data = d.data
+    if data is None or not hasattr(data, "omega"):
+        return
+    fit = d.chain[-1].fit if d.chain else d.baseline
+    pred = fit.prediction
+    arrays = {"t": data.t, "u": data.u, "omega": data.omega, "residuals": fit.residuals,
+              "pred_omega": pred["omega"], "pred_theta": pred["theta"], "pred_i": pred["i"]}
+    for key in ("theta", "i"):
+        if getattr(data, key) is not None:
+            arrays[key] = getattr(data, key)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **arrays, meta=np.array(json.dumps({
+        "speed_sensor": data.speed_sensor, "sample_time": data.sample_time, "counts_per_rev": data.counts_per_rev,
+        "effective_counts_per_rev": data.effective_counts_per_rev, "theta_source": data.theta_source,
+        "noise": float(data.noise_std()), "current_noise": float(data.current_noise_std()),
+        "chain": [c.effect for c in d.chain]})))
 
 
 def jobs_for(folder: Path, truth: dict, results: Path, only=None, skip_1ms=False, full=True) -> list:
