@@ -115,7 +115,7 @@ def _save_arrays(d, path: Path) -> None:
     pred = fit.prediction
     arrays = {"t": data.t, "u": data.u, "omega": data.omega, "residuals": fit.residuals,
               "pred_omega": pred["omega"], "pred_theta": pred["theta"], "pred_i": pred["i"]}
-    for key in ("theta", "i"):
+    for key in ("theta", "i", "counts"):
         if getattr(data, key) is not None:
             arrays[key] = getattr(data, key)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -124,6 +124,42 @@ def _save_arrays(d, path: Path) -> None:
         "effective_counts_per_rev": data.effective_counts_per_rev, "theta_source": data.theta_source,
         "noise": float(data.noise_std()), "current_noise": float(data.current_noise_std()),
         "chain": [c.effect for c in d.chain]})))
+
+
+def rescore(row: dict, npz: Path) -> dict:
+    """``row`` with ``unexplained``, ``residual`` and the verdict judged again by the current
+    :func:`labkit.discovery.unexplained.check_residual` on the saved final fit (the search is not run)."""
+    import numpy as np
+
+    from labkit.discovery import search
+    from labkit.discovery.unexplained import UNEXPLAINED, check_residual
+    from labkit.measurement.data import Data
+
+    z = np.load(npz)
+    meta = json.loads(str(z["meta"]))
+    data = Data(t=z["t"], u=z["u"], omega=z["omega"], theta=z["theta"] if "theta" in z else None,
+                counts=z["counts"].astype(np.int64) if "counts" in z else None, i=z["i"] if "i" in z else None,
+                sample_time=meta["sample_time"], counts_per_rev=meta["counts_per_rev"],
+                speed_sensor=meta["speed_sensor"], theta_source=meta["theta_source"],
+                effective_counts_per_rev=meta["effective_counts_per_rev"])
+
+    class Fit:
+        prediction = {"omega": z["pred_omega"], "theta": z["pred_theta"], "i": z["pred_i"]}
+        residuals = z["residuals"]
+        effects = tuple(meta["chain"])
+
+    chain = meta["chain"]
+    coarse = search._lattice_evidence(data)
+    lattice = coarse if (row["left_out"] != search.LATTICE_EFFECT and coarse is not None) else None
+    unresolved = coarse if lattice is None and search.LATTICE_EFFECT not in chain else None
+    check = check_residual(data, Fit, data.effective_counts_per_rev if lattice else None,
+                           coarser=None if unresolved is None else (data.effective_counts_per_rev, unresolved[2]))
+    js = dict(row["json"])
+    js["unexplained"] = check.to_json() if not check.consistent else None
+    js["residual"] = check.summary()
+    if not js.get("chain"):
+        js["verdict"] = UNEXPLAINED if not check.consistent else "none"
+    return {**row, "json": js}
 
 
 def jobs_for(folder: Path, truth: dict, results: Path, only=None, skip_1ms=False, full=True) -> list:
@@ -224,10 +260,23 @@ def main(argv=None) -> int:
     p.add_argument("--only", default=None)
     p.add_argument("--skip-1ms", action="store_true")
     p.add_argument("--no-full", action="store_true", help="leave-one-out runs only")
+    p.add_argument("--rescore", action="store_true",
+                   help="judge the saved final fits again with the current residual rule (no search is run)")
     a = p.parse_args(argv)
     truth = json.loads((a.corpus / "truth.json").read_text())
     results = a.results or a.corpus / "leave-one-out"
     todo = jobs_for(a.corpus, truth, results, a.only, a.skip_1ms, not a.no_full)
+    if a.rescore:
+        rows = []
+        for _, _, dest in todo:
+            dest = Path(dest)
+            if dest.exists() and dest.with_suffix(".npz").exists():
+                rows.append(rescore(json.loads(dest.read_text()), dest.with_suffix(".npz")))
+            elif dest.exists():
+                rows.append(json.loads(dest.read_text()))
+        print(f"judged again: {len(rows)} saved diagnoses")
+        print(report(truth, rows))
+        return 0
     rows = []
     with Pool(a.jobs) if a.jobs > 1 else _Serial() as pool:
         for k, row in enumerate(pool.imap_unordered(run_one, todo), 1):
