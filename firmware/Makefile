@@ -5,6 +5,7 @@
 #   build/test_units                      host-compiled unit tests of src/ (parser, PI, device)
 #   build/fuzz_parser                     the parser/device fuzzer (ASan + UBSan)
 #   build/pi_stdin                        src/lk_pi.c driven from stdin (compared with labkit.control.controller.PID)
+#   build/pos_stdin                       src/lk_pos.c driven from stdin (compared with labkit.control.position)
 #   build/labkit-hil                      the simulated Arduino (simavr harness)
 #
 #   make -C firmware check     also runs the unit tests and the fuzzer
@@ -35,7 +36,7 @@ all: sketch host hil
 
 sketch: $(BUILD)/labkit_motor.hex $(BUILD)/labkit_motor.elf \
         $(BUILD)/labkit_motor_l6207.hex $(BUILD)/labkit_motor_l6207.elf
-host: $(BUILD)/test_units $(BUILD)/fuzz_parser $(BUILD)/pi_stdin
+host: $(BUILD)/test_units $(BUILD)/fuzz_parser $(BUILD)/pi_stdin $(BUILD)/pos_stdin
 hil: $(BUILD)/labkit-hil
 
 # ---- the sketch (Debian's arduino-mk; see sketch.mk) -----------------------
@@ -71,6 +72,9 @@ $(BUILD)/fuzz_parser: tests/fuzz_parser.c $(CORE_SRCS) $(CORE_HDRS) | $(BUILD)
 
 $(BUILD)/pi_stdin: tests/pi_stdin.c $(SRC_DIR)/lk_pi.c $(SRC_DIR)/lk_pi.h | $(BUILD)
 	$(CC) $(HOST_CFLAGS) -o $@ tests/pi_stdin.c $(SRC_DIR)/lk_pi.c -lm
+
+$(BUILD)/pos_stdin: tests/pos_stdin.c $(SRC_DIR)/lk_pos.c $(SRC_DIR)/lk_pos.h $(SRC_DIR)/lk_pi.c $(SRC_DIR)/lk_pi.h | $(BUILD)
+	$(CC) $(HOST_CFLAGS) -o $@ tests/pos_stdin.c $(SRC_DIR)/lk_pos.c $(SRC_DIR)/lk_pi.c -lm
 
 # ---- the simulated Arduino -------------------------------------------------
 $(BUILD)/labkit-hil: $(HIL_SRCS) hil/motor.h hil/uart_bridge.h | $(BUILD)

@@ -104,7 +104,7 @@ static int in_range(double v, double lo, int lo_open, double hi)
     return v <= hi;
 }
 
-static ref_t reference(const unsigned char *line, size_t len, int fault_latched)
+static ref_t reference(const unsigned char *line, size_t len, int fault_latched, int ts_ms)
 {
     ref_t r;
     char buf[256], *tok[70];
@@ -143,7 +143,7 @@ static ref_t reference(const unsigned char *line, size_t len, int fault_latched)
         static const struct { const char *name; int lo, hi; } table[] = {
             {"ID", 0, 0}, {"PING", 0, 0}, {"STOP", 0, 0}, {"CLR", 0, 0}, {"ZERO", 0, 0},
             {"V", 1, 1}, {"SP", 1, 1}, {"TS", 1, 1}, {"WD", 1, 1}, {"STREAM", 1, 1},
-            {"PI", 3, 4},
+            {"PI", 3, 4}, {"POS", 1, 1}, {"PP", 4, 4}, {"PC", 3, 3}, {"SINE", 3, 5},
         };
         int found = -1;
         for (k = 0; k < sizeof table / sizeof table[0]; k++)
@@ -205,10 +205,76 @@ static ref_t reference(const unsigned char *line, size_t len, int fault_latched)
                 range |= in == 0; amb |= in < 0;
             }
         }
+    } else if (!strcmp(r.cmd, "POS")) {
+        if (!is_real(tok[1]) || !is_integer(tok[1])) syntax = 1;
+        else if (too_large(tok[1])) range = 1;
+        else {
+            long v = strtol(tok[1], NULL, 10);
+            r.value = (double)v;
+            range = v < -1000000L || v > 1000000L;
+        }
+    } else if (!strcmp(r.cmd, "PP") || !strcmp(r.cmd, "PC")) {
+        /* PP kp ti td db, PC kp wmax db: reals, then an integer dead band */
+        int pp = !strcmp(r.cmd, "PP"), nreal = pp ? 3 : 2, in;
+        double val[4] = {0};
+        long db = 0;
+        for (k = 1; k <= (size_t)nreal; k++) {
+            if (!is_real(tok[k])) syntax = 1;
+            else if (too_large(tok[k])) range = 1;
+            else val[k] = strtod(tok[k], NULL);
+        }
+        if (!is_real(tok[nreal + 1]) || !is_integer(tok[nreal + 1])) syntax = 1;
+        else if (too_large(tok[nreal + 1])) range = 1;
+        else db = strtol(tok[nreal + 1], NULL, 10);
+        if (!syntax && !range) {
+            in = in_range(val[1], 0, 1, 1000);              /* kp in (0, 1000] */
+            range |= in == 0; amb |= in < 0;
+            in = pp ? in_range(val[2], 0, 0, 1000) : in_range(val[2], 0, 1, 1000);   /* ti, wmax */
+            range |= in == 0; amb |= in < 0;
+            if (pp) {
+                in = in_range(val[3], 0, 0, 1000);          /* td in [0, 1000] */
+                range |= in == 0; amb |= in < 0;
+            }
+            range |= db < 0 || db > 1000;
+        }
+    } else if (!strcmp(r.cmd, "SINE")) {
+        /* SINE off amp f [f1 T]; f <= 500 Hz and <= 500/TS (Nyquist) */
+        double val[6] = {0};
+        int in;
+        if (ntok != 4 && ntok != 6) {
+            r.code = 2;
+            return r;
+        }
+        for (k = 1; k < (size_t)ntok; k++) {
+            if (!is_real(tok[k])) syntax = 1;
+            else if (too_large(tok[k])) range = 1;
+            else val[k] = strtod(tok[k], NULL);
+        }
+        if (!syntax && !range) {
+            double nyq = 500.0 / ts_ms;
+            in = in_range(val[1], -1000, 0, 1000);          /* offset */
+            range |= in == 0; amb |= in < 0;
+            in = in_range(val[2], 0, 0, 1000);              /* amplitude */
+            range |= in == 0; amb |= in < 0;
+            for (k = 3; k < (size_t)ntok; k += 1) {
+                if (k == 5) {
+                    in = in_range(val[5], 0, 1, 1000);      /* T in (0, 1000] */
+                } else {
+                    in = in_range(val[k], 0, 1, 500);       /* f, f1 in (0, 500] */
+                    if (in == 1) {
+                        in = in_range(val[k], 0, 1, nyq);
+                        if (fabs(val[k] - nyq) <= 1e-4 * nyq)
+                            in = -1;                        /* float rounding decides */
+                    }
+                }
+                range |= in == 0; amb |= in < 0;
+            }
+        }
     }
     if (syntax) r.code = 2;
     else if (range) r.code = 3;
-    else if ((!strcmp(r.cmd, "V") || !strcmp(r.cmd, "SP")) && fault_latched) r.code = 5;
+    else if ((!strcmp(r.cmd, "V") || !strcmp(r.cmd, "SP") || !strcmp(r.cmd, "POS") || !strcmp(r.cmd, "SINE"))
+             && fault_latched) r.code = 5;
     else r.code = REF_OK;
     r.ambiguous = amb && !syntax;
     return r;
@@ -221,6 +287,8 @@ static const char *SEEDS[] = {
     "STREAM 1", "STREAM 0", "PI 0.53 0.157 conditional", "PI 1 0.2 backcalc 0.1",
     "PI 2.5 0 none", "PI 0.9 0.15 none", "  V   7.5  ", "TS 0020", "V 999.999", "SP 1000",
     "PI 1000 1000 backcalc 1000", "V 11.9999",
+    "POS 90", "POS -1000000", "PP 2.3 0.9 0.157 1", "PP 1000 0 1000 1000", "PC 2.5 15 2", "PC 1 1000 0",
+    "SINE 6 2 1", "SINE 0 1 0.1 9 30", "SINE -1000 1000 10", "SINE 6 2 10 0.1 1000",
 };
 static const char *WEIRD_NUMBERS[] = {
     "", ".", "-", "+", "1e3", "1E-3", "inf", "-inf", "nan", "NaN", "0x1F", "1.2.3", "--1",
@@ -231,6 +299,7 @@ static const char *WEIRD_NUMBERS[] = {
 };
 static const char *VOCAB[] = {
     "ID", "PING", "STOP", "CLR", "ZERO", "V", "SP", "TS", "WD", "STREAM", "PI", "none",
+    "POS", "PP", "PC", "SINE",
     "conditional", "backcalc", "v", "id", "Ping", "PIN", "STREAMS", "1", "0", "-1", "2.5",
     ".", "12", "500", "50", "x", "", "  ",
 };
@@ -369,7 +438,7 @@ int main(int argc, char **argv)
             size_t rl = len;
             if (rl > 0 && line[rl - 1] == '\r')
                 rl--;
-            r = reference(line, rl, dev.fault != LK_FAULT_NONE);
+            r = reference(line, rl, dev.fault != LK_FAULT_NONE, dev.ts_ms);
         }
 
         memcpy(&before, &dev, sizeof dev);

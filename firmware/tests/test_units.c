@@ -19,6 +19,7 @@
 #include "lk_line.h"
 #include "lk_parse.h"
 #include "lk_pi.h"
+#include "lk_pos.h"
 
 static int failures, checks;
 
@@ -271,7 +272,7 @@ static void test_dev_commands(void)
 {
     lk_dev_t d;
     lk_dev_init(&d, &CFG);
-    CHECK_STR(send(&d, "ID"), "OK ID labkit-motor 1.0.0 drv=MC33926 cpr=360 vsup=12000 ts=50 wd=500");
+    CHECK_STR(send(&d, "ID"), "OK ID labkit-motor 1.1.0 drv=MC33926 cpr=360 vsup=12000 ts=50 wd=500");
     CHECK_STR(send(&d, "PING"), "OK PING");
     CHECK_STR(send(&d, ""), "");                       /* blank: no reply */
     CHECK_STR(send(&d, "V 6"), "OK V 6000");
@@ -286,7 +287,7 @@ static void test_dev_commands(void)
     CHECK(lk_dev_pwm(&d) == 0 && d.mode == LK_MODE_OPEN);
     CHECK_STR(send(&d, "TS 20"), "OK TS 20");
     CHECK_STR(send(&d, "WD 1000"), "OK WD 1000");
-    CHECK_STR(send(&d, "ID"), "OK ID labkit-motor 1.0.0 drv=MC33926 cpr=360 vsup=12000 ts=20 wd=1000");
+    CHECK_STR(send(&d, "ID"), "OK ID labkit-motor 1.1.0 drv=MC33926 cpr=360 vsup=12000 ts=20 wd=1000");
     CHECK_STR(send(&d, "STREAM 1"), "OK STREAM 1");
     CHECK_STR(send(&d, "STREAM 0"), "OK STREAM 0");
     CHECK_STR(send(&d, "PI 0.5 0.15 backcalc"), "OK PI");
@@ -449,7 +450,7 @@ static void test_sampling(void)
         lk_format_fault(LK_FAULT_DRIVER, line, sizeof line);
         CHECK_STR(line, "F 2 driver");
         lk_format_banner(line, sizeof line);
-        CHECK_STR(line, "# labkit-motor 1.0.0 ready");
+        CHECK_STR(line, "# labkit-motor 1.1.0 ready");
     }
 }
 
@@ -523,6 +524,151 @@ static void test_closed_loop(void)
     }
 }
 
+
+/* ---- protocol 1.1: position loop and sine excitation ---------------------- */
+static void test_position_commands(void)
+{
+    lk_dev_t d;
+    lk_cmd_t c;
+    lk_dev_init(&d, &CFG);
+    CHECK_STR(send(&d, "PP 2.3 0.9 0.157 1"), "OK PP");
+    CHECK(d.pos.structure == LK_POS_PID && d.pos.db == 1);
+    CHECK_NEAR(d.pos.kp, 2.3, 1e-6);
+    CHECK_NEAR(d.pos.td, 0.157, 1e-6);
+    CHECK_STR(send(&d, "PC 2.5 15 2"), "OK PC");
+    CHECK(d.pos.structure == LK_POS_CASCADE && d.pos.db == 2);
+    CHECK_NEAR(d.pos.wmax, 15, 1e-6);
+    CHECK_STR(send(&d, "POS 90"), "OK POS 90");
+    CHECK(d.mode == LK_MODE_POS && d.pos_sp == 90);
+    CHECK_STR(send(&d, "POS -1000000"), "OK POS -1000000");
+    /* errors change nothing */
+    CHECK_STR(send(&d, "POS 1000001"), "ERR 3 POS must be -1000000..1000000 counts");
+    CHECK_STR(send(&d, "POS 1.5"), "ERR 2 not an integer");
+    CHECK_STR(send(&d, "PP 0 1 1 1"), "ERR 3 kp must be > 0 and <= 1000");
+    CHECK_STR(send(&d, "PP 1 -1 1 1"), "ERR 3 ti must be 0..1000 s");
+    CHECK_STR(send(&d, "PP 1 1 1001 1"), "ERR 3 td must be 0..1000 s");
+    CHECK_STR(send(&d, "PP 1 1 1 1.5"), "ERR 2 not an integer");
+    CHECK_STR(send(&d, "PP 1 1 x 1001"), "ERR 2 bad number");    /* syntax before range */
+    CHECK_STR(send(&d, "PP 1 1 1 1001"), "ERR 3 db must be 0..1000 counts");
+    CHECK_STR(send(&d, "PP 1 1 1"), "ERR 2 wrong argument count");
+    CHECK_STR(send(&d, "PC 1 0 1"), "ERR 3 wmax must be > 0 and <= 1000 rad/s");
+    CHECK_STR(send(&d, "PC 1 1"), "ERR 2 wrong argument count");
+    CHECK(d.pos.structure == LK_POS_CASCADE && d.pos.db == 2 && d.pos_sp == -1000000);
+    CHECK(lk_parse("SINE 6 2 1", 10, &c) == LK_E_OK && c.kind == LK_CMD_SINE);
+    CHECK_STR(send(&d, "SINE 6 2 10.5"), "ERR 3 f must be <= 500/TS Hz (Nyquist)");
+    CHECK_STR(send(&d, "SINE 6 2 0"), "ERR 3 f must be > 0 and <= 500 Hz");
+    CHECK_STR(send(&d, "SINE 6 -1 1"), "ERR 3 offset must be -1000..1000 V, amplitude 0..1000 V");
+    CHECK_STR(send(&d, "SINE 6 1 1 2"), "ERR 2 wrong argument count");
+    CHECK_STR(send(&d, "SINE 6 1 1 2 0"), "ERR 3 T must be > 0 and <= 1000 s");
+    CHECK(d.mode == LK_MODE_POS);
+    CHECK_STR(send(&d, "SINE 6 2 10"), "OK SINE");               /* exactly Nyquist at 50 ms */
+    CHECK(d.mode == LK_MODE_SINE);
+    CHECK_STR(send(&d, "TS 20"), "OK TS 20");
+    CHECK_STR(send(&d, "SINE 6 2 25 1 4"), "OK SINE");           /* 25 Hz at 20 ms */
+    /* a latched fault refuses the actuating commands */
+    d.fault = LK_FAULT_WATCHDOG;
+    CHECK_STR(send(&d, "POS 5"), "ERR 5 fault latched, send CLR");
+    CHECK_STR(send(&d, "SINE 1 1 1"), "ERR 5 fault latched, send CLR");
+    CHECK_STR(send(&d, "PP 1 1 1 1"), "OK PP");                   /* gains are not actuation */
+}
+
+static void test_position_loop(void)
+{
+    /* lk_pos on its own: the pid arithmetic, the dead band and the cascade's limit */
+    lk_pos_t p;
+    lk_pi_t pi;
+    const lk_real k = (lk_real)(2 * M_PI / 360);
+    lk_pos_init(&p);
+    lk_pi_init(&pi, 0.5f, 0.157f, LK_AW_CONDITIONAL, 0, -12, 12);
+    lk_pos_set_pid(&p, 2.0f, 1.0f, 0.1f, 0);
+    /* first update: P only (no derivative history), 10 counts short */
+    CHECK_NEAR(lk_pos_update(&p, &pi, 10, 0, k, 0.05f, -12, 12), 2.0 * 10 * (2 * M_PI / 360), 1e-5);
+    CHECK_NEAR(p.integral, 2.0 * 0.05 / 1.0 * 10 * (2 * M_PI / 360), 1e-6);
+    /* second: moved 4 counts: D = -kp td (4 k) / Ts */
+    {
+        double e = 6 * (2 * M_PI / 360), D = -2.0 * 0.1 * 4 * (2 * M_PI / 360) / 0.05;
+        double want = 2.0 * e + 2.0 * 0.05 * 10 * (2 * M_PI / 360) + D;
+        CHECK_NEAR(lk_pos_update(&p, &pi, 10, 4, k, 0.05f, -12, 12), want, 1e-5);
+    }
+    /* saturated in the error's direction: the integral stops */
+    {
+        lk_real before;
+        lk_pos_update(&p, &pi, 100000, 4, k, 0.05f, -12, 12);
+        before = p.integral;
+        CHECK(lk_pos_update(&p, &pi, 100000, 4, k, 0.05f, -12, 12) == 12);
+        CHECK(p.integral == before);
+    }
+    /* inside the dead band: 0 V and the integral cleared */
+    lk_pos_set_pid(&p, 2.0f, 1.0f, 0.1f, 2);
+    CHECK(lk_pos_update(&p, &pi, 6, 4, k, 0.05f, -12, 12) == 0 && p.integral == 0 && p.inside);
+    CHECK(lk_pos_update(&p, &pi, 7, 4, k, 0.05f, -12, 12) != 0 && !p.inside);
+    /* cascade: the speed setpoint is limited, the inner PI acts on it */
+    lk_pos_set_cascade(&p, 3.0f, 5.0f, 0);
+    lk_pos_reset(&p, &pi);
+    lk_pos_update(&p, &pi, 360, 0, k, 0.05f, -12, 12);
+    CHECK_NEAR(p.w_sp, 5.0, 1e-6);                       /* 3 * 2 pi = 18.8 rad/s, limited */
+    CHECK_NEAR(pi.u, 0.5 * 5.0, 1e-5);                   /* y = 0 on the first update */
+    lk_pos_set_cascade(&p, 3.0f, 5.0f, 1);
+    CHECK(lk_pos_update(&p, &pi, 1, 0, k, 0.05f, -12, 12) == 0 && pi.integral == 0);
+}
+
+static void test_position_and_sine_on_the_device(void)
+{
+    const double K = 1.8, tau = 0.15, Tc_V = 0.3;  /* [(rad/s)/V], [s], friction threshold [V] */
+    lk_dev_t d;
+    lk_sample_t s;
+    double w = 0, theta = 0;
+    int k, n = 0;
+    double u_sum = 0, u_prev_phase = 0;
+    lk_dev_init(&d, &CFG);
+    send(&d, "WD 5000");
+    send(&d, "STREAM 1");
+    send(&d, "PC 2.3 20 0");
+    send(&d, "PI 0.55 0.15 conditional");
+    send(&d, "POS 90");
+    for (k = 0; k < 4000; k++) {
+        double u = lk_dev_pwm_mV(&d, lk_dev_pwm(&d)) / 1000.0;
+        double drive = fabs(u) > Tc_V ? u - (u > 0 ? Tc_V : -Tc_V) : 0;
+        w += 1e-3 / tau * (K * drive - w);
+        if (drive == 0 && fabs(w) < 0.05)
+            w = 0;
+        theta += w * 1e-3;
+        if (lk_dev_tick(&d, (uint32_t)(int32_t)floor(theta * 360 / (2 * M_PI)), 0, 0, &s) & LK_TICK_SAMPLE)
+            n++;
+    }
+    /* 79 samples: the first tick after boot starts the period */
+    CHECK(n == 79 && s.seq == 78 && s.sp_mrad_s == 90000);   /* the position setpoint, x 1000 */
+    CHECK(labs((long)d.counts - 90) <= 1);               /* 90 degrees within one count */
+    /* the sine: u = off + amp sin(2 pi f k Ts) at each sample, the frequency in the sample line */
+    send(&d, "SINE 6 2 1");
+    CHECK(d.mode == LK_MODE_SINE && lk_dev_pwm_mV(&d, d.pwm) == 6000);
+    for (k = 0; k < 1000; k++) {
+        if (lk_dev_tick(&d, 0, 0, 0, &s) & LK_TICK_SAMPLE) {
+            double ph = 2 * M_PI * 1.0 * (double)(s.seq - 78) * 0.05;
+            CHECK_NEAR(s.u_mV, 6000 + 2000 * sin(ph), 31);   /* one PWM step: 30 mV */
+            CHECK(s.sp_mrad_s == 1000);
+            u_sum += s.u_mV;
+            u_prev_phase = ph;
+        }
+    }
+    CHECK_NEAR(u_sum / 20, 6000, 31);                    /* whole periods average to the offset */
+    (void)u_prev_phase;
+    /* a chirp from 1 to 5 Hz over 2 s: the reported frequency ramps, then stays at 5 Hz */
+    send(&d, "SINE 0 1 1 5 2");
+    {
+        int32_t f_prev = 0, last = 0;
+        for (k = 0; k < 3000; k++)
+            if (lk_dev_tick(&d, 0, 0, 0, &s) & LK_TICK_SAMPLE) {
+                CHECK(s.sp_mrad_s >= f_prev);
+                f_prev = s.sp_mrad_s;
+                last = s.sp_mrad_s;
+            }
+        CHECK(last == 5000);
+    }
+    send(&d, "STOP");
+    CHECK(d.mode == LK_MODE_OPEN && d.u == 0);
+}
+
 int main(void)
 {
     test_line();
@@ -536,6 +682,9 @@ int main(void)
     test_sampling();
     test_speed_and_zero();
     test_closed_loop();
+    test_position_commands();
+    test_position_loop();
+    test_position_and_sine_on_the_device();
     printf("test_units: %d checks, %d failed\n", checks, failures);
     return failures ? 1 : 0;
 }

@@ -2,6 +2,8 @@
 #include "lk_dev.h"
 #include "lk_fmt.h"
 
+#include <math.h>
+
 #define TWO_PI 6.28318530718f
 
 static int32_t round_to_int(lk_real x)
@@ -50,6 +52,10 @@ void lk_dev_init(lk_dev_t *d, const lk_config_t *cfg)
     d->u = 0;
     d->pwm = 0;
     d->sp = 0;
+    lk_pos_init(&d->pos);
+    d->pos_sp = 0;
+    d->sin_off = d->sin_amp = d->sin_f0 = d->sin_f1 = d->sin_dur = d->sin_f = d->sin_phase = 0;
+    d->sin_k = 0;
     d->bumpless = 0;
     d->fault = LK_FAULT_NONE;
     d->wd_armed = 0;
@@ -100,7 +106,11 @@ uint8_t lk_dev_apply(lk_dev_t *d, const lk_cmd_t *cmd, char *reply, uint8_t cap)
         return reply_err(cmd->err, reply, cap);
     if (cmd->kind == LK_CMD_NONE)
         return 0;                         /* blank line: no reply */
-    if ((cmd->kind == LK_CMD_V || cmd->kind == LK_CMD_SP) && d->fault != LK_FAULT_NONE)
+    if (cmd->kind == LK_CMD_SINE && (cmd->f0 > 500.0f / (lk_real)d->ts_ms ||
+                                     cmd->f1 > 500.0f / (lk_real)d->ts_ms))
+        return reply_err(LK_E_NYQ, reply, cap);
+    if ((cmd->kind == LK_CMD_V || cmd->kind == LK_CMD_SP || cmd->kind == LK_CMD_POS ||
+         cmd->kind == LK_CMD_SINE) && d->fault != LK_FAULT_NONE)
         return reply_err(LK_E_FAULT, reply, cap);
 
     lk_w_init(&w, reply, cap);
@@ -147,6 +157,39 @@ uint8_t lk_dev_apply(lk_dev_t *d, const lk_cmd_t *cmd, char *reply, uint8_t cap)
         }
         lk_w_str(&w, LK_STR("SP "));
         lk_w_int(&w, round_to_int(cmd->x * 1000.0f));
+        break;
+    case LK_CMD_PP:
+        lk_pos_set_pid(&d->pos, cmd->kc, cmd->ti, cmd->tt, cmd->db);
+        lk_w_str(&w, LK_STR("PP"));
+        break;
+    case LK_CMD_PC:
+        lk_pos_set_cascade(&d->pos, cmd->kc, cmd->x, cmd->db);
+        lk_w_str(&w, LK_STR("PC"));
+        break;
+    case LK_CMD_POS:
+        d->pos_sp = cmd->n;
+        if (d->mode != LK_MODE_POS) {
+            d->mode = LK_MODE_POS;
+            d->sp = 0;
+            d->bumpless = 0;
+            lk_pos_reset(&d->pos, &d->pi);   /* from rest: no integral, no history */
+        }
+        lk_w_str(&w, LK_STR("POS "));
+        lk_w_int(&w, cmd->n);
+        break;
+    case LK_CMD_SINE:
+        d->mode = LK_MODE_SINE;
+        d->sp = 0;
+        d->bumpless = 0;
+        d->sin_off = cmd->off;
+        d->sin_amp = cmd->amp;
+        d->sin_f0 = d->sin_f = cmd->f0;
+        d->sin_f1 = cmd->dur > 0 ? cmd->f1 : cmd->f0;
+        d->sin_dur = cmd->dur;
+        d->sin_phase = 0;
+        d->sin_k = 0;
+        set_u(d, cmd->off);               /* sin(0): the offset until the next sample */
+        lk_w_str(&w, LK_STR("SINE"));
         break;
     case LK_CMD_STREAM:
         d->streaming = (uint8_t)cmd->n;
@@ -241,6 +284,18 @@ uint8_t lk_dev_tick(lk_dev_t *d, uint32_t raw_counts, int32_t i_abs_mA, uint8_t 
                 d->bumpless = 0;
             }
             set_u(d, lk_pi_update(&d->pi, d->sp, d->y, ts));
+        } else if (d->mode == LK_MODE_POS) {
+            set_u(d, lk_pos_update(&d->pos, &d->pi, d->pos_sp, counts, TWO_PI / (lk_real)d->cfg.cpr, ts,
+                                   -d->vsup, d->vsup));
+        } else if (d->mode == LK_MODE_SINE) {
+            lk_real frac;
+            d->sin_k++;
+            frac = d->sin_dur > 0 ? (lk_real)d->sin_k * ts / d->sin_dur : 0;
+            d->sin_f = d->sin_f0 + (d->sin_f1 - d->sin_f0) * (frac < 1 ? frac : 1);
+            d->sin_phase += d->sin_f * ts;      /* <= 0.5 cycle per period (Nyquist) */
+            if (d->sin_phase >= 1)
+                d->sin_phase -= 1;
+            set_u(d, d->sin_off + d->sin_amp * sinf(TWO_PI * d->sin_phase));
         }
         if (d->streaming) {
             sample->seq = d->seq++;
@@ -248,7 +303,9 @@ uint8_t lk_dev_tick(lk_dev_t *d, uint32_t raw_counts, int32_t i_abs_mA, uint8_t 
             sample->counts = counts;
             sample->u_mV = lk_dev_pwm_mV(d, d->pwm);
             sample->i_mA = d->pwm < 0 ? -i_abs_mA : i_abs_mA;
-            sample->sp_mrad_s = d->mode == LK_MODE_CLOSED ? round_to_int(d->sp * 1000.0f) : 0;
+            sample->sp_mrad_s = d->mode == LK_MODE_CLOSED ? round_to_int(d->sp * 1000.0f)
+                              : d->mode == LK_MODE_POS ? d->pos_sp * 1000
+                              : d->mode == LK_MODE_SINE ? round_to_int(d->sin_f * 1000.0f) : 0;
             sample->fault = d->fault;
             flags |= LK_TICK_SAMPLE;
         }

@@ -17,19 +17,20 @@
 #include <stdint.h>
 #include "lk_port.h"
 #include "lk_pi.h"
+#include "lk_pos.h"
 #include "lk_parse.h"
 
 #ifdef __cplusplus
 extern "C" {
 #endif
 
-#define LK_FW_VERSION "1.0.0"
+#define LK_FW_VERSION "1.1.0"   /* 1.1: POS, PP, PC, SINE */
 #define LK_TS_DEFAULT_MS 50     /* the paper's 50 ms sample time */
 #define LK_WD_DEFAULT_MS 500
 #define LK_NSF_DEBOUNCE_TICKS 2 /* nSF must read low on 2 consecutive ticks (2 ms) */
 #define LK_REPLY_MAX 72         /* longest reply/sample line + NUL [bytes] */
 
-enum { LK_MODE_OPEN = 0, LK_MODE_CLOSED = 1 };
+enum { LK_MODE_OPEN = 0, LK_MODE_CLOSED = 1, LK_MODE_POS = 2, LK_MODE_SINE = 3 };
 enum { LK_FAULT_NONE = 0, LK_FAULT_WATCHDOG = 1, LK_FAULT_DRIVER = 2 };
 
 /* lk_dev_tick() result flags */
@@ -42,7 +43,8 @@ typedef struct {
     int32_t counts;     /* encoder count (360 per output revolution) */
     int32_t u_mV;       /* applied voltage [mV] (duty x supply, signed) */
     int32_t i_mA;       /* motor current [mA], signed by the drive direction */
-    int32_t sp_mrad_s;  /* setpoint [mrad/s], 0 in open loop */
+    int32_t sp_mrad_s;  /* setpoint x 1000: [mrad/s] speed loop, [1/1000 count] position loop,
+                           [mHz] sine (the excitation's frequency); 0 in open loop */
     uint8_t fault;      /* LK_FAULT_* */
 } lk_sample_t;
 
@@ -66,6 +68,14 @@ typedef struct {
     lk_real u;             /* commanded voltage, clamped to the supply [V] */
     int16_t pwm;           /* applied PWM counts, -pwm_top..pwm_top */
     lk_real sp;            /* speed setpoint [rad/s] */
+    lk_pos_t pos;          /* position loop (PP, PC) */
+    int32_t pos_sp;        /* position setpoint [counts] (POS) */
+    lk_real sin_off, sin_amp;   /* SINE offset, amplitude [V] */
+    lk_real sin_f0, sin_f1;     /* start and end frequency [Hz] (f1 = f0: a plain sine) */
+    lk_real sin_dur;            /* chirp duration [s] (0: none) */
+    lk_real sin_f;              /* frequency of the last sample [Hz] */
+    lk_real sin_phase;          /* phase [cycles], 0..1 */
+    uint32_t sin_k;             /* sample periods since SINE */
     uint8_t bumpless;      /* closed loop entered: initialise I on the next period */
     /* faults and watchdog */
     uint8_t fault;         /* LK_FAULT_* (latched) */

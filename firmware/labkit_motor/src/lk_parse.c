@@ -38,6 +38,15 @@ const char *lk_err_text(uint8_t err)
     case LK_E_TI: return LK_STR("ti must be 0..1000 s");
     case LK_E_TT: return LK_STR("tt must be > 0 and <= 1000 s");
     case LK_E_SP: return LK_STR("SP must be -1000..1000 rad/s");
+    case LK_E_KP: return LK_STR("kp must be > 0 and <= 1000");
+    case LK_E_TD: return LK_STR("td must be 0..1000 s");
+    case LK_E_DB: return LK_STR("db must be 0..1000 counts");
+    case LK_E_WMAX: return LK_STR("wmax must be > 0 and <= 1000 rad/s");
+    case LK_E_POS: return LK_STR("POS must be -1000000..1000000 counts");
+    case LK_E_AMP: return LK_STR("offset must be -1000..1000 V, amplitude 0..1000 V");
+    case LK_E_FREQ: return LK_STR("f must be > 0 and <= 500 Hz");
+    case LK_E_DUR: return LK_STR("T must be > 0 and <= 1000 s");
+    case LK_E_NYQ: return LK_STR("f must be <= 500/TS Hz (Nyquist)");
     case LK_E_LONG: return LK_STR("line too long");
     case LK_E_FAULT: return LK_STR("fault latched, send CLR");
     default: return LK_STR("");
@@ -170,6 +179,8 @@ uint8_t lk_parse(const char *line, uint8_t len, lk_cmd_t *cmd)
     cmd->n = 0;
     cmd->kc = cmd->ti = cmd->tt = 0;
     cmd->mode = LK_AW_NONE;
+    cmd->db = 0;
+    cmd->off = cmd->amp = cmd->f0 = cmd->f1 = cmd->dur = 0;
 
     for (k = 0; k < len; k++) {
         unsigned char c = (unsigned char)line[k];
@@ -261,6 +272,80 @@ uint8_t lk_parse(const char *line, uint8_t len, lk_cmd_t *cmd)
             return fail(cmd, LK_E_TI);
         if (nargs == 4 && (!(cmd->tt > 0) || cmd->tt > LK_TT_MAX))
             return fail(cmd, LK_E_TT);
+        return LK_E_OK;
+    }
+    if (tok_is(&tok[0], LK_STR("POS"))) {
+        cmd->kind = LK_CMD_POS;
+        if (nargs != 1)
+            return fail(cmd, LK_E_ARGC);
+        if ((e = parse_int(&tok[1], &cmd->n)) != LK_E_OK)
+            return fail(cmd, e);
+        if (cmd->n > LK_POS_MAX || cmd->n < -LK_POS_MAX)
+            return fail(cmd, LK_E_POS);
+        return LK_E_OK;
+    }
+    if (tok_is(&tok[0], LK_STR("PP")) || tok_is(&tok[0], LK_STR("PC"))) {
+        /* PP kp ti td db | PC kp wmax db: every syntax error (2) before any range error (3) */
+        uint8_t pp = tok_is(&tok[0], LK_STR("PP"));
+        uint8_t ekp, e2, e3 = LK_E_OK, edb;
+        lk_real a2 = 0, a3 = 0;
+        cmd->kind = pp ? LK_CMD_PP : LK_CMD_PC;
+        if (nargs != (pp ? 4 : 3))
+            return fail(cmd, LK_E_ARGC);
+        ekp = parse_real(&tok[1], &cmd->kc);
+        e2 = parse_real(&tok[2], &a2);
+        if (pp)
+            e3 = parse_real(&tok[3], &a3);
+        edb = parse_int(&tok[nargs], &cmd->db);
+        if (ekp == LK_E_NUM || e2 == LK_E_NUM || e3 == LK_E_NUM || edb == LK_E_NUM || edb == LK_E_INT)
+            return fail(cmd, edb == LK_E_INT && ekp != LK_E_NUM && e2 != LK_E_NUM && e3 != LK_E_NUM
+                             ? LK_E_INT : LK_E_NUM);
+        if (ekp != LK_E_OK || e2 != LK_E_OK || e3 != LK_E_OK || edb != LK_E_OK)
+            return fail(cmd, LK_E_HUGE);
+        if (!(cmd->kc > 0) || cmd->kc > LK_KP_MAX)
+            return fail(cmd, LK_E_KP);
+        if (pp) {
+            cmd->ti = a2;
+            cmd->tt = a3;
+            if (cmd->ti < 0 || cmd->ti > LK_TI_MAX)
+                return fail(cmd, LK_E_TI);
+            if (cmd->tt < 0 || cmd->tt > LK_TD_MAX)
+                return fail(cmd, LK_E_TD);
+        } else {
+            cmd->x = a2;
+            if (!(cmd->x > 0) || cmd->x > LK_WMAX_MAX)
+                return fail(cmd, LK_E_WMAX);
+        }
+        if (cmd->db < 0 || cmd->db > LK_DB_MAX)
+            return fail(cmd, LK_E_DB);
+        return LK_E_OK;
+    }
+    if (tok_is(&tok[0], LK_STR("SINE"))) {
+        /* SINE off amp f [f1 T] */
+        lk_real v[5] = {0, 0, 0, 0, 0};
+        uint8_t ek[5] = {LK_E_OK, LK_E_OK, LK_E_OK, LK_E_OK, LK_E_OK}, j, huge = 0;
+        cmd->kind = LK_CMD_SINE;
+        if (nargs != 3 && nargs != 5)
+            return fail(cmd, LK_E_ARGC);
+        for (j = 0; j < nargs; j++) {
+            ek[j] = parse_real(&tok[1 + j], &v[j]);
+            if (ek[j] == LK_E_NUM)
+                return fail(cmd, LK_E_NUM);
+            huge |= ek[j] == LK_E_HUGE;
+        }
+        if (huge)
+            return fail(cmd, LK_E_HUGE);
+        cmd->off = v[0];
+        cmd->amp = v[1];
+        cmd->f0 = v[2];
+        cmd->f1 = v[3];
+        cmd->dur = v[4];
+        if (cmd->off < -LK_AMP_MAX || cmd->off > LK_AMP_MAX || cmd->amp < 0 || cmd->amp > LK_AMP_MAX)
+            return fail(cmd, LK_E_AMP);
+        if (!(cmd->f0 > 0) || cmd->f0 > LK_FREQ_MAX || (nargs == 5 && (!(cmd->f1 > 0) || cmd->f1 > LK_FREQ_MAX)))
+            return fail(cmd, LK_E_FREQ);
+        if (nargs == 5 && (!(cmd->dur > 0) || cmd->dur > LK_DUR_MAX))
+            return fail(cmd, LK_E_DUR);
         return LK_E_OK;
     }
     return fail(cmd, LK_E_UNKNOWN);

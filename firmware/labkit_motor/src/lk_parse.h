@@ -24,7 +24,8 @@ extern "C" {
 enum {
     LK_CMD_NONE = 0,   /* blank line: ignored, no reply */
     LK_CMD_ID, LK_CMD_PING, LK_CMD_V, LK_CMD_TS, LK_CMD_PI, LK_CMD_SP,
-    LK_CMD_STREAM, LK_CMD_STOP, LK_CMD_WD, LK_CMD_CLR, LK_CMD_ZERO
+    LK_CMD_STREAM, LK_CMD_STOP, LK_CMD_WD, LK_CMD_CLR, LK_CMD_ZERO,
+    LK_CMD_POS, LK_CMD_PP, LK_CMD_PC, LK_CMD_SINE   /* protocol 1.1 */
 };
 
 /* Error replies: code (the number after ERR) and text. */
@@ -44,6 +45,15 @@ enum {
     LK_E_TI,        /* 3 ti range */
     LK_E_TT,        /* 3 tt range */
     LK_E_SP,        /* 3 SP range */
+    LK_E_KP,        /* 3 kp range (PP, PC) */
+    LK_E_TD,        /* 3 td range */
+    LK_E_DB,        /* 3 dead band range */
+    LK_E_WMAX,      /* 3 wmax range */
+    LK_E_POS,       /* 3 POS range */
+    LK_E_AMP,       /* 3 SINE offset/amplitude range */
+    LK_E_FREQ,      /* 3 SINE frequency range */
+    LK_E_DUR,       /* 3 SINE chirp duration range */
+    LK_E_NYQ,       /* 3 SINE frequency above the Nyquist limit of TS (checked by the device) */
     LK_E_LONG,      /* 4 line too long */
     LK_E_FAULT,     /* 5 fault latched */
     LK_E_COUNT
@@ -58,14 +68,25 @@ enum {
 #define LK_TI_MAX 1000.0f     /* [s] */
 #define LK_TT_MAX 1000.0f     /* [s] */
 #define LK_SP_MAX 1000.0f     /* [rad/s] */
+#define LK_KP_MAX 1000.0f     /* PP [V/rad], PC [1/s] */
+#define LK_TD_MAX 1000.0f     /* [s] */
+#define LK_DB_MAX 1000        /* [counts] */
+#define LK_WMAX_MAX 1000.0f   /* [rad/s] */
+#define LK_POS_MAX 1000000L   /* [counts] */
+#define LK_AMP_MAX 1000.0f    /* [V]; the output is clamped to the supply */
+#define LK_FREQ_MAX 500.0f    /* [Hz]: the Nyquist limit at TS 1 ms */
+#define LK_DUR_MAX 1000.0f    /* [s] */
 
 typedef struct {
     uint8_t kind;      /* LK_CMD_* */
     uint8_t err;       /* LK_E_*; LK_E_OK when the line is a valid command */
     lk_real x;         /* V: volts; SP: rad/s */
     int32_t n;         /* TS, WD: ms; STREAM: 0/1 */
-    lk_real kc, ti, tt;  /* PI: [V/(rad/s)], [s], [s] (tt = 0: default) */
+    lk_real kc, ti, tt;  /* PI: [V/(rad/s)], [s], [s] (tt = 0: default);
+                            PP: kp [V/rad], ti [s], tt = td [s]; PC: kc = kp [1/s], x = wmax [rad/s] */
     uint8_t mode;      /* PI: LK_AW_* */
+    int32_t db;        /* PP, PC: dead band [counts]; POS: n is the setpoint [counts] */
+    lk_real off, amp, f0, f1, dur;  /* SINE: [V], [V], [Hz], [Hz] (0: no chirp), [s] */
 } lk_cmd_t;
 
 /** Parse line[0..len). Returns cmd->err (LK_E_OK for a valid command or a blank line). */
