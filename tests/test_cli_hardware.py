@@ -159,7 +159,7 @@ def test_step_and_run_on_the_simulated_arduino(tmp_path, capsys):
         out = tmp_path / "hil-step.csv"
         assert labkit("step", "--port", board.port, "--watchdog", 2, "--at", 0.5, "--duration", 2, "--out", out) == 0
         df = load_measurement(out)
-        assert df.attrs["firmware"] == "labkit-motor 1.0.0"
+        assert df.attrs["firmware"] == "labkit-motor 1.1.0"
         assert len(df) == 40
         assert df.omega.iloc[-8:].mean() == pytest.approx(PARAMS.steady_speed(10), rel=0.10)
         out = tmp_path / "hil-run.csv"

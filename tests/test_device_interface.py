@@ -245,7 +245,7 @@ def test_open_kit_uses_the_simulated_arduino_and_stops_it():
     m = open_kit(None)
     board = m._owned[0]
     assert m.source.startswith("simulated Arduino") and board.alive
-    assert m.metadata["firmware"] == "labkit-motor 1.0.0"
+    assert m.metadata["firmware"] == "labkit-motor 1.1.0"
     m.close()
     assert not board.alive
 

@@ -132,12 +132,12 @@ def test_id_and_boot_banner(tmp_path):
     with _board(tmp_path) as board:
         link = Link(board.port)
         reply = link.cmd("ID")
-        assert reply == "OK ID labkit-motor 1.0.0 drv=MC33926 cpr=360 vsup=12000 ts=50 wd=500"
+        assert reply == "OK ID labkit-motor 1.1.0 drv=MC33926 cpr=360 vsup=12000 ts=50 wd=500"
         assert link.cmd("PING") == "OK PING"
         # opening the port flushes what the board said before; a reset shows the whole banner
         board.reset_board()
         link.wait(lambda s: s.banners)
-        assert link.banners[-1] == "# labkit-motor 1.0.0 ready"
+        assert link.banners[-1] == "# labkit-motor 1.1.0 ready"
         assert link.cmd("ID") == reply
         link.close()
 
@@ -376,7 +376,7 @@ def test_fault_at_option_and_board_reset(tmp_path):
         seq_before = link.samples[-1][0]
         board.reset_board()
         link.wait(lambda s: len(s.banners) >= 1)       # the boot banner
-        assert link.banners[-1] == "# labkit-motor 1.0.0 ready"
+        assert link.banners[-1] == "# labkit-motor 1.1.0 ready"
         reply = link.cmd("ID")                         # settings back to defaults
         assert reply.endswith("ts=50 wd=500")
         link.cmd("STREAM 1")
@@ -391,7 +391,7 @@ def test_l6207_build(tmp_path):
         # WD first, as in the other tests: the first OK arms the 500 ms watchdog, and the fast
         # simulation can pass 500 ms before a busy host sends its second line (fault latched)
         link.cmd("WD 5000")
-        assert link.cmd("ID").startswith("OK ID labkit-motor 1.0.0 drv=L6207 ")
+        assert link.cmd("ID").startswith("OK ID labkit-motor 1.1.0 drv=L6207 ")
         link.cmd("STREAM 1")
         for volts in (8, -5):
             u = int(link.cmd(f"V {volts}").split()[2]) / 1000

@@ -285,6 +285,10 @@ class PID:
         """Whether the last output was clamped at a limit."""
         return self._u_unsat is not None and self._u_unsat != self._last_output
 
+    def clear_integral(self) -> None:
+        """Set the integral term to 0, keeping everything else (as the firmware's ``PI`` with ``ti = 0``)."""
+        self._I = 0.0
+
     def reset(self) -> None:
         """Clear the integral, the derivative's memory and the last output."""
         self._I = 0.0

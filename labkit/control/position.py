@@ -163,6 +163,25 @@ class PositionController:
         self.last_output = u
         return u
 
+    def retune(self, other: "PositionController") -> None:
+        """Take ``other``'s gains and dead band, keeping this controller's integral and memories (the
+        board's ``PP``/``PC``/``PI`` in position mode; without integral action the integral is cleared)."""
+        if not isinstance(other, PositionController) or other.structure != self.structure:
+            raise ParameterError(f"retune needs a {self.structure!r} PositionController, got {other!r}.")
+        self.Kp, self.Ti, self.Td = other.Kp, other.Ti, other.Td
+        self.w_max, self.deadband = other.w_max, other.deadband
+        if self.structure == "pid":
+            self._pid.tunings = (other.Kp, other.Ti, other.Td)
+            no_integral = other.Ti is None
+        else:
+            self._pid.tunings = (other.speed_Kc, other.speed_Ti, 0.0)
+            self._pid.anti_windup = other.anti_windup
+            self.speed_Kc, self.speed_Ti = other.speed_Kc, other.speed_Ti
+            no_integral = other.speed_Ti is None
+        self.anti_windup = other.anti_windup
+        if no_integral:
+            self._pid.clear_integral()
+
     def describe(self) -> str:
         db = f", dead band {self.deadband} counts" if self.deadband else ""
         if self.structure == "pid":

@@ -123,7 +123,7 @@ def lockin(t, u, y, frequency: float, *, blocks: int | None = None, confidence: 
     if abs(U) == 0:
         raise SignalError(f"the input has no component at {frequency:g} Hz: is this the right segment?")
     H = Y / U
-    nb = min(int(periods), 20) if blocks is None else int(blocks)
+    nb = min(int(periods), 20, t.size // 8) if blocks is None else int(blocks)
     gain_ci = phase_ci = math.nan
     used = 0
     if nb >= 2:

@@ -52,7 +52,8 @@ class Sample:
     i : float
         Measured motor current [A] (signed by direction).
     setpoint : float
-        Speed setpoint of the on-board PI [rad/s]; 0 in open-loop mode.
+        Speed setpoint of the on-board PI [rad/s]; in position mode the position setpoint
+        [counts]; while a sine excites the motor its frequency [Hz]; 0 in open-loop mode.
     fault : int
         0 none, 1 watchdog (host went silent), 2 motor-driver fault.
     """
@@ -104,6 +105,16 @@ class Motor(Protocol):
 
     def set_setpoint(self, setpoint: float) -> None:
         """New speed setpoint [rad/s] for the running on-board PI."""
+
+    def run_position(self, controller, target: int) -> None:
+        """Position loop on the board (``labkit.control.position.PositionController``) on ``target`` [counts]."""
+
+    def set_position(self, target: int) -> None:
+        """New position setpoint [counts] for the running position loop."""
+
+    def run_sine(self, offset: float, amplitude: float, frequency: float, *, f_end: float | None = None,
+                 duration: float | None = None) -> None:
+        """Open loop: ``offset + amplitude sin(2 pi f t)`` [V] set at every sample (a chirp to ``f_end``)."""
 
     def read(self, timeout: float | None = None) -> Sample:
         """The next sample in order (none is skipped)."""

@@ -8,7 +8,7 @@ lines, a header row, then one row per sample::
     # counts_per_rev: 360
     # supply: 12
     # source: serial /dev/ttyACM0
-    # firmware: labkit-motor 1.0.0
+    # firmware: labkit-motor 1.1.0
     # status: running
     t,u,omega,counts,i,setpoint
     0.000,2.000,0,0,0.0000,0.0000

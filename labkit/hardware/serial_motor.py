@@ -41,7 +41,8 @@ import serial
 
 from labkit.hardware.base import MotorBase
 from labkit.hardware.interface import DEFAULT_SAMPLE_TIME, FAULTS, Sample, omega_from_counts
-from labkit.hardware.validate import check_number, check_pi, check_sample_time
+from labkit.hardware.validate import (check_number, check_pi, check_position, check_position_controller,
+                                     check_sample_time, check_sine)
 from labkit.errors import (
     DeviceError,
     DeviceFault,
@@ -191,6 +192,7 @@ class SerialMotor(MotorBase):
         self._last_command = time.monotonic()
         self._closing = threading.Event()
         self._pi_ready = False
+        self._position = None          # structure of the running position loop, or None
 
         with _OPEN_LOCK:
             old = _OPEN.get(_port_key(self.port))
@@ -633,6 +635,7 @@ class SerialMotor(MotorBase):
         v = max(-self.v_supply, min(self.v_supply, v))
         reply = self._command(f"V {v:.3f}")
         self._pi_ready = False
+        self._position = None
         try:
             return int(reply.split()[2]) / 1000.0
         except (IndexError, ValueError):
@@ -643,6 +646,7 @@ class SerialMotor(MotorBase):
         self._check_open()
         self._command("STOP")
         self._pi_ready = False
+        self._position = None
 
     def run_pi(self, kc: float, ti: float, setpoint: float, anti_windup: str = "conditional",
                tt: float | None = None) -> None:
@@ -659,6 +663,7 @@ class SerialMotor(MotorBase):
             line += f" {format_number(tt)}"
         self._command(line)
         self._pi_ready = True
+        self._position = None
         self._command(f"SP {format_number(sp)}")
 
     def set_setpoint(self, setpoint: float) -> None:
@@ -668,6 +673,58 @@ class SerialMotor(MotorBase):
         if not self._pi_ready:
             raise ParameterError("set_setpoint needs the on-board PI running: call run_pi(kc, ti, setpoint) first.")
         self._command(f"SP {format_number(sp)}")
+
+    def run_position(self, controller, target: int) -> None:
+        """Start the on-board position loop on ``target`` [counts] (protocol 1.1: ``PP``/``PC``, ``POS``).
+
+        ``controller`` is a :class:`labkit.control.position.PositionController`: ``"pid"`` sends
+        ``PP kp ti td db`` (conditional integration on the board); ``"cascade"`` sends the speed PI
+        (``PI kc ti mode``) and ``PC kp wmax db``. From another mode the loop starts with no integral;
+        in position mode already the gains change and the integral is kept (the structure cannot change:
+        ``stop()`` first).
+        """
+        self._check_open()
+        controller = check_position_controller(controller)
+        target = check_position(target)
+        if self._position is not None and self._position != controller.structure:
+            raise ParameterError(f"the position loop runs as {self._position!r}; call stop() before switching to "
+                                 f"{controller.structure!r}.")
+        c = controller
+        if c.structure == "pid":
+            self._command(f"PP {format_number(c.Kp)} {format_number(c.Ti or 0.0)} {format_number(c.Td)} "
+                          f"{c.deadband}")
+        else:
+            from labkit.hardware.validate import anti_windup_mode
+
+            self._command(f"PI {format_number(c.speed_Kc)} {format_number(c.speed_Ti or 0.0)} "
+                          f"{anti_windup_mode(c.anti_windup)}")
+            self._command(f"PC {format_number(c.Kp)} {format_number(c.w_max)} {c.deadband}")
+        self._pi_ready = False
+        self._command(f"POS {target}")
+        self._position = c.structure
+
+    def set_position(self, target: int) -> None:
+        """New setpoint [counts] for the running position loop (``POS``)."""
+        self._check_open()
+        target = check_position(target)
+        if self._position is None:
+            raise ParameterError("set_position needs the position loop running: call run_position(controller, target) first.")
+        self._command(f"POS {target}")
+
+    def run_sine(self, offset: float, amplitude: float, frequency: float, *, f_end: float | None = None,
+                 duration: float | None = None) -> None:
+        """Open loop: ``offset + amplitude sin(2 pi f t)`` [V] set by the board at every sample (``SINE``);
+        a chirp from ``frequency`` to ``f_end`` [Hz] over ``duration`` [s] when both are given.
+        The sample lines carry the frequency [Hz] as their setpoint."""
+        self._check_open()
+        off, amp, f0, f1, dur = check_sine(offset, amplitude, frequency, self.sample_time, self.v_supply,
+                                           f_end, duration)
+        line = f"SINE {format_number(off)} {format_number(amp)} {format_number(f0)}"
+        if f1 is not None:
+            line += f" {format_number(f1)} {format_number(dur)}"
+        self._command(line)
+        self._pi_ready = False
+        self._position = None
 
     def clear_fault(self) -> None:
         """Clear a latched fault (the motor stays at 0 V until the next command)."""

@@ -23,7 +23,8 @@ from typing import Callable
 
 from labkit.hardware.base import MotorBase
 from labkit.hardware.interface import DEFAULT_SAMPLE_TIME, Sample, omega_from_counts
-from labkit.hardware.validate import check_number, check_pi, check_sample_time
+from labkit.hardware.validate import (check_number, check_pi, check_position, check_position_controller,
+                                     check_sample_time, check_sine)
 from labkit.errors import ParameterError
 
 _MODE_TO_PID = {"none": "none", "conditional": "conditional", "backcalc": "back-calculation"}
@@ -72,6 +73,9 @@ class SimulatedMotor(MotorBase):
         self._t0_wall = clock() if self.realtime else 0.0
         self._u = 0.0                 # voltage applied now [V]
         self._pid = None              # on-board PI (closed loop) or None (open loop)
+        self._pos = None              # on-board position loop (PositionController) or None
+        self._target = 0              # its setpoint [counts]
+        self._sine = None             # the sine excitation (_Sine) or None
         self._seq = 0
         self._counts_prev = self.plant.counts
         self._omega = 0.0             # last measured speed [rad/s]
@@ -90,6 +94,10 @@ class SimulatedMotor(MotorBase):
         self._omega = omega
         if self._pid is not None:
             self._u = float(self._pid(omega, dt=self.sample_time))
+        elif self._pos is not None:
+            self._u = self._clamp(float(self._pos(counts, self._target, self.sample_time)))
+        elif self._sine is not None:
+            self._u = self._clamp(self._sine.next())
         s = Sample(
             t=self._seq * self.sample_time,
             seq=self._seq,
@@ -97,12 +105,26 @@ class SimulatedMotor(MotorBase):
             omega=omega,
             u=self._u,
             i=self.plant.i,
-            setpoint=self._pid.setpoint if self._pid is not None else 0.0,
+            setpoint=self._setpoint_now(),
             fault=0,
         )
         self._record(s)
         self._last = s
         return s
+
+    def _setpoint_now(self) -> float:
+        if self._pid is not None:
+            return self._pid.setpoint
+        if self._pos is not None:
+            return float(self._target)
+        if self._sine is not None:
+            return self._sine.f
+        return 0.0
+
+    def _open_loop(self) -> None:
+        self._pid = None
+        self._pos = None
+        self._sine = None
 
     def _due(self) -> int:
         """Sample number due now on the real-time clock."""
@@ -149,7 +171,7 @@ class SimulatedMotor(MotorBase):
         self._check_open()
         v = self._clamp(check_number("volts", volts, "V"))
         self._catch_up()
-        self._pid = None
+        self._open_loop()
         self._u = v
         return v
 
@@ -157,7 +179,7 @@ class SimulatedMotor(MotorBase):
         """0 V, open-loop mode."""
         self._check_open()
         self._catch_up()
-        self._pid = None
+        self._open_loop()
         self._u = 0.0
 
     def run_pi(self, kc: float, ti: float, setpoint: float, anti_windup: str = "conditional",
@@ -184,6 +206,7 @@ class SimulatedMotor(MotorBase):
                   auto_mode=False)
         pid(self._omega)                       # manual mode: remembers the last measurement
         pid.set_auto_mode(True, last_output=self._u)
+        self._open_loop()
         self._pid = pid
 
     def set_setpoint(self, setpoint: float) -> None:
@@ -194,6 +217,55 @@ class SimulatedMotor(MotorBase):
             raise ParameterError("set_setpoint needs the on-board PI running: call run_pi(kc, ti, setpoint) first.")
         self._catch_up()
         self._pid.setpoint = sp
+
+    def run_position(self, controller, target: int) -> None:
+        """Start the on-board position loop (as the firmware's ``PP``/``PC`` then ``POS``) on ``target`` [counts].
+
+        From another mode it starts fresh (no integral, no history: the firmware's ``POS``). In
+        position mode already, the new gains apply from the next period and the integral is kept
+        (the firmware's ``PP``/``PC``/``PI``); the structure cannot change there (``stop()`` first).
+        """
+        self._check_open()
+        controller = check_position_controller(controller)
+        target = check_position(target)
+        self._catch_up()
+        if self._pos is not None:
+            if controller.structure != self._pos.structure:
+                raise ParameterError(
+                    f"the position loop runs as {self._pos.structure!r}; call stop() before switching to "
+                    f"{controller.structure!r}."
+                )
+            self._pos.retune(controller)
+        else:
+            pos = controller.copy(counts_per_rev=self.counts_per_rev,
+                                  output_limits=(-self.v_supply, self.v_supply))
+            self._open_loop()
+            self._pos = pos
+        self._target = target
+
+    def set_position(self, target: int) -> None:
+        """New setpoint [counts] for the running position loop (the firmware's ``POS``)."""
+        self._check_open()
+        target = check_position(target)
+        if self._pos is None:
+            raise ParameterError("set_position needs the position loop running: call run_position(controller, target) first.")
+        self._catch_up()
+        self._target = target
+
+    def run_sine(self, offset: float, amplitude: float, frequency: float, *, f_end: float | None = None,
+                 duration: float | None = None) -> None:
+        """Open loop with ``offset + amplitude sin(2 pi f t)`` [V] set at every sample (the firmware's ``SINE``).
+
+        A chirp when ``f_end`` [Hz] and ``duration`` [s] are given: the frequency rises linearly from
+        ``frequency`` to ``f_end`` over ``duration``, then stays. The offset is applied at once.
+        """
+        self._check_open()
+        off, amp, f0, f1, dur = check_sine(offset, amplitude, frequency, self.sample_time, self.v_supply,
+                                           f_end, duration)
+        self._catch_up()
+        self._open_loop()
+        self._sine = _Sine(off, amp, f0, f1, dur, self.sample_time)
+        self._u = self._clamp(off)
 
     def read(self, timeout: float | None = None) -> Sample:
         """The next sample (virtual time: advances the plant by one period at once)."""
@@ -210,7 +282,7 @@ class SimulatedMotor(MotorBase):
                     self._sleep(left)
             return self._tick()
         except KeyboardInterrupt:
-            self._pid = None
+            self._open_loop()
             self._u = 0.0
             raise
 
@@ -235,5 +307,31 @@ class SimulatedMotor(MotorBase):
         return n
 
     def _close(self) -> None:
-        self._pid = None
+        self._open_loop()
         self._u = 0.0
+
+
+class _Sine:
+    """The firmware's sine generator (``lk_dev.c``, mode SINE), in double precision.
+
+    At the k-th sample after the command: ``f_k = f0 + (f1 - f0) min(k Ts / T, 1)``,
+    ``phase += f_k Ts`` [cycles], ``u_k = offset + amplitude sin(2 pi phase)``.
+    """
+
+    def __init__(self, offset: float, amplitude: float, f0: float, f1: float | None, duration: float | None,
+                 Ts: float) -> None:
+        self.offset, self.amplitude, self.f0, self.Ts = offset, amplitude, f0, Ts
+        self.f1 = f0 if f1 is None else f1
+        self.duration = duration or 0.0
+        self.f = f0
+        self.phase = 0.0
+        self.k = 0
+
+    def next(self) -> float:
+        self.k += 1
+        frac = min(self.k * self.Ts / self.duration, 1.0) if self.duration > 0 else 0.0
+        self.f = self.f0 + (self.f1 - self.f0) * frac
+        self.phase += self.f * self.Ts
+        if self.phase >= 1.0:
+            self.phase -= 1.0
+        return self.offset + self.amplitude * math.sin(2.0 * math.pi * self.phase)

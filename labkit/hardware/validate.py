@@ -67,3 +67,77 @@ def check_pi(kc, ti, setpoint, anti_windup, tt) -> tuple[float, float, float, st
     if tt is not None:
         tt = check_number("tt", tt, "s", positive=True)
     return kc, ti, sp, mode, tt
+
+
+#: Largest position setpoint the board takes [counts] (``POS``, firmware/PROTOCOL.md): 2778 turns.
+MAX_POSITION_COUNTS = 1_000_000
+
+
+def check_position(target) -> int:
+    """A position setpoint [counts]: a whole number within +/- :data:`MAX_POSITION_COUNTS`."""
+    if isinstance(target, bool) or target is Ellipsis:
+        raise ParameterError(f"the position setpoint must be a whole number of encoder counts, got {target!r}.")
+    x = check_number("position setpoint", target, "counts")
+    if x != round(x):
+        raise ParameterError(
+            f"the position setpoint must be a whole number of encoder counts, got {target!r} "
+            "(360 counts = one output revolution on the EMG30: round it)."
+        )
+    if abs(x) > MAX_POSITION_COUNTS:
+        raise ParameterError(f"the position setpoint {target!r} counts is beyond +/-{MAX_POSITION_COUNTS} counts.")
+    return int(round(x))
+
+
+def check_position_controller(controller):
+    """A :class:`labkit.control.position.PositionController` whose gains the board accepts (PP, PC, PI)."""
+    from labkit.control.position import PositionController
+
+    if not isinstance(controller, PositionController):
+        raise ParameterError(
+            "controller must be a labkit.control.position.PositionController "
+            f"(e.g. imc_position_tuning(K, tau, tau_cl=0.2).controller()), got {controller!r}."
+        )
+    limits = [("Kp", controller.Kp, 1000.0), ("w_max", controller.w_max, 1000.0)]
+    if controller.structure == "pid":
+        limits += [("Ti", controller.Ti or 0.0, 1000.0), ("Td", controller.Td, 1000.0)]
+    else:
+        limits += [("speed_Kc", controller.speed_Kc, 1000.0), ("speed_Ti", controller.speed_Ti or 0.0, 1000.0)]
+    for name, v, hi in limits:
+        if v > hi:
+            raise ParameterError(f"{name} = {v!r} is above the board's limit {hi:g} (PROTOCOL.md).")
+    if controller.deadband > 1000:
+        raise ParameterError(f"deadband = {controller.deadband!r} counts is above the board's limit of 1000.")
+    return controller
+
+
+def check_sine(offset, amplitude, frequency, sample_time: float, v_supply: float, f_end=None, duration=None):
+    """Validated sine/chirp excitation ``(offset [V], amplitude [V], f [Hz], f_end [Hz] or None, duration [s] or None)``.
+
+    The voltage must stay within the supply (``|offset| + amplitude <= v_supply``: a clipped sine is
+    not a sine) and every frequency within the Nyquist limit ``1 / (2 Ts)``.
+    """
+    offset = check_number("offset", offset, "V")
+    amplitude = check_number("amplitude", amplitude, "V", non_negative=True)
+    if abs(offset) + amplitude > v_supply + 1e-9:
+        raise ParameterError(
+            f"offset {offset:g} V +/- amplitude {amplitude:g} V leaves the {v_supply:g} V supply; the driver would "
+            "clip the sine. Lower one of them."
+        )
+    nyquist = 0.5 / sample_time
+    freqs = [("frequency", frequency)] + ([("f_end", f_end)] if f_end is not None else [])
+    out = []
+    for name, f in freqs:
+        f = check_number(name, f, "Hz", positive=True)
+        if f > nyquist + 1e-9:
+            raise ParameterError(
+                f"{name} = {f:g} Hz is above the Nyquist limit 1/(2 Ts) = {nyquist:g} Hz of the {sample_time:g} s "
+                "sample time: the board could not tell it from a lower one."
+            )
+        out.append(f)
+    if (f_end is None) != (duration is None):
+        raise ParameterError("a chirp needs both f_end [Hz] and duration [s]; a plain sine neither.")
+    if duration is not None:
+        duration = check_number("duration", duration, "s", positive=True)
+        if duration > 1000:
+            raise ParameterError(f"duration = {duration:g} s is above the board's limit of 1000 s.")
+    return offset, amplitude, out[0], (out[1] if f_end is not None else None), duration
