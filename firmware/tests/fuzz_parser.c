@@ -143,7 +143,7 @@ static ref_t reference(const unsigned char *line, size_t len, int fault_latched,
         static const struct { const char *name; int lo, hi; } table[] = {
             {"ID", 0, 0}, {"PING", 0, 0}, {"STOP", 0, 0}, {"CLR", 0, 0}, {"ZERO", 0, 0},
             {"V", 1, 1}, {"SP", 1, 1}, {"TS", 1, 1}, {"WD", 1, 1}, {"STREAM", 1, 1},
-            {"PI", 3, 4}, {"POS", 1, 1}, {"PP", 4, 4}, {"PC", 3, 3}, {"SINE", 3, 5},
+            {"PI", 3, 4}, {"POS", 1, 1}, {"PP", 4, 4}, {"PC", 3, 4}, {"SINE", 3, 5},
         };
         int found = -1;
         for (k = 0; k < sizeof table / sizeof table[0]; k++)
@@ -214,14 +214,19 @@ static ref_t reference(const unsigned char *line, size_t len, int fault_latched,
             range = v < -1000000L || v > 1000000L;
         }
     } else if (!strcmp(r.cmd, "PP") || !strcmp(r.cmd, "PC")) {
-        /* PP kp ti td db, PC kp wmax db: reals, then an integer dead band */
+        /* PP kp ti td db, PC kp wmax db [ff]: reals, an integer dead band, (PC) a real ff */
         int pp = !strcmp(r.cmd, "PP"), nreal = pp ? 3 : 2, in;
-        double val[4] = {0};
+        double val[4] = {0}, ff = 0;
         long db = 0;
         for (k = 1; k <= (size_t)nreal; k++) {
             if (!is_real(tok[k])) syntax = 1;
             else if (too_large(tok[k])) range = 1;
             else val[k] = strtod(tok[k], NULL);
+        }
+        if (!pp && ntok == 5) {
+            if (!is_real(tok[4])) syntax = 1;
+            else if (too_large(tok[4])) range = 1;
+            else ff = strtod(tok[4], NULL);
         }
         if (!is_real(tok[nreal + 1]) || !is_integer(tok[nreal + 1])) syntax = 1;
         else if (too_large(tok[nreal + 1])) range = 1;
@@ -236,6 +241,10 @@ static ref_t reference(const unsigned char *line, size_t len, int fault_latched,
                 range |= in == 0; amb |= in < 0;
             }
             range |= db < 0 || db > 1000;
+            if (!pp) {
+                in = in_range(ff, 0, 0, 1);                 /* ff in [0, 1] */
+                range |= in == 0; amb |= in < 0;
+            }
         }
     } else if (!strcmp(r.cmd, "SINE")) {
         /* SINE off amp f [f1 T]; f <= 500 Hz and <= 500/TS (Nyquist) */
@@ -287,7 +296,7 @@ static const char *SEEDS[] = {
     "STREAM 1", "STREAM 0", "PI 0.53 0.157 conditional", "PI 1 0.2 backcalc 0.1",
     "PI 2.5 0 none", "PI 0.9 0.15 none", "  V   7.5  ", "TS 0020", "V 999.999", "SP 1000",
     "PI 1000 1000 backcalc 1000", "V 11.9999",
-    "POS 90", "POS -1000000", "PP 2.3 0.9 0.157 1", "PP 1000 0 1000 1000", "PC 2.5 15 2", "PC 1 1000 0",
+    "POS 90", "POS -1000000", "PP 2.3 0.9 0.157 1", "PP 1000 0 1000 1000", "PC 2.5 15 2", "PC 1 1000 0", "PC 2.5 15 2 1", "PC 1 20 0 0.5",
     "SINE 6 2 1", "SINE 0 1 0.1 9 30", "SINE -1000 1000 10", "SINE 6 2 10 0.1 1000",
 };
 static const char *WEIRD_NUMBERS[] = {

@@ -5,7 +5,7 @@
  * labkit.control.position.PositionController on the same count sequences.
  *
  *   pid KP TI TD DB                       PID on the angle (resets the state)
- *   cascade KP WMAX DB KC TI MODE         P position around the speed PI (resets)
+ *   cascade KP WMAX DB KC TI MODE FF      P position around the speed PI (resets)
  *   step SP COUNTS TS                     one update; prints "U INTEGRAL INSIDE W_SP"
  *                                         (INTEGRAL: the pid's, or the speed PI's)
  * Limits +/-12 V, 360 counts per revolution.
@@ -35,7 +35,7 @@ int main(void)
     lk_pos_t p;
     lk_pi_t pi;
     char line[256], mode[32];
-    double a, b, c, d, e;
+    double a, b, c, d, e, ff;
     long n, cnt;
     const lk_real k = (lk_real)(2 * M_PI / 360);
     int have = 0;
@@ -46,9 +46,9 @@ int main(void)
             lk_pos_set_pid(&p, (lk_real)a, (lk_real)b, (lk_real)c, (int32_t)n);
             lk_pos_reset(&p, &pi);
             have = 1;
-        } else if (sscanf(line, "cascade %lf %lf %ld %lf %lf %31s", &a, &b, &n, &d, &e, mode) == 6) {
+        } else if (sscanf(line, "cascade %lf %lf %ld %lf %lf %31s %lf", &a, &b, &n, &d, &e, mode, &ff) == 7) {
             lk_pi_init(&pi, (lk_real)d, (lk_real)e, (uint8_t)mode_of(mode), 0, -12, 12);
-            lk_pos_set_cascade(&p, (lk_real)a, (lk_real)b, (int32_t)n);
+            lk_pos_set_cascade(&p, (lk_real)a, (lk_real)b, (int32_t)n, (lk_real)ff);
             lk_pos_reset(&p, &pi);
             have = 1;
         } else if (have && sscanf(line, "step %lf %ld %lf", &a, &cnt, &c) == 3) {

@@ -553,7 +553,11 @@ static void test_position_commands(void)
     CHECK_STR(send(&d, "PP 1 1 1"), "ERR 2 wrong argument count");
     CHECK_STR(send(&d, "PC 1 0 1"), "ERR 3 wmax must be > 0 and <= 1000 rad/s");
     CHECK_STR(send(&d, "PC 1 1"), "ERR 2 wrong argument count");
-    CHECK(d.pos.structure == LK_POS_CASCADE && d.pos.db == 2 && d.pos_sp == -1000000);
+    CHECK_STR(send(&d, "PC 1 1 1 1.5"), "ERR 3 ff must be 0..1");
+    CHECK_STR(send(&d, "PC 1 1 1 1 1"), "ERR 2 wrong argument count");
+    CHECK(d.pos.structure == LK_POS_CASCADE && d.pos.db == 2 && d.pos_sp == -1000000 && d.pos.ff == 0);
+    CHECK_STR(send(&d, "PC 2.5 15 2 1"), "OK PC");
+    CHECK(d.pos.ff == 1);
     CHECK(lk_parse("SINE 6 2 1", 10, &c) == LK_E_OK && c.kind == LK_CMD_SINE);
     CHECK_STR(send(&d, "SINE 6 2 10.5"), "ERR 3 f must be <= 500/TS Hz (Nyquist)");
     CHECK_STR(send(&d, "SINE 6 2 0"), "ERR 3 f must be > 0 and <= 500 Hz");
@@ -603,13 +607,20 @@ static void test_position_loop(void)
     CHECK(lk_pos_update(&p, &pi, 6, 4, k, 0.05f, -12, 12) == 0 && p.integral == 0 && p.inside);
     CHECK(lk_pos_update(&p, &pi, 7, 4, k, 0.05f, -12, 12) != 0 && !p.inside);
     /* cascade: the speed setpoint is limited, the inner PI acts on it */
-    lk_pos_set_cascade(&p, 3.0f, 5.0f, 0);
+    lk_pos_set_cascade(&p, 3.0f, 5.0f, 0, 0);
     lk_pos_reset(&p, &pi);
     lk_pos_update(&p, &pi, 360, 0, k, 0.05f, -12, 12);
     CHECK_NEAR(p.w_sp, 5.0, 1e-6);                       /* 3 * 2 pi = 18.8 rad/s, limited */
     CHECK_NEAR(pi.u, 0.5 * 5.0, 1e-5);                   /* y = 0 on the first update */
-    lk_pos_set_cascade(&p, 3.0f, 5.0f, 1);
+    lk_pos_set_cascade(&p, 3.0f, 5.0f, 1, 0);
     CHECK(lk_pos_update(&p, &pi, 1, 0, k, 0.05f, -12, 12) == 0 && pi.integral == 0);
+    /* feedforward: the setpoint moving 2 counts a period adds 2 k / Ts to the speed setpoint */
+    lk_pos_set_cascade(&p, 3.0f, 50.0f, 0, 1.0f);
+    lk_pos_reset(&p, &pi);
+    lk_pos_update(&p, &pi, 10, 0, k, 0.05f, -12, 12);
+    CHECK_NEAR(p.w_sp, 3.0 * 10 * (2 * M_PI / 360), 1e-5);          /* none on the first update */
+    lk_pos_update(&p, &pi, 12, 0, k, 0.05f, -12, 12);
+    CHECK_NEAR(p.w_sp, 3.0 * 12 * (2 * M_PI / 360) + 2 * (2 * M_PI / 360) / 0.05, 1e-5);
 }
 
 static void test_position_and_sine_on_the_device(void)

@@ -19,9 +19,10 @@ and the setpoint ``r`` [counts], ``e = (r - c) 2 pi / cpr`` [rad]:
   angle as the measurement: ``u = Kp e + I - Kp Td (theta - theta_prev) / Ts``, ``I += Kp Ts e / Ti``
   (derivative on measurement, conditional integration while the output saturates).
 * ``"cascade"``: the industrial structure, a P position loop around the lesson-04 PI speed loop:
-  ``omega_sp = clamp(Kp e + omega_ff, +/- w_max)``, then the speed PI (lesson 04's gains) on the
-  encoder speed ``(c - c_prev) 2 pi / (cpr Ts)``. ``omega_ff`` is the setpoint's own speed
-  (feedforward; a simulation option, the board has none).
+  ``omega_sp = clamp(Kp e + ff (r - r_prev) 2 pi / (cpr Ts), +/- w_max)``, then the speed PI
+  (lesson 04's gains) on the encoder speed ``(c - c_prev) 2 pi / (cpr Ts)``. The second term is
+  velocity feedforward (``velocity_feedforward`` = ff, 0..1): the setpoint's own speed, so that a
+  moving setpoint needs no error to be followed (the board does the same, ``PC ... ff``).
 
 **The fix for rest** (``deadband`` [counts], 0: off): while ``|r - c| <= deadband`` the controller
 outputs 0 V and clears its integral (no integral action at rest). Backlash and friction then have
@@ -82,6 +83,9 @@ class PositionController:
     w_max : float
         ``"cascade"``: limit of the speed setpoint [rad/s] (default 20, about the EMG30's
         no-load speed at 12 V).
+    velocity_feedforward : float
+        ``"cascade"``: share of the setpoint's own speed added to the speed setpoint, 0..1
+        (default 0; 1 for motion profiles).
     deadband : int
         Dead band on the error [counts]: inside it, 0 V and no integral (0: none).
     anti_windup : str
@@ -95,7 +99,7 @@ class PositionController:
 
     def __init__(self, structure: str = "pid", Kp: float = 1.0, Ti: float | None = None, Td: float = 0.0, *,
                  speed_Kc: float | None = None, speed_Ti: float | None = None, w_max: float = 20.0,
-                 deadband: int = 0, anti_windup: str = "conditional", counts_per_rev: int = 360,
+                 velocity_feedforward: float = 0.0, deadband: int = 0, anti_windup: str = "conditional", counts_per_rev: int = 360,
                  output_limits: tuple = (-12.0, 12.0)) -> None:
         if structure not in STRUCTURES:
             raise ParameterError(f"structure must be one of {STRUCTURES!r}, got {structure!r}.")
@@ -107,6 +111,9 @@ class PositionController:
             raise ParameterError(f"deadband must be a whole number of counts >= 0, got {deadband!r}.")
         self.deadband = int(deadband)
         self.w_max = _number("w_max", w_max, "rad/s", positive=True)
+        self.velocity_feedforward = _number("velocity_feedforward", velocity_feedforward, "1", non_negative=True)
+        if self.velocity_feedforward > 1:
+            raise ParameterError(f"velocity_feedforward must be between 0 and 1, got {velocity_feedforward!r}.")
         if not (isinstance(counts_per_rev, (int, np.integer)) and counts_per_rev > 0):
             raise ParameterError(f"counts_per_rev must be a positive whole number, got {counts_per_rev!r}.")
         self.counts_per_rev = int(counts_per_rev)
@@ -129,6 +136,7 @@ class PositionController:
         """Clear the integral and the memories (as entering position mode on the board)."""
         self._pid.reset()
         self._c_prev: int | None = None
+        self._r_prev: float | None = None
         self.inside = False        #: the last update was inside the dead band
         self.speed_setpoint = 0.0  #: the cascade's last speed setpoint [rad/s]
         self.last_output = 0.0
@@ -138,13 +146,14 @@ class PositionController:
         """The integral term [V] the next update uses (the speed PI's, in the cascade)."""
         return self._pid.integral
 
-    def __call__(self, counts: int, setpoint: float, Ts: float, velocity: float = 0.0) -> float:
-        """One update: encoder ``counts``, ``setpoint`` [counts, may be fractional], period ``Ts`` [s];
-        ``velocity`` [rad/s]: the setpoint's speed (cascade feedforward). Returns ``u`` [V]."""
+    def __call__(self, counts: int, setpoint: float, Ts: float) -> float:
+        """One update: encoder ``counts``, ``setpoint`` [counts], period ``Ts`` [s]. Returns ``u`` [V]."""
         k_rad = 2.0 * math.pi / self.counts_per_rev
         err_counts = setpoint - counts
         c_prev = counts if self._c_prev is None else self._c_prev
+        r_prev = setpoint if self._c_prev is None else self._r_prev
         self._c_prev = counts
+        self._r_prev = setpoint
         self.inside = self.deadband > 0 and abs(err_counts) <= self.deadband
         if self.inside:
             self._pid.reset()            # no integral at rest, and 0 V
@@ -155,7 +164,7 @@ class PositionController:
             self._pid.setpoint = setpoint * k_rad
             u = self._pid(counts * k_rad, dt=Ts)
         else:
-            w_sp = self.Kp * err_counts * k_rad + velocity
+            w_sp = self.Kp * err_counts * k_rad + self.velocity_feedforward * (setpoint - r_prev) * k_rad / Ts
             w_sp = min(max(w_sp, -self.w_max), self.w_max)
             self.speed_setpoint = w_sp
             self._pid.setpoint = w_sp
@@ -170,6 +179,7 @@ class PositionController:
             raise ParameterError(f"retune needs a {self.structure!r} PositionController, got {other!r}.")
         self.Kp, self.Ti, self.Td = other.Kp, other.Ti, other.Td
         self.w_max, self.deadband = other.w_max, other.deadband
+        self.velocity_feedforward = other.velocity_feedforward
         if self.structure == "pid":
             self._pid.tunings = (other.Kp, other.Ti, other.Td)
             no_integral = other.Ti is None
@@ -188,13 +198,15 @@ class PositionController:
             ti = f"{self.Ti:.3g} s" if self.Ti else "none"
             return f"PID on the angle: Kp = {self.Kp:.3g} V/rad, Ti = {ti}, Td = {self.Td:.3g} s{db}"
         ti = f"{self.speed_Ti:.3g} s" if self.speed_Ti else "none"
+        ff = f", velocity feedforward {self.velocity_feedforward:g}" if self.velocity_feedforward else ""
         return (f"cascade: P position Kp = {self.Kp:.3g} 1/s around the speed PI Kc = {self.speed_Kc:.3g} "
-                f"V/(rad/s), Ti = {ti}{db}")
+                f"V/(rad/s), Ti = {ti}{ff}{db}")
 
     def copy(self, **changes) -> "PositionController":
         """A fresh controller with the same settings, some changed (e.g. ``deadband=1``)."""
         kw = dict(structure=self.structure, Kp=self.Kp, Ti=self.Ti, Td=self.Td, speed_Kc=self.speed_Kc,
-                  speed_Ti=self.speed_Ti, w_max=self.w_max, deadband=self.deadband,
+                  speed_Ti=self.speed_Ti, w_max=self.w_max, velocity_feedforward=self.velocity_feedforward,
+                  deadband=self.deadband,
                   anti_windup=self.anti_windup, counts_per_rev=self.counts_per_rev,
                   output_limits=self.output_limits)
         kw.update(changes)
@@ -343,13 +355,12 @@ class PositionResult:
         return limit_cycle(self.t, self.counts, t_from=self.t[-1] - tail, counts_per_rev=self.counts_per_rev)
 
 
-def _setpoint_fn(setpoint) -> tuple[Callable, Callable | None]:
+def _setpoint_fn(setpoint) -> Callable:
     if callable(setpoint):
-        vel = getattr(setpoint, "velocity", None)
-        return setpoint, vel
+        return setpoint
     if isinstance(setpoint, (int, float)) and not isinstance(setpoint, bool) and math.isfinite(setpoint):
         level = float(setpoint)
-        return (lambda t: np.full(np.shape(t), level)), None
+        return lambda t: np.full(np.shape(t), level)
     raise ParameterError(
         f"setpoint must be an angle [rad], a move (labkit.control.profiles) or a function of t, got {setpoint!r}."
     )
@@ -357,7 +368,7 @@ def _setpoint_fn(setpoint) -> tuple[Callable, Callable | None]:
 
 def simulate_position(model=None, controller: PositionController | None = None, setpoint=math.pi / 2,
                       duration: float = 3.0, *, sample_time: float = 0.05, dt: float = 1e-3,
-                      feedforward: bool = False, round_setpoint: bool = True, x0=None) -> PositionResult:
+                      round_setpoint: bool = True, x0=None) -> PositionResult:
     """The position loop in simulation: the controller every ``Ts`` on the encoder, the motor at ``dt``.
 
     Parameters
@@ -372,8 +383,6 @@ def simulate_position(model=None, controller: PositionController | None = None, 
         Length [s].
     sample_time : float
         ``Ts`` [s] (default 0.05, the paper's); a whole number of ``dt``.
-    feedforward : bool
-        Cascade: add the move's own speed to the speed setpoint.
     round_setpoint : bool
         Round the setpoint to whole counts, as ``POS <counts>`` on the board (default True).
     x0 : State, optional
@@ -401,12 +410,11 @@ def simulate_position(model=None, controller: PositionController | None = None, 
         controller = controller.copy(counts_per_rev=cpr)
     else:
         controller = controller.copy()
-    pos_fn, vel_fn = _setpoint_fn(setpoint)
+    pos_fn = _setpoint_fn(setpoint)
     t = Ts * np.arange(n)
     sp = np.asarray(pos_fn(t), dtype=float).reshape(t.shape)
     if not np.all(np.isfinite(sp)):
         raise SignalError("the setpoint returned a non-finite angle; it must give an angle [rad] at every t.")
-    vel = np.asarray(vel_fn(t), dtype=float).reshape(t.shape) if (feedforward and vel_fn is not None) else np.zeros(n)
     sp_counts = sp * cpr / (2 * math.pi)
     if round_setpoint:
         sp_counts = np.round(sp_counts)
@@ -427,7 +435,7 @@ def simulate_position(model=None, controller: PositionController | None = None, 
     for k in range(n):
         c = plant.counts
         counts[k], theta[k] = c, plant.theta
-        uk = controller(c, float(sp_counts[k]), Ts, float(vel[k]))
+        uk = controller(c, float(sp_counts[k]), Ts)
         u[k], w_sp[k], inside[k] = uk, controller.speed_setpoint, controller.inside
         seg[:] = uk
         r = plant.run(seg)

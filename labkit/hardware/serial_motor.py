@@ -698,7 +698,8 @@ class SerialMotor(MotorBase):
 
             self._command(f"PI {format_number(c.speed_Kc)} {format_number(c.speed_Ti or 0.0)} "
                           f"{anti_windup_mode(c.anti_windup)}")
-            self._command(f"PC {format_number(c.Kp)} {format_number(c.w_max)} {c.deadband}")
+            self._command(f"PC {format_number(c.Kp)} {format_number(c.w_max)} {c.deadband} "
+                          f"{format_number(c.velocity_feedforward)}")
         self._pi_ready = False
         self._command(f"POS {target}")
         self._position = c.structure

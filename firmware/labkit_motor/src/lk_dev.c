@@ -163,7 +163,7 @@ uint8_t lk_dev_apply(lk_dev_t *d, const lk_cmd_t *cmd, char *reply, uint8_t cap)
         lk_w_str(&w, LK_STR("PP"));
         break;
     case LK_CMD_PC:
-        lk_pos_set_cascade(&d->pos, cmd->kc, cmd->x, cmd->db);
+        lk_pos_set_cascade(&d->pos, cmd->kc, cmd->x, cmd->db, cmd->ti);
         lk_w_str(&w, LK_STR("PC"));
         break;
     case LK_CMD_POS:

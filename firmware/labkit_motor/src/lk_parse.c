@@ -42,6 +42,7 @@ const char *lk_err_text(uint8_t err)
     case LK_E_TD: return LK_STR("td must be 0..1000 s");
     case LK_E_DB: return LK_STR("db must be 0..1000 counts");
     case LK_E_WMAX: return LK_STR("wmax must be > 0 and <= 1000 rad/s");
+    case LK_E_FF: return LK_STR("ff must be 0..1");
     case LK_E_POS: return LK_STR("POS must be -1000000..1000000 counts");
     case LK_E_AMP: return LK_STR("offset must be -1000..1000 V, amplitude 0..1000 V");
     case LK_E_FREQ: return LK_STR("f must be > 0 and <= 500 Hz");
@@ -285,18 +286,18 @@ uint8_t lk_parse(const char *line, uint8_t len, lk_cmd_t *cmd)
         return LK_E_OK;
     }
     if (tok_is(&tok[0], LK_STR("PP")) || tok_is(&tok[0], LK_STR("PC"))) {
-        /* PP kp ti td db | PC kp wmax db: every syntax error (2) before any range error (3) */
+        /* PP kp ti td db | PC kp wmax db [ff]: every syntax error (2) before any range error (3) */
         uint8_t pp = tok_is(&tok[0], LK_STR("PP"));
         uint8_t ekp, e2, e3 = LK_E_OK, edb;
         lk_real a2 = 0, a3 = 0;
         cmd->kind = pp ? LK_CMD_PP : LK_CMD_PC;
-        if (nargs != (pp ? 4 : 3))
+        if (pp ? nargs != 4 : (nargs != 3 && nargs != 4))
             return fail(cmd, LK_E_ARGC);
         ekp = parse_real(&tok[1], &cmd->kc);
         e2 = parse_real(&tok[2], &a2);
-        if (pp)
-            e3 = parse_real(&tok[3], &a3);
-        edb = parse_int(&tok[nargs], &cmd->db);
+        if (pp || nargs == 4)
+            e3 = parse_real(&tok[pp ? 3 : 4], &a3);
+        edb = parse_int(&tok[pp ? 4 : 3], &cmd->db);
         if (ekp == LK_E_NUM || e2 == LK_E_NUM || e3 == LK_E_NUM || edb == LK_E_NUM || edb == LK_E_INT)
             return fail(cmd, edb == LK_E_INT && ekp != LK_E_NUM && e2 != LK_E_NUM && e3 != LK_E_NUM
                              ? LK_E_INT : LK_E_NUM);
@@ -313,11 +314,14 @@ uint8_t lk_parse(const char *line, uint8_t len, lk_cmd_t *cmd)
                 return fail(cmd, LK_E_TD);
         } else {
             cmd->x = a2;
+            cmd->ti = a3;
             if (!(cmd->x > 0) || cmd->x > LK_WMAX_MAX)
                 return fail(cmd, LK_E_WMAX);
         }
         if (cmd->db < 0 || cmd->db > LK_DB_MAX)
             return fail(cmd, LK_E_DB);
+        if (!pp && (cmd->ti < 0 || cmd->ti > 1))
+            return fail(cmd, LK_E_FF);
         return LK_E_OK;
     }
     if (tok_is(&tok[0], LK_STR("SINE"))) {

@@ -49,6 +49,7 @@ enum {
     LK_E_TD,        /* 3 td range */
     LK_E_DB,        /* 3 dead band range */
     LK_E_WMAX,      /* 3 wmax range */
+    LK_E_FF,        /* 3 feedforward range */
     LK_E_POS,       /* 3 POS range */
     LK_E_AMP,       /* 3 SINE offset/amplitude range */
     LK_E_FREQ,      /* 3 SINE frequency range */
@@ -83,7 +84,8 @@ typedef struct {
     lk_real x;         /* V: volts; SP: rad/s */
     int32_t n;         /* TS, WD: ms; STREAM: 0/1 */
     lk_real kc, ti, tt;  /* PI: [V/(rad/s)], [s], [s] (tt = 0: default);
-                            PP: kp [V/rad], ti [s], tt = td [s]; PC: kc = kp [1/s], x = wmax [rad/s] */
+                            PP: kp [V/rad], ti [s], tt = td [s]; PC: kc = kp [1/s], x = wmax [rad/s],
+                            ti = ff [0..1] */
     uint8_t mode;      /* PI: LK_AW_* */
     int32_t db;        /* PP, PC: dead band [counts]; POS: n is the setpoint [counts] */
     lk_real off, amp, f0, f1, dur;  /* SINE: [V], [V], [Hz], [Hz] (0: no chirp), [s] */

@@ -8,6 +8,8 @@ void lk_pos_init(lk_pos_t *p)
     p->ti = 0;
     p->td = 0;
     p->wmax = 0;
+    p->ff = 0;
+    p->sp_prev = 0;
     p->db = 0;
     p->integral = 0;
     p->theta_prev = 0;
@@ -29,11 +31,12 @@ void lk_pos_set_pid(lk_pos_t *p, lk_real kp, lk_real ti, lk_real td, int32_t db)
         p->integral = 0;
 }
 
-void lk_pos_set_cascade(lk_pos_t *p, lk_real kp, lk_real wmax, int32_t db)
+void lk_pos_set_cascade(lk_pos_t *p, lk_real kp, lk_real wmax, int32_t db, lk_real ff)
 {
     p->structure = LK_POS_CASCADE;
     p->kp = kp;
     p->wmax = wmax;
+    p->ff = ff;
     p->db = db;
 }
 
@@ -52,7 +55,9 @@ lk_real lk_pos_update(lk_pos_t *p, lk_pi_t *speed, int32_t sp, int32_t c, lk_rea
 {
     int32_t err = sp - c;
     int32_t c_prev = p->have_c ? p->c_prev : c;
+    int32_t sp_prev = p->have_c ? p->sp_prev : sp;
     p->c_prev = c;
+    p->sp_prev = sp;
     p->have_c = 1;
     p->inside = p->db > 0 && (err <= p->db && err >= -p->db);
     if (p->inside) {
@@ -83,7 +88,7 @@ lk_real lk_pos_update(lk_pos_t *p, lk_pi_t *speed, int32_t sp, int32_t c, lk_rea
         p->have_prev = 1;
         return u;
     } else {
-        lk_real w = p->kp * (lk_real)err * k;
+        lk_real w = p->kp * (lk_real)err * k + p->ff * (lk_real)(sp - sp_prev) * k / ts;
         lk_real y = (lk_real)(c - c_prev) * k / ts;
         if (w > p->wmax)
             w = p->wmax;

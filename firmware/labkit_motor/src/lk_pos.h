@@ -14,8 +14,9 @@
  *     I += kp Ts e / ti  unless the output saturates in the error's direction
  *        (conditional integration; ti = 0: no integral)
  *
- *   cascade (PC kp wmax db, inner gains from PI):
- *     w_sp = clamp(kp (r - c) k, -wmax, wmax)     [rad/s]
+ *   cascade (PC kp wmax db [ff], inner gains from PI):
+ *     w_sp = clamp(kp (r - c) k + ff (r - r_prev) k / Ts, -wmax, wmax)   [rad/s]
+ *            (ff: velocity feedforward from the setpoint's own change, 0..1; 0 on the first update)
  *     y = (c - c_prev) k / Ts                     (0 on the first update)
  *     u = lk_pi_update(speed PI, w_sp, y, Ts)     (lesson 04's PI, its anti-windup mode)
  */
@@ -38,6 +39,8 @@ typedef struct {
     lk_real ti;          /* pid: integral time [s], 0 = none */
     lk_real td;          /* pid: derivative time [s] */
     lk_real wmax;        /* cascade: speed setpoint limit [rad/s] */
+    lk_real ff;          /* cascade: velocity feedforward gain, 0..1 */
+    int32_t sp_prev;     /* cascade: last setpoint [counts] */
     int32_t db;          /* dead band [counts], 0 = none */
     lk_real integral;    /* pid: I [V] for the next update */
     lk_real theta_prev;  /* pid: last angle [rad] */
@@ -54,8 +57,8 @@ void lk_pos_init(lk_pos_t *p);
 /** PID gains kp [V/rad], ti [s] (0: none), td [s], dead band db [counts]; the structure becomes pid. */
 void lk_pos_set_pid(lk_pos_t *p, lk_real kp, lk_real ti, lk_real td, int32_t db);
 
-/** Cascade gains kp [1/s], wmax [rad/s], db [counts]; the inner loop uses the speed PI's gains. */
-void lk_pos_set_cascade(lk_pos_t *p, lk_real kp, lk_real wmax, int32_t db);
+/** Cascade gains kp [1/s], wmax [rad/s], db [counts], feedforward ff (0..1); the inner loop uses the speed PI's gains. */
+void lk_pos_set_cascade(lk_pos_t *p, lk_real kp, lk_real wmax, int32_t db, lk_real ff);
 
 /** Forget the integral and the previous samples (entering position mode). */
 void lk_pos_reset(lk_pos_t *p, lk_pi_t *speed);
