@@ -58,7 +58,8 @@ def main() -> dict:
     # the same kernel without numba (plain Python), for 1 s only (it is slow), scaled to 10 s
     coef = MotorModel(p).coefficients().to_array(dt)
     n = 1000
-    state = np.array([i0, w0, 0.0, 0.0, 0.0, 0.0])
+    state = np.zeros(kernel.N_STATE)
+    state[kernel.S_I], state[kernel.S_OMEGA] = i0, w0
     outs = [np.empty(n) for _ in range(4)]
     py_run = getattr(kernel.run, "py_func", kernel.run)
     t_py, _ = best_of(lambda: py_run(coef, state.copy(), np.zeros(1), np.full(n, 10.0), dt, *outs), 1)

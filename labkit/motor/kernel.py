@@ -25,8 +25,31 @@ zero, the shaft stops there and the stick test decides the next step. No
 The hook points used by :mod:`labkit.motor.effects` are, in order of the signal path:
 drive (delay, deadzone, driver saturation, supply clamp), electrical (current
 limit, thermal resistance rise), mechanical (direction-dependent friction,
-breakaway torque, constant and angle-dependent external torque). With their
-neutral values the kernel is exactly the paper's model.
+breakaway torque, constant and angle-dependent external torque) and the
+shaft (backlash: a dead angle between the motor side and the load, below). With
+their neutral values the kernel is exactly the paper's model.
+
+Backlash (``GAP > 0``)
+----------------------
+The inertia ``J`` is split at the gearbox: the motor side (rotor and gears, where
+the EMG30's encoder sits: the angle the kernel reports) has ``J_m = (1 - s) J``, the
+load beyond the dead angle ``J_l = s J`` (``s = LOAD_SHARE``). All friction and the
+external torques act on the motor side; the load turns freely on its bearing. With
+``delta = theta_motor - theta_load`` in ``[-g/2, g/2]``:
+
+* inside the gap (no contact) the motor side moves by Eqs. (1)-(5) with ``J_m`` and
+  the load keeps its speed;
+* when ``delta`` reaches ``+/- g/2`` (found inside the step by interpolating
+  ``delta`` linearly) the two meet in an inelastic impact that conserves angular
+  momentum, ``omega' = (J_m omega + J_l omega_l) / J``, and from then on they turn
+  together with ``J`` (Eqs. 1-5 as without backlash);
+* the contact holds while the motor side pushes the load: at ``delta = +g/2`` while
+  the common acceleration is ``>= 0``, at ``-g/2`` while it is ``<= 0`` (the load is
+  pushed, never pulled); otherwise the motor side leaves the load and the step is
+  taken with ``J_m`` alone.
+
+A run from rest starts with the load in the middle of the gap; the state keeps the
+load's speed, its place in the gap (as a fraction of ``g/2``) and the contact side.
 """
 
 from __future__ import annotations
@@ -54,11 +77,17 @@ T_EXT, RIPPLE_AMP, RIPPLE_N, RIPPLE_PHASE, THERMAL_GAIN, THERMAL_TAU = range(15,
 DELAY_FRAC = 21
 # Relative fall of K_s per relative rise of the winding resistance (the magnets weaken as they warm).
 THERMAL_KS = 22
-N_COEF = 23
+# Backlash: the dead angle g between the motor side and the load [rad] (0: none), and the share s of
+# the inertia J beyond it (the load's) [1].
+GAP, LOAD_SHARE = 23, 24
+N_COEF = 25
 
-# Indices into the state vector.
+# Indices into the state vector. Backlash: the load's speed [rad/s], its place in the gap
+# delta / (g/2) in [-1, 1] (0: the middle) and the contact (+1: the motor side pushes the load
+# forwards at delta = +g/2, -1: backwards at -g/2, 0: none).
 S_I, S_OMEGA, S_THETA, S_STUCK, S_RTH, S_BUFIDX = range(6)
-N_STATE = 6
+S_LOAD_OMEGA, S_GAP, S_CONTACT = range(6, 9)
+N_STATE = 9
 
 
 def delay_buffer(coef) -> np.ndarray:
@@ -160,13 +189,96 @@ def _from_rest(i, v, tx, hs, Rcur, La, Ks, Jm, coef, dtmp):
 
 
 @njit(cache=True)
+def _advance(i, w, stuck, v, tx, hh, Rcur, La, Ks, Jk, coef, dpos, dneg, dtmp, imax):
+    """One (sub-)step of ``hh`` [s] of Eqs. (1)-(5) with inertia ``Jk`` [kg m^2], the voltage ``v`` [V]
+    and the torque ``tx`` [N m] held, from ``(i, omega, stuck)``.
+
+    ``dpos``/``dneg`` hold :func:`discretize` of this ``Jk`` and ``hh`` for the forward and reverse
+    viscous friction. Coulomb friction sticks (:func:`_from_rest`), a stop inside the step is found
+    and the stick test decides the rest of it, and the driver current limit holds the torque at
+    ``K_s i_max`` (exact for a held current). Returns ``(i, omega, dtheta, stuck)``; the current is
+    clamped to the limit by the caller.
+    """
+    if stuck:
+        i, w, dth, stuck = _from_rest(i, v, tx, hh, Rcur, La, Ks, Jk, coef, dtmp)
+        if not stuck and abs(i) > imax:
+            # breaking away while the driver limits the current: move under K_s i_lim
+            ilim = math.copysign(imax, i)   # |i| > i_max: i != 0
+            sgn = math.copysign(1.0, w)     # the shaft broke away: w != 0
+            side = int(w < 0.0)
+            bb = coef[B_POS + side]
+            F = Ks * ilim + tx - sgn * coef[TC_POS + side]
+            if F * sgn > 0.0:
+                w = -F / bb * math.expm1(-bb * hh / Jk) if bb > 0.0 else hh * F / Jk
+                dth = 0.5 * w * hh
+            else:
+                w = 0.0
+                dth = 0.0
+                stuck = True
+            i = ilim
+        return i, w, dth, stuck
+    sgn = math.copysign(1.0, w)  # w != 0 while the shaft moves
+    side = int(w < 0.0)
+    d = dneg if side else dpos
+    T = tx - sgn * coef[TC_POS + side]
+    i_new = d[0] * i + d[1] * w + d[4] * v + d[6] * T
+    w_new = d[2] * i + d[3] * w + d[5] * v + d[7] * T
+    if abs(i_new) > imax:
+        # the driver regulates the current at its limit: for this step the torque is
+        # K_s i_lim and only Eq. (5) with friction moves omega (exact for held current)
+        ilim = math.copysign(imax, i_new)  # |i_new| > i_max: i_new != 0
+        bb = coef[B_POS + side]
+        hl = hh
+        dth = 0.0
+        if abs(i) < imax:
+            # the current reaches the limit part-way (about linearly): move freely until then
+            # 0 < f < 1, since |i| < i_max < |i_new|
+            f = (imax - abs(i)) / (abs(i_new) - abs(i))
+            discretize(Rcur, La, Ks, Jk, bb, f * hh, dtmp)
+            w1 = dtmp[2] * i + dtmp[3] * w + dtmp[5] * v + dtmp[7] * T
+            if w1 * sgn > 0.0:
+                dth += 0.5 * (w + w1) * f * hh
+                w = w1
+                hl = (1.0 - f) * hh
+        F = Ks * ilim + T
+        if bb > 0.0:
+            winf = F / bb
+            w_new = winf + (w - winf) * math.exp(-bb * hl / Jk)
+        else:
+            w_new = w + hl * F / Jk
+        if w_new * sgn <= 0.0:
+            # w != 0 while the shaft moves and w_new is 0 or of the other sign: w - w_new != 0
+            dth += 0.5 * w * hl * (w / (w - w_new))
+            return ilim, 0.0, dth, True
+        return ilim, w_new, dth + 0.5 * (w + w_new) * hl, False
+    if w_new * sgn <= 0.0:
+        # omega reaches zero inside the step, at about tau: stop there, then
+        # stick or break away (possibly the other way) for the rest of the step
+        tau = hh * w / (w - w_new)
+        discretize(Rcur, La, Ks, Jk, coef[B_POS + side], tau, dtmp)
+        i_c = dtmp[0] * i + dtmp[1] * w + dtmp[4] * v + dtmp[6] * T
+        dth = 0.5 * w * tau
+        i, w, dth2, stuck = _from_rest(i_c, v, tx, hh - tau, Rcur, La, Ks, Jk, coef, dtmp)
+        return i, w, dth + dth2, stuck
+    return i_new, w_new, 0.5 * (w + w_new) * hh, False
+
+
+@njit(cache=True)
+def _discretize_pair(Rcur, La, Ks, Jk, coef, hh, dpos, dneg):
+    """:func:`discretize` for the forward and the reverse viscous friction."""
+    discretize(Rcur, La, Ks, Jk, coef[B_POS], hh, dpos)
+    discretize(Rcur, La, Ks, Jk, coef[B_NEG], hh, dneg)
+
+
+@njit(cache=True)
 def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
     """Advance the plant ``len(v_cmd)`` internal steps of ``h`` [s].
 
     ``v_cmd[k]`` is the commanded voltage [V] held over step k. ``state`` and the
     delay buffer ``buf`` are updated in place, so consecutive calls continue one
     trajectory. ``out_*[k]`` receive the applied voltage [V] during step k and the
-    current [A], speed [rad/s] and angle [rad] at its end.
+    current [A], speed [rad/s] and angle [rad] at its end (with backlash: of the motor
+    side, where the encoder is).
     """
     n = v_cmd.shape[0]
     Ra0 = coef[R]
@@ -188,20 +300,32 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
     gth = coef[THERMAL_GAIN]
     tth = coef[THERMAL_TAU]
     kth = coef[THERMAL_KS]
+    gap = coef[GAP]
+    hg = 0.5 * gap                       # half the dead angle [rad]
+    Jf = (1.0 - coef[LOAD_SHARE]) * Jm   # backlash: the motor side's own inertia
+    Jl = Jm - Jf                         # and the load's
     Ks0 = Ks
     Ks = Ks0 * (1.0 - kth * state[S_RTH])
     dpos = np.empty(9)
     dneg = np.empty(9)
     dtmp = np.empty(9)
+    fpos = np.empty(9)   # backlash: the motor side alone, a whole step
+    fneg = np.empty(9)
+    spos = np.empty(9)   # backlash: a part of a step (up to an impact, and after it)
+    sneg = np.empty(9)
     Rcur = Ra0 * (1.0 + state[S_RTH])
-    discretize(Rcur, La, Ks, Jm, coef[B_POS], h, dpos)
-    discretize(Rcur, La, Ks, Jm, coef[B_NEG], h, dneg)
+    _discretize_pair(Rcur, La, Ks, Jm, coef, h, dpos, dneg)
+    if gap > 0.0:
+        _discretize_pair(Rcur, La, Ks, Jf, coef, h, fpos, fneg)
     i = state[S_I]
     w = state[S_OMEGA]
     th = state[S_THETA]
     stuck = state[S_STUCK] > 0.5
     rth = state[S_RTH]
     bi = int(state[S_BUFIDX])
+    wl = state[S_LOAD_OMEGA]
+    delta = state[S_GAP] * hg
+    contact = state[S_CONTACT]
     for k in range(n):
         # --- drive stage: delay, deadzone, driver saturation, supply clamp ---
         v = v_cmd[k]
@@ -233,82 +357,69 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
             if abs(Rnew - Rcur) > 1e-5 * Ra0:  # re-discretise when R moved by 0.001 %
                 Rcur = Rnew
                 Ks = Ks0 * (1.0 - kth * rth)
-                discretize(Rcur, La, Ks, Jm, coef[B_POS], h, dpos)
-                discretize(Rcur, La, Ks, Jm, coef[B_NEG], h, dneg)
+                _discretize_pair(Rcur, La, Ks, Jm, coef, h, dpos, dneg)
+                if gap > 0.0:
+                    _discretize_pair(Rcur, La, Ks, Jf, coef, h, fpos, fneg)
         # --- external torque on the shaft (constant + angle ripple) [N m] ---
         tx = text
         if ramp != 0.0:
             tx += ramp * math.sin(rn * th + rph)
         # --- Eq. (2): Coulomb friction holds the shaft or opposes its motion ---
-        if stuck:
-            i, w, dth, stuck = _from_rest(i, v, tx, h, Rcur, La, Ks, Jm, coef, dtmp)
-            if not stuck and abs(i) > imax:
-                # breaking away while the driver limits the current: move under K_s i_lim
-                ilim = math.copysign(imax, i)   # |i| > i_max: i != 0
-                sgn = math.copysign(1.0, w)     # the shaft broke away: w != 0
+        if gap <= 0.0:
+            fast = False
+            if not stuck:
+                # the common step, inline: turning, no stop and no current limit inside it (else _advance)
                 side = int(w < 0.0)
-                bb = coef[B_POS + side]
-                F = Ks * ilim + tx - sgn * coef[TC_POS + side]
-                if F * sgn > 0.0:
-                    w = -F / bb * math.expm1(-bb * h / Jm) if bb > 0.0 else h * F / Jm
-                    dth = 0.5 * w * h
-                else:
-                    w = 0.0
-                    dth = 0.0
-                    stuck = True
-                i = ilim
-            th += dth
-        else:
-            sgn = math.copysign(1.0, w)  # w != 0 while the shaft moves
-            side = int(w < 0.0)
-            d = dneg if side else dpos
-            T = tx - sgn * coef[TC_POS + side]
-            i_new = d[0] * i + d[1] * w + d[4] * v + d[6] * T
-            w_new = d[2] * i + d[3] * w + d[5] * v + d[7] * T
-            if abs(i_new) > imax:
-                # the driver regulates the current at its limit: for this step the torque is
-                # K_s i_lim and only Eq. (5) with friction moves omega (exact for held current)
-                ilim = math.copysign(imax, i_new)  # |i_new| > i_max: i_new != 0
-                bb = coef[B_POS + side]
-                hh = h
-                if abs(i) < imax:
-                    # the current reaches the limit part-way (about linearly): move freely until then
-                    # 0 < f < 1, since |i| < i_max < |i_new|
-                    f = (imax - abs(i)) / (abs(i_new) - abs(i))
-                    discretize(Rcur, La, Ks, Jm, bb, f * h, dtmp)
-                    w1 = dtmp[2] * i + dtmp[3] * w + dtmp[5] * v + dtmp[7] * T
-                    if w1 * sgn > 0.0:
-                        th += 0.5 * (w + w1) * f * h
-                        w = w1
-                        hh = (1.0 - f) * h
-                F = Ks * ilim + T
-                if bb > 0.0:
-                    winf = F / bb
-                    w_new = winf + (w - winf) * math.exp(-bb * hh / Jm)
-                else:
-                    w_new = w + hh * F / Jm
-                if w_new * sgn <= 0.0:
-                    # w != 0 while the shaft moves and w_new is 0 or of the other sign: w - w_new != 0
-                    th += 0.5 * w * hh * (w / (w - w_new))
-                    w_new = 0.0
-                    stuck = True
-                else:
-                    th += 0.5 * (w + w_new) * hh
-                i = ilim
-                w = w_new
-            elif w_new * sgn <= 0.0:
-                # omega reaches zero inside the step, at about tau: stop there, then
-                # stick or break away (possibly the other way) for the rest of the step
-                tau = h * w / (w - w_new)
-                discretize(Rcur, La, Ks, Jm, coef[B_POS + side], tau, dtmp)
-                i_c = dtmp[0] * i + dtmp[1] * w + dtmp[4] * v + dtmp[6] * T
-                th += 0.5 * w * tau
-                i, w, dth, stuck = _from_rest(i_c, v, tx, h - tau, Rcur, La, Ks, Jm, coef, dtmp)
+                d = dneg if side else dpos
+                T = tx - math.copysign(coef[TC_POS + side], w)
+                i_new = d[0] * i + d[1] * w + d[4] * v + d[6] * T
+                w_new = d[2] * i + d[3] * w + d[5] * v + d[7] * T
+                if abs(i_new) <= imax and w_new * w > 0.0:
+                    th += 0.5 * (w + w_new) * h
+                    i = i_new
+                    w = w_new
+                    fast = True
+            if not fast:
+                i, w, dth, stuck = _advance(i, w, stuck, v, tx, h, Rcur, La, Ks, Jm, coef, dpos, dneg, dtmp, imax)
                 th += dth
-            else:
-                th += 0.5 * (w + w_new) * h
-                i = i_new
-                w = w_new
+        else:
+            # --- backlash: the motor side and the load, together or apart (module docstring) ---
+            if contact != 0.0:
+                i1, w1, dth, st1 = _advance(i, w, stuck, v, tx, h, Rcur, La, Ks, Jm, coef, dpos, dneg, dtmp, imax)
+                if contact * (w1 - w) >= 0.0:
+                    # the motor side pushes the load (or both rest): they turn together
+                    i, w, stuck = i1, w1, st1
+                    th += dth
+                    wl = w
+                else:
+                    contact = 0.0   # the motor side falls back from the load: it moves alone
+            if contact == 0.0:
+                i1, w1, dth, st1 = _advance(i, w, stuck, v, tx, h, Rcur, La, Ks, Jf, coef, fpos, fneg, dtmp, imax)
+                dnew = delta + dth - wl * h
+                if -hg <= dnew <= hg:
+                    i, w, stuck = i1, w1, st1
+                    th += dth
+                    delta = dnew
+                else:
+                    # the gap closes inside the step, at the fraction f of it (delta interpolated linearly;
+                    # 0 <= f < 1: delta is inside the gap, dnew beyond it)
+                    s = 1.0 if dnew > hg else -1.0
+                    f = (s * hg - delta) / (dnew - delta)
+                    _discretize_pair(Rcur, La, Ks, Jf, coef, f * h, spos, sneg)
+                    i, w, dth, stuck = _advance(i, w, stuck, v, tx, f * h, Rcur, La, Ks, Jf, coef, spos, sneg,
+                                                dtmp, imax)
+                    i = min(max(i, -imax), imax)
+                    th += dth
+                    # inelastic impact: angular momentum is conserved, then the two turn together
+                    w = (Jf * w + Jl * wl) / Jm
+                    stuck = w == 0.0
+                    delta = s * hg
+                    contact = s
+                    _discretize_pair(Rcur, La, Ks, Jm, coef, (1.0 - f) * h, spos, sneg)
+                    i, w, dth, stuck = _advance(i, w, stuck, v, tx, (1.0 - f) * h, Rcur, La, Ks, Jm, coef, spos,
+                                                sneg, dtmp, imax)
+                    th += dth
+                    wl = w
         # --- driver current limit ---
         i = min(max(i, -imax), imax)
         out_v[k] = v
@@ -321,3 +432,6 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
     state[S_STUCK] = 1.0 if stuck else 0.0
     state[S_RTH] = rth
     state[S_BUFIDX] = bi
+    state[S_LOAD_OMEGA] = wl
+    state[S_GAP] = delta / hg if gap > 0.0 else 0.0
+    state[S_CONTACT] = contact

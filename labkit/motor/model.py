@@ -51,6 +51,9 @@ class PlantCoefficients:
         Winding resistance ``R (1 + r)`` with ``dr/dt = (thermal_gain i^2 - r) / thermal_tau``.
     thermal_ks [1]
         Torque constant ``K_s (1 - thermal_ks r)`` at the same time (magnets weaken as they warm).
+    gap [rad], load_share [1]
+        Backlash: dead angle between the motor side (encoder) and the load, and the share of
+        ``J`` beyond it (0: none; :class:`labkit.motor.effects.gearbox.Backlash`).
     """
 
     R: float
@@ -75,6 +78,8 @@ class PlantCoefficients:
     thermal_gain: float = 0.0
     thermal_tau: float = 30.0
     thermal_ks: float = 0.0
+    gap: float = 0.0
+    load_share: float = 0.0
 
     @classmethod
     def from_params(cls, p: MotorParams) -> "PlantCoefficients":
@@ -118,6 +123,8 @@ class PlantCoefficients:
         c[kernel.THERMAL_GAIN] = self.thermal_gain
         c[kernel.THERMAL_TAU] = self.thermal_tau
         c[kernel.THERMAL_KS] = self.thermal_ks
+        c[kernel.GAP] = self.gap
+        c[kernel.LOAD_SHARE] = self.load_share
         return c
 
 

@@ -112,6 +112,10 @@ def _initial_state(x0) -> np.ndarray:
     s[kernel.S_OMEGA] = x0.omega
     s[kernel.S_THETA] = x0.theta
     s[kernel.S_STUCK] = 1.0 if x0.omega == 0.0 else 0.0
+    # with backlash a turning shaft drives its load (in contact on that side); at rest the load
+    # is in the middle of the gap
+    s[kernel.S_LOAD_OMEGA] = x0.omega
+    s[kernel.S_CONTACT] = s[kernel.S_GAP] = math.copysign(1.0, x0.omega) if x0.omega != 0.0 else 0.0
     return s
 
 
@@ -361,8 +365,22 @@ class Plant:
 
     @property
     def theta(self) -> float:
-        """Output-shaft angle [rad]."""
+        """Output-shaft angle [rad] (with backlash: of the motor side, where the encoder is)."""
         return float(self._state[kernel.S_THETA])
+
+    @property
+    def theta_load(self) -> float:
+        """Angle of the load [rad]: ``theta`` less the load's place in the backlash gap
+        (``theta`` itself without backlash)."""
+        half_gap = 0.5 * self._coef[kernel.GAP]
+        return float(self._state[kernel.S_THETA] - self._state[kernel.S_GAP] * half_gap)
+
+    @property
+    def omega_load(self) -> float:
+        """Speed of the load [rad/s] (``omega`` without backlash)."""
+        if self._coef[kernel.GAP] > 0.0:
+            return float(self._state[kernel.S_LOAD_OMEGA])
+        return self.omega
 
     @property
     def counts(self) -> int:

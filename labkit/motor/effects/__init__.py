@@ -1,7 +1,7 @@
 """Catalogue of optional physical effects (see :mod:`labkit.motor.effects.base`).
 
 ``labkit.motor.effects.REGISTRY`` maps each CLI name to its class; ``create(name, **values)``
-builds one; :data:`CATALOGUE` lists the ten effects the diagnosis tries, in the
+builds one; :data:`CATALOGUE` lists the effects the diagnosis tries, in the
 order of the signal path (driver, mechanics, sensor).
 
 =====================  ======================================================
@@ -18,11 +18,14 @@ asymmetric_friction    friction that differs with the direction of motion
 load_torque            constant external torque
 thermal_drift          resistance rising as the winding heats
 =====================  ======================================================
+
+Registered but not (yet) searched: ``backlash`` (dead angle between the motor-side encoder and the load).
 """
 
 from labkit.motor.effects.base import REGISTRY, Effect, Param, register
 from labkit.motor.effects.driver import CurrentLimit, Deadzone, Delay, VoltageSaturation
 from labkit.motor.effects.friction import AsymmetricFriction, Stiction
+from labkit.motor.effects.gearbox import Backlash
 from labkit.motor.effects.load import LoadTorque, PositionRipple
 from labkit.motor.effects.sensor import EncoderQuantization
 from labkit.motor.effects.thermal import ThermalDrift
@@ -58,4 +61,5 @@ __all__ = [
     "Effect", "Param", "REGISTRY", "register", "create", "CATALOGUE",
     "LoadTorque", "PositionRipple", "Stiction", "AsymmetricFriction", "Deadzone",
     "VoltageSaturation", "CurrentLimit", "Delay", "EncoderQuantization", "ThermalDrift",
+    "Backlash",
 ]

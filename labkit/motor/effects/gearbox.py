@@ -1,0 +1,81 @@
+"""The gearbox between the motor and the load: its dead angle (backlash)."""
+
+from __future__ import annotations
+
+import math
+
+from labkit.motor.effects.base import Effect, Param, register
+
+#: Backlash of small spur gearheads measured at the output shaft: "typically 1-7 degrees"
+#: (MICROMO, *Precision gearhead application considerations*); 1-4 degrees for the EMG30's class,
+#: 2 degrees as the position-control lesson's bench (issue 19).
+TYPICAL_GAP_DEG = (1.0, 4.0)
+
+
+@register
+class Backlash(Effect):
+    """A dead angle in the gearbox between the motor-side encoder and the load.
+
+    Physics
+    -------
+    The EMG30's encoder sits on the motor shaft, before the 30:1 gearbox, so it measures
+    the motor side; the load turns on the output shaft, beyond the gearbox's dead
+    angle ``g`` (the play between the gear teeth, seen at the output shaft). The inertia
+    ``J`` of Eq. (5) is split there: the motor side (rotor and gears) has
+    ``J_m = (1 - s) J``, the load ``J_l = s J``. With ``delta = theta_m - theta_l`` in
+    ``[-g/2, g/2]``::
+
+        inside the gap:   J_m domega_m/dt = K_s i - T_c sgn(omega_m) - B omega_m + T_ext   (Eqs. 2-5)
+                          J_l domega_l/dt = 0                                        (the load coasts)
+        gap closes:       omega' = (J_m omega_m + J_l omega_l) / J      (inelastic impact: momentum kept)
+        in contact:       J domega/dt = K_s i - T_c sgn(omega) - B omega + T_ext          (Eqs. 2-5)
+
+    Contact holds while the motor side pushes the load (at ``delta = +g/2`` while the common
+    acceleration is ``>= 0``, at ``-g/2`` while it is ``<= 0``); when the drive falls back
+    the motor side leaves the load and crosses the gap with its own inertia only. Friction
+    and external torques are taken on the motor side (the gear train and the brushes
+    carry the EMG30's friction); the load turns freely on its bearing. The kernel
+    (:mod:`labkit.motor.kernel`) takes each part of a step exactly (zero-order hold) and finds
+    the impact inside the step. A run from rest starts with the load in the middle of the gap.
+
+    Parameters
+    ----------
+    gap : float
+        Dead angle at the output shaft  [rad]. Typical 1-4 degrees (0.017-0.070 rad):
+        small spur gearheads show 1-7 degrees at the output (MICROMO, *Precision
+        gearhead application considerations*); the position-control lesson's bench has 2 degrees.
+    load_share : float
+        Share of the inertia ``J`` beyond the gap, ``J_l / J``  [1]. Typical 0.6-0.95: the lab's
+        record-and-plates load is about 0.9 of ``J`` (lesson 02's ``J_motor`` is the rest).
+
+    Residual signature
+    ------------------
+    Nothing while the shaft turns one way under a steady drive (then the two are in contact
+    and the model is the base one). At every reversal of the drive torque (voltage reversals,
+    braking, coasting to a stop) the encoder's side leaves the load and crosses the gap with a
+    fraction ``1 - s`` of the inertia: the measured speed jumps ahead of the model (a spike of
+    the new sign), then falls back when the gap closes and the load is picked up (momentum
+    shared, the speed drops by ``s`` of the difference). Residuals sit at direction changes of the
+    drive (``reversal``), not at high speed; in a position loop with integral action the motor
+    hunts across the gap (a limit cycle of about the gap's size).
+
+    Confirm on the bench
+    --------------------
+    With the motor unpowered, hold the load disc still and rock the motor side (or, with
+    the motor shaft held, rock the load by hand): the load moves through the dead angle
+    before the encoder counts (``g`` = the angle turned with no count change, at the output
+    shaft). Or command slow reversals at a low voltage and read the counts: at each reversal
+    the encoder runs ahead by about ``g`` before the load's marker moves.
+    """
+
+    name = "backlash"
+    summary = "dead angle in the gearbox between the motor-side encoder and the load"
+    parameters = (
+        Param("gap", "rad", math.radians(2.0), (0.0, 0.35),
+              tuple(math.radians(x) for x in TYPICAL_GAP_DEG), "dead angle of the gearbox at the output shaft"),
+        Param("load_share", "1", 0.9, (0.0, 0.99), (0.6, 0.95), "share of the inertia beyond the gap (the load's)"),
+    )
+
+    def apply(self, coef) -> None:
+        coef.gap = self.values["gap"]
+        coef.load_share = self.values["load_share"]
