@@ -38,7 +38,7 @@ firmware: system-deps
 # Both parts always run; make test fails if either failed.
 TEST_WORKERS ?= auto
 XDIST := -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder
-ALONE := tests/test_hil_harness.py tests/browser
+ALONE := tests/test_hil_harness.py tests/test_axis_hil.py tests/browser
 test: dev firmware hub-deps
 	$(BIN)/ruff check labkit tests benchmarks
 	status=0; \

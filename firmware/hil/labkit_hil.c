@@ -7,6 +7,7 @@
  *   firmware --(OCR1A/ICR1 duty, DIR pin 7, nD2 pin 4)--> driver model: U = +/- duty * Vsup
  *   driver   --U--> motor model (motor.c: paper Eqs. 1-5, exact ZOH, sticking Coulomb friction)
  *   motor    --theta--> quadrature encoder on pins 2/3 (INT0/INT1), 4x, cpr counts/rev
+ *            (the motor side, or with --encoder load the load beyond a --backlash dead angle)
  *   motor    --|i|--> MC33926 current feedback on A0 (525 mV/A)
  *   harness  --nSF (pin 12)--> driver fault injection (--fault-at, SIGUSR1)
  *
@@ -322,8 +323,8 @@ static avr_cycle_count_t physics_step(struct avr_t *a, avr_cycle_count_t when, v
     update_current_sense();
 
     if (truth && t + 1e-12 >= next_truth) {
-        fprintf(truth, "%.6f,%.4f,%.6f,%.6f,%.6f,%ld,%d\n", t, v_applied, motor.i, motor.w,
-                motor.theta, hil_motor_counts(&motor), nsf_level);
+        fprintf(truth, "%.6f,%.4f,%.6f,%.6f,%.6f,%ld,%d,%.6f\n", t, v_applied, motor.i, motor.w,
+                motor.theta, hil_motor_counts(&motor), nsf_level, hil_motor_theta_load(&motor));
         next_truth += opt.truth_period;
     }
 
@@ -501,6 +502,9 @@ static void usage(FILE *f)
         "  --truth-log FILE  CSV of the true motor: t [s], v [V], i [A], omega [rad/s],\n"
         "                    theta [rad], counts, nsf (1 ok, 0 fault)\n"
         "  --truth-period S  truth-log interval (default 0.001 s)\n"
+        "  --backlash RAD    gearbox dead angle at the output shaft (labkit's backlash effect)\n"
+        "  --load-share S    share of J beyond the dead angle (0..0.99)\n"
+        "  --encoder motor|load  where the encoder is (default motor, the EMG30's)\n"
         "  --step S          physics step (default 50e-6 s)\n"
         "  --driver mc33926|l6207   which bridge the firmware was built for\n"
         "  --isense MV_PER_A current feedback gain on A0 (default 525, MC33926)\n"
@@ -529,7 +533,7 @@ static void parse_args(int argc, char **argv)
 {
     enum { O_RA = 1, O_LA, O_KS, O_J, O_B, O_TC, O_VSUP, O_CPR, O_FW, O_RT, O_FAST, O_LINK,
            O_TRUTH, O_TPER, O_STEP, O_DRV, O_ISENSE, O_FAT, O_FFOR, O_DUR, O_PARENT, O_LIBRUN,
-           O_HELP };
+           O_HELP, O_GAP, O_SHARE, O_ENC };
     static const struct option lo[] = {
         {"Ra", 1, 0, O_RA}, {"La", 1, 0, O_LA}, {"Ks", 1, 0, O_KS}, {"J", 1, 0, O_J},
         {"B", 1, 0, O_B}, {"Tc", 1, 0, O_TC}, {"vsup", 1, 0, O_VSUP}, {"cpr", 1, 0, O_CPR},
@@ -538,11 +542,15 @@ static void parse_args(int argc, char **argv)
         {"step", 1, 0, O_STEP}, {"driver", 1, 0, O_DRV}, {"isense", 1, 0, O_ISENSE},
         {"fault-at", 1, 0, O_FAT}, {"fault-for", 1, 0, O_FFOR}, {"duration", 1, 0, O_DUR},
         {"parent", 1, 0, O_PARENT}, {"simavr-run", 0, 0, O_LIBRUN}, {"help", 0, 0, O_HELP},
+        {"backlash", 1, 0, O_GAP}, {"load-share", 1, 0, O_SHARE}, {"encoder", 1, 0, O_ENC},
         {0, 0, 0, 0},
     };
     static const char *required[] = {"Ra", "La", "Ks", "J", "B", "Tc", "vsup"};
     int c, rt = 0, fast = 0;
     opt.p.cpr = 360;   /* EMG30 datasheet; labkit passes counts_per_rev anyway */
+    opt.p.gap = 0.0;   /* no backlash unless labkit passes its effect */
+    opt.p.load_share = 0.0;
+    opt.p.encoder_load = 0;
     while ((c = getopt_long(argc, argv, "h", lo, NULL)) != -1) {
         switch (c) {
         case O_RA: opt.p.Ra = number("Ra", optarg); opt.have |= 1u; break;
@@ -571,6 +579,13 @@ static void parse_args(int argc, char **argv)
         case O_DUR: opt.duration = number("duration", optarg); break;
         case O_PARENT: opt.parent = (long)number("parent", optarg); break;
         case O_LIBRUN: opt.library_run = 1; break;
+        case O_GAP: opt.p.gap = number("backlash", optarg); break;
+        case O_SHARE: opt.p.load_share = number("load-share", optarg); break;
+        case O_ENC:
+            if (!strcmp(optarg, "motor")) opt.p.encoder_load = 0;
+            else if (!strcmp(optarg, "load")) opt.p.encoder_load = 1;
+            else die("--encoder must be motor or load, got '%s'", optarg);
+            break;
         case O_HELP: case 'h': usage(stdout); exit(0);
         default: usage(stderr); exit(2);
         }
@@ -628,8 +643,9 @@ int main(int argc, char **argv)
         if (!truth)
             die("cannot write the truth log '%s'", opt.truth);
         fprintf(truth, "# labkit-hil truth log: t [s], v applied [V], i [A], omega [rad/s], "
-                       "theta [rad], counts (%d/rev), nsf (1 ok, 0 fault)\n", opt.p.cpr);
-        fprintf(truth, "t,v,i,omega,theta,counts,nsf\n");
+                       "theta [rad] (motor side), counts (%d/rev), nsf (1 ok, 0 fault), theta_load [rad] "
+                       "(beyond the backlash)\n", opt.p.cpr);
+        fprintf(truth, "t,v,i,omega,theta,counts,nsf,theta_load\n");
         fflush(truth);
     }
 

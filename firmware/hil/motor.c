@@ -14,12 +14,12 @@
  * (Cayley-Hamilton):
  *   e^(A h) = e^(m h) [cosh(s h) I + sinh(s h)/s (A - m I)],  s = sqrt(disc)
  * (cos/sin for disc < 0, the series for disc ~ 0).
- * d[] = {phi11, phi12, phi21, phi22, gv1, gv2, gt1, gt2, e^(-R h/L)}.
+ * d[] = {phi11, phi12, phi21, phi22, gv1, gv2, gt1, gt2, e^(-R h/L)}; J the inertia that moves.
  */
-static void discretise(const hil_params_t *p, double h, double d[9])
+static void discretise(const hil_params_t *p, double J, double h, double d[9])
 {
     double a = -p->Ra / p->La, b = -p->Ks / p->La;   /* row 1 of A, Eq. (1) */
-    double c = p->Ks / p->J, dd = -p->B / p->J;      /* row 2 of A, Eqs. (2)-(5) */
+    double c = p->Ks / J, dd = -p->B / J;            /* row 2 of A, Eqs. (2)-(5) */
     double mid = 0.5 * (a + dd), half = 0.5 * (a - dd);
     double disc = half * half + b * c;
     double C, S;
@@ -48,8 +48,8 @@ static void discretise(const hil_params_t *p, double h, double d[9])
         double m21 = (-c * q11 + a * q21) / det, m22 = (-c * q12 + a * q22) / det;
         d[4] = m11 / p->La;   /* times b_v = [1/L, 0] */
         d[5] = m21 / p->La;
-        d[6] = m12 / p->J;    /* times b_t = [0, 1/J] */
-        d[7] = m22 / p->J;
+        d[6] = m12 / J;       /* times b_t = [0, 1/J] */
+        d[7] = m22 / J;
     }
     d[8] = exp(-p->Ra * h / p->La);
 }
@@ -67,6 +67,14 @@ int hil_motor_init(hil_motor_t *m, const hil_params_t *p, double h, char *err, i
             return -1;
         }
     }
+    if (!isfinite(p->gap) || p->gap < 0 || p->gap > 0.35) {
+        snprintf(err, (size_t)errlen, "--backlash must be 0..0.35 rad, got %g", p->gap);
+        return -1;
+    }
+    if (!isfinite(p->load_share) || p->load_share < 0 || p->load_share > 0.99) {
+        snprintf(err, (size_t)errlen, "--load-share must be 0..0.99, got %g", p->load_share);
+        return -1;
+    }
     if (p->cpr <= 0) {
         snprintf(err, (size_t)errlen, "--cpr must be > 0, got %d", p->cpr);
         return -1;
@@ -79,7 +87,10 @@ int hil_motor_init(hil_motor_t *m, const hil_params_t *p, double h, char *err, i
     m->h = h;
     m->i = m->w = m->theta = 0.0;
     m->stuck = 1;
-    discretise(p, h, m->d);
+    m->wl = m->delta = 0.0;
+    m->contact = 0;
+    discretise(p, p->J, h, m->d);
+    discretise(p, (1.0 - p->load_share) * p->J, h, m->df);
     return 0;
 }
 
@@ -91,7 +102,7 @@ int hil_motor_init(hil_motor_t *m, const hil_params_t *p, double h, char *err, i
  * does is solved for and the shaft moves for the rest of it. Returns 1 if the
  * shaft is still stuck at the end.
  */
-static int from_rest(const hil_params_t *p, double *i, double *w, double *dtheta, double v, double hs)
+static int from_rest(const hil_params_t *p, double J, double *i, double *w, double *dtheta, double v, double hs)
 {
     double i_inf, i_end, drive, sgn, tau = 0.0, hm, T, d[9], i_new, w_new;
     double ii = *i;
@@ -121,7 +132,7 @@ static int from_rest(const hil_params_t *p, double *i, double *w, double *dtheta
         *i = ii;
         return 1;
     }
-    discretise(p, hm, d);
+    discretise(p, J, hm, d);
     T = -sgn * p->Tc;
     i_new = d[0] * ii + d[4] * v + d[6] * T;
     w_new = d[2] * ii + d[5] * v + d[7] * T;
@@ -135,45 +146,116 @@ static int from_rest(const hil_params_t *p, double *i, double *w, double *dtheta
     return 0;
 }
 
+/*
+ * One (sub-)step of hs [s] with inertia J [kg m^2] from (i, w, stuck), the voltage v held: the
+ * Coulomb stick test, the moving step, a stop inside the step (then stick or break away for the
+ * rest of it). d: discretise(p, J, hs) (NULL: computed here). Returns the angle turned [rad].
+ */
+static double advance(const hil_params_t *p, double J, const double *d, double hs, double v,
+                      double *i, double *w, int *stuck)
+{
+    double dl[9], dth;
+    if (hs <= 0.0)
+        return 0.0;
+    if (*stuck) {
+        *stuck = from_rest(p, J, i, w, &dth, v, hs);
+        return dth;
+    }
+    if (!d) {
+        discretise(p, J, hs, dl);
+        d = dl;
+    }
+    {
+        double sgn = *w > 0.0 ? 1.0 : -1.0;
+        double T = -sgn * p->Tc;   /* Coulomb torque opposes the motion [N m], Eq. (2) */
+        double i_new = d[0] * *i + d[1] * *w + d[4] * v + d[6] * T;
+        double w_new = d[2] * *i + d[3] * *w + d[5] * v + d[7] * T;
+        if (w_new * sgn <= 0.0) {
+            /* omega reaches zero inside the step, at about tau: stop there, then
+             * stick or break away (maybe the other way) for the rest of the step */
+            double tau = hs * *w / (*w - w_new), dc[9], d2;
+            discretise(p, J, tau, dc);
+            dth = 0.5 * *w * tau;
+            *i = dc[0] * *i + dc[1] * *w + dc[4] * v + dc[6] * T;
+            *stuck = from_rest(p, J, i, w, &d2, v, hs - tau);
+            return dth + d2;
+        }
+        dth = 0.5 * (*w + w_new) * hs;   /* trapezoidal angle */
+        *i = i_new;
+        *w = w_new;
+        return dth;
+    }
+}
+
+/* Backlash (motor.h): the motor side and the load, together or apart, over one step h. */
+static void backlash_step(hil_motor_t *m, double v)
+{
+    const hil_params_t *p = &m->p;
+    double h = m->h, hg = 0.5 * p->gap;
+    double J = p->J, Jf = (1.0 - p->load_share) * p->J, Jl = J - Jf;
+    if (m->contact != 0) {
+        double i1 = m->i, w1 = m->w;
+        int st1 = m->stuck;
+        double dth = advance(p, J, m->d, h, v, &i1, &w1, &st1);
+        if ((double)m->contact * (w1 - m->w) >= 0.0) {
+            /* the motor side pushes the load (or both rest): they turn together */
+            m->i = i1;
+            m->w = w1;
+            m->stuck = st1;
+            m->theta += dth;
+            m->wl = m->w;
+            return;
+        }
+        m->contact = 0;     /* the motor side falls back from the load: it moves alone */
+    }
+    {
+        double i1 = m->i, w1 = m->w, dnew;
+        int st1 = m->stuck;
+        double dth = advance(p, Jf, m->df, h, v, &i1, &w1, &st1);
+        dnew = m->delta + dth - m->wl * h;
+        if (-hg <= dnew && dnew <= hg) {
+            m->i = i1;
+            m->w = w1;
+            m->stuck = st1;
+            m->theta += dth;
+            m->delta = dnew;
+        } else {
+            /* the gap closes at the fraction f of the step (delta interpolated linearly) */
+            double s = dnew > hg ? 1.0 : -1.0;
+            double f = (s * hg - m->delta) / (dnew - m->delta);
+            m->theta += advance(p, Jf, NULL, f * h, v, &m->i, &m->w, &m->stuck);
+            /* inelastic impact: angular momentum kept, then the two turn together */
+            m->w = (Jf * m->w + Jl * m->wl) / J;
+            m->stuck = m->w == 0.0;
+            m->delta = s * hg;
+            m->contact = (int)s;
+            m->theta += advance(p, J, NULL, (1.0 - f) * h, v, &m->i, &m->w, &m->stuck);
+            m->wl = m->w;
+        }
+    }
+}
+
 void hil_motor_step(hil_motor_t *m, double v)
 {
     const hil_params_t *p = &m->p;
-    double h = m->h;
     if (v > p->v_supply)
         v = p->v_supply;
     else if (v < -p->v_supply)
         v = -p->v_supply;
+    if (p->gap > 0.0)
+        backlash_step(m, v);
+    else
+        m->theta += advance(p, p->J, m->d, m->h, v, &m->i, &m->w, &m->stuck);
+}
 
-    if (m->stuck) {
-        double dth;
-        m->stuck = from_rest(p, &m->i, &m->w, &dth, v, h);
-        m->theta += dth;
-    } else {
-        const double *d = m->d;
-        double sgn = m->w > 0.0 ? 1.0 : -1.0;
-        double T = -sgn * p->Tc;   /* Coulomb torque opposes the motion [N m], Eq. (2) */
-        double i_new = d[0] * m->i + d[1] * m->w + d[4] * v + d[6] * T;
-        double w_new = d[2] * m->i + d[3] * m->w + d[5] * v + d[7] * T;
-        if (w_new * sgn <= 0.0) {
-            /* omega reaches zero inside the step, at about tau: stop there, then
-             * stick or break away (maybe the other way) for the rest of the step */
-            double tau = h * m->w / (m->w - w_new), dc[9], i_c, dth;
-            discretise(p, tau, dc);
-            i_c = dc[0] * m->i + dc[1] * m->w + dc[4] * v + dc[6] * T;
-            m->theta += 0.5 * m->w * tau;
-            m->i = i_c;
-            m->stuck = from_rest(p, &m->i, &m->w, &dth, v, h - tau);
-            m->theta += dth;
-        } else {
-            m->theta += 0.5 * (m->w + w_new) * h;   /* trapezoidal angle */
-            m->i = i_new;
-            m->w = w_new;
-        }
-    }
+double hil_motor_theta_load(const hil_motor_t *m)
+{
+    return m->theta - m->delta;
 }
 
 long hil_motor_counts(const hil_motor_t *m)
 {
     /* as labkit.sim.counts_from_angle */
-    return (long)floor(m->theta * (double)m->p.cpr / (2.0 * M_PI) + 1e-9);
+    double th = m->p.encoder_load ? hil_motor_theta_load(m) : m->theta;
+    return (long)floor(th * (double)m->p.cpr / (2.0 * M_PI) + 1e-9);
 }

@@ -320,9 +320,9 @@ class PositionResult:
     """A position-loop run, at the controller's samples (plant-rate arrays end in ``_fine``).
 
     ``t`` [s], ``setpoint`` [rad] (as the controller used it), ``counts`` (encoder), ``theta``
-    [rad] (true angle at the encoder), ``u`` [V], ``speed_setpoint`` [rad/s] (cascade),
-    ``inside`` (dead band), ``t_fine``, ``theta_fine`` [rad], ``load_fine`` [rad] (the load's angle
-    when the model has backlash, else the same as ``theta_fine``).
+    [rad] (true angle of the motor side), ``u`` [V], ``speed_setpoint`` [rad/s] (cascade),
+    ``inside`` (dead band), ``load`` [rad] (the load's angle at the samples: beyond the backlash when
+    the model has it, else ``theta``), ``t_fine``, ``theta_fine`` [rad] (at the plant's rate).
     """
 
     t: np.ndarray
@@ -332,9 +332,9 @@ class PositionResult:
     u: np.ndarray
     speed_setpoint: np.ndarray
     inside: np.ndarray
+    load: np.ndarray
     t_fine: np.ndarray
     theta_fine: np.ndarray
-    load_fine: np.ndarray
     sample_time: float
     counts_per_rev: int
     controller: str = ""
@@ -368,7 +368,7 @@ def _setpoint_fn(setpoint) -> Callable:
 
 def simulate_position(model=None, controller: PositionController | None = None, setpoint=math.pi / 2,
                       duration: float = 3.0, *, sample_time: float = 0.05, dt: float = 1e-3,
-                      round_setpoint: bool = True, x0=None) -> PositionResult:
+                      round_setpoint: bool = True, sensor: str = "motor", x0=None) -> PositionResult:
     """The position loop in simulation: the controller every ``Ts`` on the encoder, the motor at ``dt``.
 
     Parameters
@@ -385,6 +385,9 @@ def simulate_position(model=None, controller: PositionController | None = None, 
         ``Ts`` [s] (default 0.05, the paper's); a whole number of ``dt``.
     round_setpoint : bool
         Round the setpoint to whole counts, as ``POS <counts>`` on the board (default True).
+    sensor : {"motor", "load"}
+        Where the encoder is: on the motor side (the EMG30's, default) or on the load, beyond the
+        gearbox's backlash (a load-side encoder; the same without backlash).
     x0 : State, optional
         Initial plant state.
     """
@@ -396,6 +399,8 @@ def simulate_position(model=None, controller: PositionController | None = None, 
         raise ParameterError("pass controller=PositionController(...) or imc_position_tuning(...).controller().")
     for name, v in (("duration", duration), ("sample_time", sample_time)):
         _number(name, v, "s", positive=True)
+    if sensor not in ("motor", "load"):
+        raise ParameterError(f"sensor must be 'motor' (the EMG30's encoder) or 'load', got {sensor!r}.")
     model = as_model(lab_motor() if model is None else model)
     plant = Plant(model, dt=dt, x0=x0)
     n_per = int(round(sample_time / plant.dt))
@@ -427,24 +432,20 @@ def simulate_position(model=None, controller: PositionController | None = None, 
     N = n * n_per
     th_fine = np.empty(N + 1)
     th_fine[0] = plant.theta
-    has_load = hasattr(plant, "load_theta")
-    load_fine = np.empty(N + 1) if has_load else th_fine
-    if has_load:
-        load_fine[0] = plant.load_theta
+    load = np.empty(n)
     seg = np.empty(n_per)
     for k in range(n):
-        c = plant.counts
-        counts[k], theta[k] = c, plant.theta
+        th_load = plant.theta_load
+        c = plant.counts if sensor == "motor" else int(math.floor(th_load * cpr / (2 * math.pi) + 1e-9))
+        counts[k], theta[k], load[k] = c, plant.theta, th_load
         uk = controller(c, float(sp_counts[k]), Ts)
         u[k], w_sp[k], inside[k] = uk, controller.speed_setpoint, controller.inside
         seg[:] = uk
         r = plant.run(seg)
         th_fine[k * n_per + 1:(k + 1) * n_per + 1] = r["theta"]
-        if has_load:
-            load_fine[k * n_per + 1:(k + 1) * n_per + 1] = r["load_theta"]
     return PositionResult(t=t, setpoint=sp_counts * k_rad, counts=counts, theta=theta, u=u, speed_setpoint=w_sp,
-                          inside=inside, t_fine=plant.dt * np.arange(N + 1), theta_fine=th_fine,
-                          load_fine=load_fine, sample_time=Ts, counts_per_rev=cpr,
+                          inside=inside, load=load, t_fine=plant.dt * np.arange(N + 1), theta_fine=th_fine,
+                          sample_time=Ts, counts_per_rev=cpr,
                           controller=controller.describe())
 
 

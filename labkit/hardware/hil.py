@@ -88,6 +88,18 @@ def _check_firmware_match(p: MotorParams) -> MotorParams:
     return p
 
 
+#: The effects the harness's motor (firmware/hil/motor.c) reproduces beside the base model.
+HARNESS_EFFECTS = ("backlash",)
+
+
+def backlash_params(model) -> list[str]:
+    """The harness options for a model's ``backlash`` effect (none without it)."""
+    e = model.effect("backlash") if hasattr(model, "effect") else None
+    if e is None:
+        return []
+    return ["--backlash", repr(float(e.gap)), "--load-share", repr(float(e.load_share))]   # [rad], [1]
+
+
 def _as_params(params) -> MotorParams:
     if params is None:
         return lab_motor()
@@ -96,12 +108,12 @@ def _as_params(params) -> MotorParams:
     from labkit.motor.model import MotorModel
 
     if isinstance(params, MotorModel):
-        if params.effects:
-            names = [e.name for e in params.effects]
+        other = [e.name for e in params.effects if e.name not in HARNESS_EFFECTS]
+        if other:
             raise ParameterError(
-                f"the simulated Arduino simulates the base motor (paper Eqs. 1-5) only; the model has "
-                f"effects {names!r} it cannot reproduce. Pass model.params, or use labkit.hardware.simdevice "
-                "for a simulated motor with effects."
+                f"the simulated Arduino simulates the base motor (paper Eqs. 1-5) and {list(HARNESS_EFFECTS)!r} "
+                f"only; the model has effects {other!r} it cannot reproduce. Pass model.params, or use "
+                "labkit.hardware.simdevice for a simulated motor with effects."
             )
         return _check_firmware_match(params.params)
     raise ParameterError(
@@ -137,9 +149,10 @@ class SimulatedArduino:
 
     Parameters
     ----------
-    params : MotorParams, optional
+    params : MotorParams or MotorModel, optional
         The motor at the output shaft (default :func:`labkit.motor.params.lab_motor`,
-        the EMG30 with the lab's record-and-plates load, tau ~ 157 ms).
+        the EMG30 with the lab's record-and-plates load, tau ~ 157 ms); a MotorModel may carry
+        the ``backlash`` effect (the harness's motor has it, :data:`HARNESS_EFFECTS`).
     realtime : bool
         True (default): simulated time follows the wall clock, as a real board.
         False: as fast as the host allows (measured 6x real time streaming
@@ -165,6 +178,9 @@ class SimulatedArduino:
         Physics step [s] (default 50 us; the voltage is held over it, the step is exact).
     startup_timeout : float
         Seconds to wait for the harness to report its pty.
+    encoder : {"motor", "load"}
+        Where the simulated encoder is: on the motor shaft (the EMG30's, default) or on the load,
+        beyond the gearbox's backlash (``params`` a MotorModel with the ``backlash`` effect).
 
     Attributes
     ----------
@@ -187,8 +203,13 @@ class SimulatedArduino:
         truth_period: float = 1e-3,
         step: float = 50e-6,
         startup_timeout: float = 10.0,
+        encoder: str = "motor",
     ) -> None:
         self.params = _as_params(params)
+        self.model = params if hasattr(params, "effects") else None
+        if encoder not in ("motor", "load"):
+            raise ParameterError(f"encoder must be 'motor' (the EMG30's, on the motor shaft) or 'load', got {encoder!r}.")
+        self.encoder = encoder
         if driver not in DRIVERS:
             raise ParameterError(f"driver must be one of {sorted(DRIVERS)!r}, got {driver!r}.")
         for name, value, lo, hi, unit in (
@@ -230,6 +251,10 @@ class SimulatedArduino:
     def command(self) -> list[str]:
         """The harness command line this object runs."""
         cmd = [str(self.harness), "--firmware", str(self.firmware), *harness_params(self.params)]
+        if self.model is not None:
+            cmd += backlash_params(self.model)
+        if self.encoder != "motor":
+            cmd += ["--encoder", self.encoder]
         cmd += ["--realtime" if self.realtime else "--fast", "--driver", self.driver]
         cmd += ["--step", repr(self.step), "--fault-for", repr(self.fault_for)]
         cmd += ["--parent", str(os.getpid())]
@@ -370,7 +395,8 @@ def read_truth_log(path: str | os.PathLike):
     """Read a harness truth log (CSV, ``#`` comment line) into a DataFrame.
 
     Columns: ``t`` [s], ``v`` applied voltage [V], ``i`` current [A], ``omega``
-    [rad/s], ``theta`` [rad], ``counts`` (encoder), ``nsf`` (1 ok, 0 fault).
+    [rad/s], ``theta`` [rad] (motor side), ``counts`` (encoder), ``nsf`` (1 ok, 0 fault),
+    ``theta_load`` [rad] (the load, beyond the backlash; ``theta`` without it).
     """
     import pandas as pd
 

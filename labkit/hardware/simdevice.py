@@ -44,13 +44,16 @@ class SimulatedMotor(MotorBase):
         Internal integration step [s] (default 1e-3, 1 kHz: the firmware's control tick).
     realtime : bool
         Pace samples by ``clock`` (True) or advance virtual time per read (False, default).
+    encoder : {"motor", "load"}
+        Where the encoder is: on the motor shaft (the EMG30's, default) or on the load, beyond a
+        ``backlash`` effect's dead angle (as the simulated Arduino's ``encoder``).
     clock, sleep : callables
         Monotonic clock [s] and sleep function used in real-time mode (inject fakes in tests).
     """
 
     def __init__(self, model=None, *, sample_time: float = DEFAULT_SAMPLE_TIME, dt: float = 1e-3,
                  realtime: bool = False, clock: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
+                 sleep: Callable[[float], None] = time.sleep, encoder: str = "motor") -> None:
         from labkit.motor.params import lab_motor
         from labkit.motor.sim import Plant
 
@@ -62,6 +65,9 @@ class SimulatedMotor(MotorBase):
             raise ParameterError(
                 f"sample_time = {sample_time!r} s must be a whole number of internal steps dt = {dt!r} s."
             )
+        if encoder not in ("motor", "load"):
+            raise ParameterError(f"encoder must be 'motor' (the EMG30's, on the motor shaft) or 'load', got {encoder!r}.")
+        self.encoder = encoder
         p = self.plant.model.params
         self.counts_per_rev = int(p.counts_per_rev)
         self.v_supply = float(p.v_supply)
@@ -77,7 +83,7 @@ class SimulatedMotor(MotorBase):
         self._target = 0              # its setpoint [counts]
         self._sine = None             # the sine excitation (_Sine) or None
         self._seq = 0
-        self._counts_prev = self.plant.counts
+        self._counts_prev = self._counts()
         self._omega = 0.0             # last measured speed [rad/s]
         self._queue: collections.deque[Sample] = collections.deque()
         self._last: Sample | None = None
@@ -88,7 +94,7 @@ class SimulatedMotor(MotorBase):
         """One sample period: hold the voltage for Ts, measure, run the PI, emit the sample."""
         self.plant.hold(self._u, self.sample_time)
         self._seq += 1
-        counts = self.plant.counts
+        counts = self._counts()
         omega = omega_from_counts(counts - self._counts_prev, 1, self.sample_time, self.counts_per_rev)
         self._counts_prev = counts
         self._omega = omega
@@ -111,6 +117,11 @@ class SimulatedMotor(MotorBase):
         self._record(s)
         self._last = s
         return s
+
+    def _counts(self) -> int:
+        if self.encoder == "motor":
+            return self.plant.counts
+        return int(math.floor(self.plant.theta_load * self.counts_per_rev / (2 * math.pi) + 1e-9))
 
     def _setpoint_now(self) -> float:
         if self._pid is not None:
