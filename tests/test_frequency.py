@@ -29,7 +29,7 @@ def test_lockin_recovers_gain_phase_and_its_interval_covers_the_truth():
     f, gain, phase = 0.7, 1.9, -0.8
     u = 6 + 3 * np.sin(2 * math.pi * f * t)
     hits = 0
-    for k in range(40):
+    for _ in range(40):
         y = 11 + 0.2 * t + gain * 3 * np.sin(2 * math.pi * f * t + phase) + rng.normal(0, 0.5, t.size)
         p = lockin(t, u, y, f)
         assert p.gain_db == pytest.approx(20 * math.log10(gain), abs=0.3)

@@ -420,7 +420,9 @@ def test_shipped_example_class_grades_as_its_manifest_says():
             assert "but the hidden effect is" in failed.pop(f"{M}.effect")
             assert set(failed) <= {f"{M}.effect_params", f"{M}.rmse_after"}
         elif did.startswith("tampered"):
-            assert set(failed) == {"03-step-test.K", "03-step-test.tau", "04-imc-tuning.Kc", "04-imc-tuning.Ti"}
+            # every lesson computed from runs/step-03.csv: 03, 04, and 09, 10 (their gains and delay)
+            uses_step = {"03-step-test", "04-imc-tuning", "09-position-control", "10-frequency-response"}
+            assert set(failed) == {k for k in grading.all_items() if k.split(".")[0] in uses_step}
             assert all("sha256 mismatch" in r for r in failed.values())
         elif did.startswith("malformed"):
             assert len(failed) == n and "not valid JSON" in g.problems[0]
@@ -496,6 +498,60 @@ def hand_mean_last(path, column, seconds):
     \"""Mean of a column over the last seconds of a recording.\"""
     d = hand_csv(path)
     return d[column][d["t"] >= d["t"][-1] - seconds].mean()
+
+
+def hand_settling(t, counts, target):
+    \"""Time from the first sample after which the count stays within +/-1 of target [s].\"""
+    t, c = np.asarray(t, float), np.asarray(counts, float)
+    out = np.flatnonzero(np.abs(c - target) > 1)
+    return t[out[-1] + 1] - t[0] if out.size else 0.0
+
+
+def hand_cycle(path, seconds=15.0):
+    \"""Half the swing [counts] and the mean time between rises through its middle [s], last seconds.\"""
+    d = hand_csv(path)
+    keep = d["t"] >= d["t"][-1] - seconds
+    t, c = d["t"][keep], d["counts"][keep]
+    mid = 0.5 * (c.max() + c.min())
+    rises = t[1:][(c[:-1] < mid) & (c[1:] >= mid)]
+    return 0.5 * (c.max() - c.min()), np.diff(rises).mean()
+
+
+def hand_lockin(path, f, settle=0.6):
+    \"""y/u at f [Hz] by least squares on the segment tagged f (setpoint column), after settle [s].\"""
+    d = hand_csv(path)
+    seg = d["setpoint"] == f
+    t, u, y = d["t"][seg], d["u"][seg], d["omega"][seg]
+    keep = t >= t[0] + settle
+    t, u, y = t[keep], u[keep], y[keep]
+    X = np.column_stack([np.ones_like(t), t, np.cos(2 * np.pi * f * t), np.sin(2 * np.pi * f * t)])
+    cu, cy = (np.linalg.lstsq(X, v, rcond=None)[0] for v in (u, y))
+    return complex(cy[2], -cy[3]) / complex(cu[2], -cu[3])
+
+
+def hand_freqs(path):
+    d = hand_csv(path)
+    return sorted(set(d["setpoint"][d["setpoint"] > 0]))
+
+
+def hand_delay(path, tau, f_max=5.0):
+    \"""Slope of the phase beyond the lag tau, through the origin: the delay [s].\"""
+    fs = np.array([f for f in hand_freqs(path) if f <= f_max])
+    ph = np.degrees(np.unwrap(np.angle([hand_lockin(path, f) for f in fs]))) + np.degrees(np.arctan(2 * np.pi * fs * tau))
+    return -(fs @ ph) / (fs @ fs) / 360.0
+
+
+def hand_phase_margin(path, Kc, Ti, Ts=0.05):
+    \"""180 + phase of the PI x the measured points where |L| crosses 1 (interpolated in log f).\"""
+    fs = np.array(hand_freqs(path))
+    z = np.exp(2j * np.pi * fs * Ts)
+    L = (Kc + Kc * Ts / Ti / (z - 1)) * np.array([hand_lockin(path, f) for f in fs])
+    ph = np.degrees(np.unwrap(np.angle(L)))
+    ph -= 360 * np.ceil(ph[0] / 360)
+    g = np.log(np.abs(L))
+    k = int(np.flatnonzero((g[:-1] >= 0) & (g[1:] < 0))[0])
+    a = g[k] / (g[k] - g[k + 1])
+    return 180 + ph[k] + a * (ph[k + 1] - ph[k])
 """
 
 #: What a student types for each exercise placeholder (``NAME = ...``), per notebook. Every
@@ -546,6 +602,26 @@ SOLUTIONS = {
         # read off the printed staircase (the report's text), not the chain list the check compares with
         "MY_CHAIN": '[ln.split()[1] for ln in d2.report().split("chain (RMSE staircase):")[1].splitlines()'
                     ' if ln.strip().startswith("+")]',
+    },
+    "09-position-control": {
+        "Kp": '1 / (hand_step(step_file)[0] * (tau_cl + 0.05 / 2))',      # IMC, theta = Ts/2 (t_d = 0)
+        "Td": "hand_step(step_file)[1]",
+        "Ti": "4 * (tau_cl + 0.05 / 2)",
+        "settling_cascade": 'hand_settling(runs["cascade (P around the speed PI)"].t, runs["cascade (P around the speed PI)"].counts, 90)',
+        "overshoot_pid": 'runs["PID on the angle"].counts.max() - 90',
+        "following_error": 'np.abs(profile_runs["trapezoid", 0.0].setpoint_counts - profile_runs["trapezoid", 0.0].counts).max()',
+        "e_max": "0.040 * 7.10 / (0.510 * Kp_used) * 360 / (2 * np.pi)",   # Tc Ra / (Ks Kp), in counts
+        "cycle_amplitude": 'hand_cycle("runs/cycle-09.csv")[0]',
+        "cycle_period": 'hand_cycle("runs/cycle-09.csv")[1]',
+        "settling_kit": 'hand_settling(hand_csv("runs/move-09.csv")["t"], hand_csv("runs/move-09.csv")["counts"], 90)',
+        "overshoot_kit": 'max(hand_csv("runs/move-09.csv")["counts"].max() - 90, 0)',
+    },
+    "10-frequency-response": {
+        "K_bode": 'abs(hand_lockin("runs/sweep-10.csv", hand_freqs("runs/sweep-10.csv")[0]))',
+        "delay": 'hand_delay("runs/sweep-10.csv", hand_step("runs/step-03.csv")[1])',
+        "dz_change": '20 * np.log10(abs(hand_lockin("runs/amplitude-dz-3.5V-10.csv", 1.5)) '
+                     '/ abs(hand_lockin("runs/amplitude-dz-1V-10.csv", 1.5)))',
+        "phase_margin": 'hand_phase_margin("runs/sweep-10.csv", Kc, Ti)',
     },
 }
 _PLACEHOLDER = r"^(\s*)({name})\s*=\s*(\.\.\.|None)(?=\s|$)"

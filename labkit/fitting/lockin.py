@@ -177,6 +177,38 @@ def sweep_response(df, *, settle: float = 0.5, column: str = "omega") -> list[Fr
     return out
 
 
+def delay_from_phase(f, H, tau: float, *, f_max: float | None = None) -> float:
+    """The delay ``D`` [s] in a measured response ``H`` at ``f`` [Hz] beyond a first-order lag ``tau`` [s].
+
+    The phase left after adding back the lag's ``arctan(2 pi f tau)`` is a pure delay's
+    ``-360 f D`` degrees; ``D`` is its least-squares slope through the origin over ``f <= f_max``
+    (default all points).
+    """
+    from labkit.control.frequency import phase_deg
+
+    f = np.asarray(f, dtype=float)
+    if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not tau >= 0:
+        raise ParameterError(f"tau must be a time constant >= 0 [s], got {tau!r}.")
+    excess = phase_deg(np.asarray(H, dtype=complex), near=0.0) + np.degrees(np.arctan(2 * math.pi * f * tau))
+    use = f <= (f_max if f_max is not None else np.inf)
+    if np.count_nonzero(use) < 2:
+        raise SignalError(f"fewer than two frequencies at or below f_max = {f_max!r} Hz.")
+    slope = float(np.sum(f[use] * excess[use]) / np.sum(f[use] ** 2))     # [deg/Hz]
+    return -slope / 360.0
+
+
+def sweep_file_response(path, *, settle: float = 0.6) -> list[FrequencyPoint]:
+    """:func:`sweep_response` of a recorded sweep CSV (``labkit.hardware.axis.run_sweep``: the
+    frequency in its ``setpoint`` column)."""
+    from labkit.measurement.files import load_measurement
+
+    df = load_measurement(path)
+    if "setpoint" not in df:
+        raise SignalError(f"{str(path)!r} has no setpoint column: it is not a recorded sweep (labkit sweep).")
+    df = df.assign(f=df["setpoint"])
+    return sweep_response(df, settle=settle)
+
+
 @dataclass(frozen=True)
 class SpectralEstimate:
     """A frequency response from a broadband run (chirp): arrays over ``frequency`` [Hz]."""

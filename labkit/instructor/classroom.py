@@ -2,7 +2,7 @@
 
 Everything here is **generated example data**, never real students' work:
 
-* :func:`do_lessons` does lessons 02-07 on the simulated kit the way the
+* :func:`do_lessons` does lessons 02-07, 09 and 10 on the simulated kit the way the
   notebooks do (same labkit functions, same files, same :func:`labkit.instructor.results.export`
   calls), for one made-up student, with small student-to-student differences
   (their own load measurements, encoder noise, mystery file);
@@ -202,7 +202,76 @@ def lesson_07(st: Student, rng: np.random.Generator, *, diagnose: bool = True) -
             [f"{RUNS}/mystery-07.csv"])
 
 
-LESSONS = (lesson_02, lesson_03_04, lesson_05, lesson_06, lesson_07)
+def lesson_09(st: Student, rng: np.random.Generator) -> None:
+    """09-position-control: IMC position gains (tau_cl = 0.2 s) from the step file, the cascade's 90 degree
+    step on the kit, and the limit cycle of a fast PID with 2 degrees of backlash and a load-side encoder
+    (as notebook 09)."""
+    import math
+
+    from labkit.control.position import imc_position_tuning, limit_cycle, position_metrics
+    from labkit.fitting.fopdt import identify_step
+    from labkit.hardware.axis import run_move
+    from labkit.hardware.simdevice import SimulatedMotor
+    from labkit.measurement.files import load_measurement
+    from labkit.motor.effects import create
+    from labkit.motor.model import MotorModel
+
+    runs = st.folder / RUNS
+    model = identify_step(load_measurement(runs / "step-03.csv")).p632
+    g = imc_position_tuning(model, tau_cl=0.2, sample_time=0.05)
+    cascade = imc_position_tuning(model, tau_cl=0.2, sample_time=0.05, structure="cascade").controller()
+    with SimulatedMotor(st.kit) as motor:
+        run_move(motor, cascade, target=90, duration=4.0, record=runs / "move-09.csv")
+    geared = MotorModel(st.kit).with_effects(create("backlash", gap=math.radians(2.0), load_share=0.9))
+    fast = imc_position_tuning(model, tau_cl=0.05, sample_time=0.05).controller()
+    with SimulatedMotor(geared, encoder="load") as motor:
+        run_move(motor, fast, target=90, duration=30.0, record=runs / "cycle-09.csv")
+    mv = load_measurement(runs / "move-09.csv")
+    m = position_metrics(mv.t, mv.setpoint, mv.counts)
+    cyc = load_measurement(runs / "cycle-09.csv")
+    lc = limit_cycle(cyc.t, cyc.counts, t_from=cyc.t.iloc[-1] - 15.0)
+    _export(st, "09-position-control",
+            {"tau_cl": 0.2, "Kp": g.Kp, "Ti": g.Ti, "Td": g.Td, "settling_time": m["settling_time"],
+             "overshoot_counts": m["overshoot_counts"], "cycle_amplitude": lc.amplitude_counts,
+             "cycle_period": lc.period},
+            [f"{RUNS}/step-03.csv", f"{RUNS}/move-09.csv", f"{RUNS}/cycle-09.csv"])
+
+
+def lesson_10(st: Student, rng: np.random.Generator) -> None:
+    """10-frequency-response: the stepped-sine sweep of the kit, its static gain, delay and phase margin with
+    lesson 04's PI, and the deadzone kit's gain change between two amplitudes (as notebook 10)."""
+    from labkit.control import frequency as fr
+    from labkit.fitting.fopdt import identify_step
+    from labkit.fitting.lockin import delay_from_phase, sweep_file_response
+    from labkit.hardware.axis import run_sweep, sweep_frequencies
+    from labkit.hardware.simdevice import SimulatedMotor
+    from labkit.measurement.files import load_measurement
+    from labkit.motor.effects import create
+    from labkit.motor.model import MotorModel
+
+    runs = st.folder / RUNS
+    with SimulatedMotor(st.kit) as motor:
+        run_sweep(motor, sweep_frequencies(0.05, n=14), offset=6.0, amplitude=3.0, record=runs / "sweep-10.csv")
+    pts = sweep_file_response(runs / "sweep-10.csv")
+    f = np.array([p.frequency for p in pts])
+    H = np.array([p.H for p in pts])
+    tau = identify_step(load_measurement(runs / "step-03.csv")).p632.tau
+    pm = fr.margins_from_response(f, fr.pi_response(st.gains.Kc, st.gains.Ti, 0.05, f) * H).phase_margin
+    dz_kit = MotorModel(st.kit).with_effects(create("deadzone", u_dead=1.5))
+    gain15 = {}
+    for A in (1.0, 3.5):
+        path = runs / f"amplitude-dz-{A:g}V-10.csv"
+        with SimulatedMotor(dz_kit) as motor:
+            run_sweep(motor, [0.3, 0.8, 1.5, 3.0], offset=4.0, amplitude=A, min_seconds=4.0, record=path)
+        gain15[A] = next(p.gain_db for p in sweep_file_response(path) if p.frequency == 1.5)
+    _export(st, "10-frequency-response",
+            {"static_gain": float(abs(H[0])), "delay": delay_from_phase(f, H, tau, f_max=5.0), "phase_margin": pm,
+             "dz_gain_change_db": gain15[3.5] - gain15[1.0], "Kc": st.gains.Kc, "Ti": st.gains.Ti},
+            [f"{RUNS}/sweep-10.csv", f"{RUNS}/step-03.csv", f"{RUNS}/amplitude-dz-1V-10.csv",
+             f"{RUNS}/amplitude-dz-3.5V-10.csv"])
+
+
+LESSONS = (lesson_02, lesson_03_04, lesson_05, lesson_06, lesson_07, lesson_09, lesson_10)
 
 
 def do_lessons(folder: str | os.PathLike, student_id: str, seed: int, *,

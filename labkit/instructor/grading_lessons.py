@@ -506,6 +506,122 @@ def _lesson(name: str, items: tuple[str, ...], fn) -> Lesson:
 
 
 #: Every graded lesson, in course order: name -> :class:`Lesson` (its items and grading function).
+# --- lesson 09: position control ---------------------------------------------------------------
+TOLERANCES.update({
+    "09-position-control.Kp": Tolerance(0.10, why="IMC for the integrating plant, Kp = 1 / (K (tau_cl + td + Ts/2)), "
+                                                  "K and tau of the closest identification method: K's 5 % and the "
+                                                  "dead time's share"),
+    "09-position-control.Ti": Tolerance(0.10, why="SIMC Ti = 4 (tau_cl + td + Ts/2): as Kp"),
+    "09-position-control.Td": Tolerance(0.10, why="Td = tau: tau's tolerance"),
+    "09-position-control.settling_time": Tolerance(0.10, atol=0.051, why="settling to +/-1 count of the student's "
+                                                   "move file (position_metrics), known to one sample (50 ms)"),
+    "09-position-control.overshoot_counts": Tolerance(0.10, atol=0.5, why="a whole number of counts: half a count"),
+    "09-position-control.cycle_amplitude": Tolerance(0.10, atol=0.25, why="half the peak-to-peak count over the last "
+                                                     "15 s of the cycle file (limit_cycle): whole counts, so a quarter"),
+    "09-position-control.cycle_period": Tolerance(0.15, why="mean time between the count's rises, read off a 50 ms "
+                                                  "staircase: as the notebook's check (15 %)"),
+})
+
+
+def grade_position_control(ctx: LessonContext) -> dict[str, Outcome]:
+    """The IMC position gains from the step file and tau_cl; settling time and overshoot of the
+    student's move file; amplitude and period of the limit cycle in the student's cycle file."""
+    from labkit.control.position import imc_position_tuning
+
+    ident, rel = _step_identification(ctx)
+    out: dict[str, Outcome] = {}
+    try:
+        tau_cl = ctx.number("tau_cl", positive=True)
+        gains = {m.method: imc_position_tuning(m.K, m.tau, 0.0, tau_cl=tau_cl, sample_time=0.05)
+                 for m in ident.methods}      # the lesson's Ts = 50 ms
+        out["Kp"] = _closest(ctx, "Kp", {k: g.Kp for k, g in gains.items()}, "V/rad", rel)
+        out["Ti"] = _closest(ctx, "Ti", {k: g.Ti for k, g in gains.items()}, "s", rel)
+        out["Td"] = _closest(ctx, "Td", {k: g.Td for k, g in gains.items()}, "s", rel)
+    except ItemError as exc:
+        out.update({k: Outcome(FAIL, f"{exc}: the gains cannot be recomputed") for k in ("Kp", "Ti", "Td")})
+    out.update(_grade_position_files(ctx))
+    return out
+
+
+def _grade_position_files(ctx: LessonContext) -> dict[str, Outcome]:
+    """settling_time, overshoot_counts from the move file; cycle_amplitude, cycle_period from the cycle file."""
+    from labkit.control.position import limit_cycle, position_metrics
+
+    out: dict[str, Outcome] = {}
+    move, move_rel = ctx.data_file((".csv",), 1)
+    df = read_table(move, ("t", "counts", "setpoint"))
+    m = ctx.grader.cached("position_metrics", move, lambda p: position_metrics(
+        df["t"].to_numpy(float), df["setpoint"].to_numpy(float), df["counts"].to_numpy(float)))
+    if math.isfinite(m["settling_time"]):
+        out["settling_time"] = ctx.compare("settling_time", m["settling_time"], unit="s", source=move_rel)
+    else:
+        out["settling_time"] = Outcome(FAIL, f"the move in {move_rel} never stays within +/-1 count: no settling time")
+    out["overshoot_counts"] = ctx.compare("overshoot_counts", m["overshoot_counts"], unit="counts", source=move_rel)
+    cyc, cyc_rel = ctx.data_file((".csv",), 2)
+    dc = read_table(cyc, ("t", "counts"))
+    t = dc["t"].to_numpy(float)
+    lc = ctx.grader.cached("limit_cycle", cyc, lambda p: limit_cycle(t, dc["counts"].to_numpy(float), t_from=t[-1] - 15.0))
+    out["cycle_amplitude"] = ctx.compare("cycle_amplitude", lc.amplitude_counts, unit="counts", source=cyc_rel)
+    if lc.cycling:
+        out["cycle_period"] = ctx.compare("cycle_period", lc.period, unit="s", source=cyc_rel)
+    else:
+        out["cycle_period"] = Outcome(FAIL, f"{cyc_rel} shows no limit cycle over its last 15 s: no period to compare")
+    return out
+
+
+# --- lesson 10: frequency response ---------------------------------------------------------------
+TOLERANCES.update({
+    "10-frequency-response.static_gain": Tolerance(0.05, why="|G| at the sweep's lowest frequency by lock-in; "
+                                                   "reading dB off the plot: 5 % is 0.4 dB"),
+    "10-frequency-response.delay": Tolerance(0.10, atol=0.005, why="slope of the phase beyond the FOPDT lag of the "
+                                             "student's step file, up to half the Nyquist frequency; read off a plot"),
+    "10-frequency-response.phase_margin": Tolerance(0.10, why="180 + angle of (the student's PI x the measured "
+                                                    "points) at |L| = 1, interpolated: as the notebook's check"),
+    "10-frequency-response.dz_gain_change_db": Tolerance(0.15, atol=0.1, why="difference of two lock-in gains "
+                                                         "[dB] at 1.5 Hz, read off a plot"),
+})
+
+
+def grade_frequency_response(ctx: LessonContext) -> dict[str, Outcome]:
+    """Lock-in of the student's sweep file: the static gain, the delay beyond the FOPDT lag of the
+    step file, the phase margin with the exported PI; the deadzone's gain change at 1.5 Hz from the
+    two amplitude files."""
+    import numpy as np
+
+    from labkit.control import frequency as fr
+    from labkit.fitting.fopdt import identify_step
+    from labkit.fitting.lockin import delay_from_phase, sweep_file_response
+
+    sweep, sweep_rel = ctx.data_file((".csv",), 0)
+    pts = ctx.grader.cached("sweep_response", sweep, sweep_file_response)
+    f = np.array([p.frequency for p in pts])
+    H = np.array([p.H for p in pts])
+    Ts = 0.05
+    out = {"static_gain": ctx.compare("static_gain", float(abs(H[np.argmin(f)])), unit="(rad/s)/V", source=sweep_rel)}
+    step, step_rel = ctx.data_file((".csv",), 1)
+    tau = ctx.grader.cached("identify_step", step, lambda p: identify_step(read_table(p))).p632.tau
+    out["delay"] = ctx.compare("delay", delay_from_phase(f, H, tau, f_max=0.25 / Ts), unit="s",
+                               source=f"{sweep_rel} and {step_rel}")
+    try:
+        kc, ti = ctx.number("Kc", positive=True), ctx.number("Ti", positive=True)
+        pm = fr.margins_from_response(f, fr.pi_response(kc, ti, Ts, f) * H).phase_margin
+        out["phase_margin"] = ctx.compare("phase_margin", pm, unit="deg", source=f"{sweep_rel}, Kc {kc:.4g}, Ti {ti:.4g}")
+    except ItemError as exc:
+        out["phase_margin"] = Outcome(FAIL, f"{exc}: the loop cannot be recomputed")
+    small, small_rel = ctx.data_file((".csv",), 2)
+    large, _ = ctx.data_file((".csv",), 3)
+
+    def gain_at(path, freq=1.5):
+        for p in ctx.grader.cached("sweep_response", path, sweep_file_response):
+            if abs(p.frequency - freq) < 1e-9:
+                return p.gain_db
+        raise DataFileError(f"{path.name!r} has no {freq:g} Hz segment; record it with the lesson's frequencies.")
+
+    out["dz_gain_change_db"] = ctx.compare("dz_gain_change_db", gain_at(large) - gain_at(small), unit="dB",
+                                           source=f"{small_rel} and the large-amplitude file")
+    return out
+
+
 LESSONS: dict[str, Lesson] = {les.name: les for les in (
     _lesson("02-inertia", ("J_load", "J_estimated", "J_motor"), grade_inertia),
     _lesson("03-step-test", ("K", "tau"), grade_step_test),
@@ -513,6 +629,10 @@ LESSONS: dict[str, Lesson] = {les.name: les for les in (
     _lesson("05-windup", ("overshoot_none", "settling_none", "overshoot_conditional", "settling_conditional"), grade_windup),
     _lesson("06-hardware-run", ("K", "tau", "Kc", "Ti", "rmse_vs_simulation"), grade_hardware_run),
     _lesson("07-model-vs-measurement", ("effect", "effect_params", "rmse_before", "rmse_after"), grade_model_vs_measurement),
+    _lesson("09-position-control", ("Kp", "Ti", "Td", "settling_time", "overshoot_counts", "cycle_amplitude",
+                                    "cycle_period"), grade_position_control),
+    _lesson("10-frequency-response", ("static_gain", "delay", "phase_margin", "dz_gain_change_db"),
+            grade_frequency_response),
 )}
 #: Course notebooks that may export practice values but are not graded (not reported as unknown).
 UNGRADED_LESSONS = {"00-getting-started": "practice export", "01-modelling": "no export",

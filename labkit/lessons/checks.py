@@ -48,7 +48,7 @@ def _fmt(x) -> str:
 
 
 def check_close(name: str, answer, expected: float, rtol: float = 0.05, *, unit: str = "",
-                why: str = "", hint: str = "") -> CheckResult:
+                why: str = "", hint: str = "", atol: float = 0.0) -> CheckResult:
     """Compare a student's number with the value labkit computes from the same data.
 
     Parameters
@@ -60,6 +60,8 @@ def check_close(name: str, answer, expected: float, rtol: float = 0.05, *, unit:
     unit : unit to print
     why : one sentence on where the reference comes from
     hint : what to look at when the answer is off
+    atol : also accepted: an absolute error up to this (in ``unit``; default 0), for references
+        that can be 0 or are known to a step only (a count, a sample)
     """
     u = f" {unit}" if unit else ""
     if answer is None or answer is Ellipsis:
@@ -71,8 +73,9 @@ def check_close(name: str, answer, expected: float, rtol: float = 0.05, *, unit:
     if not math.isfinite(a):
         return _say(False, f"✗ {name}: {a!r} is not finite.")
     err = abs(a - expected) / max(abs(expected), 1e-300)
-    if err <= rtol:
-        return _say(True, f"✓ {name} = {_fmt(a)}{u} is right (reference {_fmt(expected)}{u}, within {rtol:.0%}). {why}".rstrip())
+    if err <= rtol or abs(a - expected) <= atol:
+        within = f"within {rtol:.0%}" + (f" or {_fmt(atol)}{u}" if atol else "")
+        return _say(True, f"✓ {name} = {_fmt(a)}{u} is right (reference {_fmt(expected)}{u}, {within}). {why}".rstrip())
     direction = "high" if a > expected else "low"
     ratio = a / expected if expected else math.inf
     extra = ""
@@ -81,5 +84,7 @@ def check_close(name: str, answer, expected: float, rtol: float = 0.05, *, unit:
         if abs(ratio / factor - 1) < rtol or abs(ratio * factor - 1) < rtol:
             extra = f" You are off by {label}."
             break
+    allowed = f"{rtol:.0%}" + (f" or {_fmt(atol)}{u}" if atol else "")
+    off = f"{err:.0%} off" if expected else f"{_fmt(abs(a - expected))}{u} off"
     return _say(False, f"✗ {name} = {_fmt(a)}{u} is too {direction}: the reference is {_fmt(expected)}{u} "
-                       f"({err:.0%} off, {rtol:.0%} allowed).{extra} {hint}".rstrip())
+                       f"({off}, {allowed} allowed).{extra} {hint}".rstrip())
