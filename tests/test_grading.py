@@ -85,7 +85,15 @@ def test_each_number_is_recomputed_from_the_students_own_file(variant, good):
      ("03-step-test", "tau", 1.0 / 0.632, "off, 10% allowed"),
      ("04-imc-tuning", "Kc", 3.0, "off, 10% allowed"),
      ("04-imc-tuning", "Ti", 0.7, "off, 10% allowed"),
-     ("05-windup", "settling_none", 1.3, "off")],
+     ("05-windup", "settling_none", 1.3, "off"),
+     ("09-position-control", "Kp", 1.3, "off, 10% allowed"),
+     ("09-position-control", "Td", 2.0, "off, 10% allowed"),
+     ("09-position-control", "cycle_period", 1.5, "off, 15% allowed"),
+     ("09-position-control", "cycle_amplitude", 2.0, "off"),
+     ("10-frequency-response", "static_gain", 1.12, "off, 5% allowed"),
+     ("10-frequency-response", "delay", 2.0, "off"),
+     ("10-frequency-response", "phase_margin", 0.8, "off, 10% allowed"),
+     ("10-frequency-response", "dz_gain_change_db", 1.6, "off")],
 )
 def test_wrong_numbers_fail_with_the_reason(variant, lesson, name, factor, words):
     bob = variant()

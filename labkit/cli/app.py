@@ -24,6 +24,7 @@ COMMAND_MODULES = [
     "labkit.cli.ports",
     "labkit.cli.step",
     "labkit.cli.run",
+    "labkit.cli.axis",
     "labkit.cli.diagnose",
     "labkit.cli.mystery",
     "labkit.cli.lessons",
