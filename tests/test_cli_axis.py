@@ -13,7 +13,7 @@ import pytest
 
 from labkit import cli
 from labkit.measurement.files import load_measurement
-from test_serial_driver import FakeBoard, _needs_firmware, csv_rows
+from test_serial_driver import FakeBoard, _needs_firmware
 
 
 def labkit(*argv) -> int:
