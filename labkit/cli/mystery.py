@@ -30,6 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sample-time", type=float, default=None,
                    help="sample time [s] (default: drawn from 0.01 and 0.02)")
     p.add_argument("--current", action="store_true", help="also record the armature current i [A]")
+    p.add_argument("--experiment", choices=("speed", "position"), default="speed",
+                   help="speed: an open-loop run with a hidden effect (default); position: lesson 09's position "
+                        "step on a kit with the student's own hidden backlash, limit-cycling (labkit.instructor."
+                        "position_mystery; --effect, --samples, --sample-time and --current do not apply)")
     add_force(p, "measurement and key (a handed-out file must keep matching its key)")
     p.set_defaults(func=run)
 
@@ -39,6 +43,8 @@ def run(args: argparse.Namespace) -> int:
     from labkit.errors import ParameterError
     from labkit.discovery.mystery import write_mystery
 
+    if getattr(args, "experiment", "speed") == "position":
+        return _run_position(args)
     for name in args.effect.split(","):
         if name.strip() not in (*CATALOGUE, "none", "random"):
             raise ParameterError(f"--effect {name.strip()!r} is not known; use one of {list(CATALOGUE)!r}, "
@@ -58,4 +64,20 @@ def run(args: argparse.Namespace) -> int:
                              n_samples=args.samples, sample_time=args.sample_time, with_current=args.current,
                              force=args.force)
     print(f"wrote {out} ({args.samples} samples) and its answer key {key} (keep the key from students)")
+    return 0
+
+
+def _run_position(args: argparse.Namespace) -> int:
+    """``--experiment position``: a limit-cycling position run with the student's own backlash."""
+    from labkit.errors import ParameterError
+    from labkit.instructor.position_mystery import write_position_mystery
+
+    if args.effect not in ("random", "backlash") or args.samples != 3000 or args.sample_time is not None or args.current:
+        raise ParameterError("--experiment position hides a backlash in a fixed 40 s, 50 ms run: leave out --effect "
+                             "(or give backlash), --samples, --sample-time and --current.")
+    checks.count("--seed", args.seed, 0, 2**32 - 1)
+    cmd = ["labkit", "mystery", "--experiment", "position", "--seed", str(args.seed), "--out", args.out]
+    out, key = write_position_mystery(args.out, args.seed, key_out=args.key_out, command=shlex.join(cmd),
+                                      force=args.force)
+    print(f"wrote {out} (a position run with a hidden backlash) and its answer key {key} (keep the key from students)")
     return 0

@@ -184,12 +184,12 @@ def delay_from_phase(f, H, tau: float, *, f_max: float | None = None) -> float:
     ``-360 f D`` degrees; ``D`` is its least-squares slope through the origin over ``f <= f_max``
     (default all points).
     """
-    from labkit.control.frequency import phase_deg
-
     f = np.asarray(f, dtype=float)
     if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not tau >= 0:
         raise ParameterError(f"tau must be a time constant >= 0 [s], got {tau!r}.")
-    excess = phase_deg(np.asarray(H, dtype=complex), near=0.0) + np.degrees(np.arctan(2 * math.pi * f * tau))
+    ph = np.degrees(np.unwrap(np.angle(np.asarray(H, dtype=complex))))     # along f, from the first point
+    ph -= 360.0 * np.round(ph[0] / 360.0)                                   # a low-pass plant starts near 0
+    excess = ph + np.degrees(np.arctan(2 * math.pi * f * tau))
     use = f <= (f_max if f_max is not None else np.inf)
     if np.count_nonzero(use) < 2:
         raise SignalError(f"fewer than two frequencies at or below f_max = {f_max!r} Hz.")
