@@ -44,10 +44,53 @@ def make_model() -> MotorModel:
         create("stiction", dT_break=0.03), create("asymmetric_friction", dTc=0.02, dB=1e-3))
 
 
+def ivp_hold(c, x, stuck: bool, v: float, t0: float, t1: float):
+    """The plant ODE (Eqs. 1-5 + the model's friction: stick/slip by events) from ``t0`` to ``t1`` [s]
+    with the voltage ``v`` [V] held, by solve_ivp (LSODA, rtol 1e-8); ``x`` = (i, omega, theta).
+    ``c``: the model's PlantCoefficients. Returns the new ``(x, stuck)``."""
+    R, L, K, J = c.R, c.L, c.Ks, c.J
+    t = t0
+    while t < t1 - 1e-12:
+        if stuck:
+            def f(_t, s, v=v):
+                return [(v - R * s[0]) / L, 0.0, 0.0]
+
+            def ev(_t, s):
+                d = K * s[0]
+                return (d - c.Tbrk_pos) if d >= 0 else (-d - c.Tbrk_neg)
+            ev.direction = 1
+        else:
+            sgn = 1.0 if x[1] > 0 else -1.0
+            B = c.B_pos if sgn > 0 else c.B_neg
+            Tc = c.Tc_pos if sgn > 0 else c.Tc_neg
+
+            def f(_t, s, sgn=sgn, B=B, Tc=Tc, v=v):
+                return [(v - K * s[1] - R * s[0]) / L, (K * s[0] - sgn * Tc - B * s[1]) / J, s[1]]
+
+            def ev(_t, s):
+                return s[1]
+            ev.direction = 0
+        ev.terminal = True
+        sol = solve_ivp(f, (t, t1), x, method="LSODA", rtol=1e-8, atol=1e-10, events=ev)
+        x = sol.y[:, -1].copy()
+        t = float(sol.t[-1])
+        if sol.status == 1:
+            if stuck:
+                stuck = False
+                x[1] = 1e-12 * (1 if x[0] > 0 else -1)
+            else:
+                d = K * x[0]
+                x[1] = 0.0
+                if d > c.Tbrk_pos or -d > c.Tbrk_neg:
+                    x[1] = 1e-12 * (1 if d > 0 else -1)
+                else:
+                    stuck = True
+    return x, stuck
+
+
 def ivp_loop(model: MotorModel, pid: PID):
     """The same loop with solve_ivp between samples (events for stick/slip)."""
     c = model.coefficients()
-    R, L, K, J = c.R, c.L, c.Ks, c.J
     cpr = model.params.counts_per_rev
     n = int(round(DURATION / TS))
     x = np.array([0.0, 0.0, 0.0])    # i, omega, theta
@@ -64,42 +107,7 @@ def ivp_loop(model: MotorModel, pid: PID):
         u = pid(y, dt=TS)
         ys[k], us[k], ws[k] = y, u, x[1]
         v = max(-c.v_supply, min(c.v_supply, u))
-        t, t1 = t0, t0 + TS
-        while t < t1 - 1e-12:
-            if stuck:
-                def f(_t, s, v=v):
-                    return [(v - R * s[0]) / L, 0.0, 0.0]
-
-                def ev(_t, s):
-                    d = K * s[0]
-                    return (d - c.Tbrk_pos) if d >= 0 else (-d - c.Tbrk_neg)
-                ev.direction = 1
-            else:
-                sgn = 1.0 if x[1] > 0 else -1.0
-                B = c.B_pos if sgn > 0 else c.B_neg
-                Tc = c.Tc_pos if sgn > 0 else c.Tc_neg
-
-                def f(_t, s, sgn=sgn, B=B, Tc=Tc, v=v):
-                    return [(v - K * s[1] - R * s[0]) / L, (K * s[0] - sgn * Tc - B * s[1]) / J, s[1]]
-
-                def ev(_t, s):
-                    return s[1]
-                ev.direction = 0
-            ev.terminal = True
-            sol = solve_ivp(f, (t, t1), x, method="LSODA", rtol=1e-8, atol=1e-10, events=ev)
-            x = sol.y[:, -1].copy()
-            t = float(sol.t[-1])
-            if sol.status == 1:
-                if stuck:
-                    stuck = False
-                    x[1] = 1e-12 * (1 if x[0] > 0 else -1)
-                else:
-                    d = K * x[0]
-                    x[1] = 0.0
-                    if d > c.Tbrk_pos or -d > c.Tbrk_neg:
-                        x[1] = 1e-12 * (1 if d > 0 else -1)
-                    else:
-                        stuck = True
+        x, stuck = ivp_hold(c, x, stuck, v, t0, t0 + TS)
     return ys, us, ws
 
 
