@@ -273,8 +273,39 @@ def widgets_07(lesson: Lesson) -> None:
         assert format(base_rmse, ".4g") in lesson.figure_and_numbers(cell)[1]
 
 
+def click_toggle(lesson: Lesson, description: str, option: str) -> None:
+    """Click one button of the ToggleButtons ``description``; kernel, page and figure must follow."""
+    cell = lesson.cell_of(".widget-toggle-buttons")
+    toggles = lesson.page.locator(".jp-NotebookPanel .widget-toggle-buttons")
+    before_fig, before_num = lesson.figure_and_numbers(cell)
+    toggles.get_by_role("button", name=option, exact=True).click()
+    assert lesson.settle(lambda: lesson.kernel_value(description) == option)
+    assert toggles.locator("button.mod-active").inner_text().strip() == option
+    assert lesson.settle(lambda: lesson.figure_and_numbers(cell)[0] != before_fig)
+    assert lesson.figure_and_numbers(cell)[1] != before_num
+
+
+def widgets_09(lesson: Lesson) -> None:
+    assert_starts_at(lesson, {"tau_cl [s]": "tau_cl", "structure": "'cascade'", "dead band": 0})
+    # the widget's first numbers are the cascade's IMC gains for the lesson's tau_cl
+    shown = lesson.slider_cell("tau_cl [s]").locator("table").last.inner_text()
+    kp = lesson.kernel.eval("imc_position_tuning(model, tau_cl=tau_cl, sample_time=Ts, structure='cascade').Kp")
+    assert format(kp, ".4g") in shown, shown
+    assert_slider_follows(lesson, "tau_cl [s]", keys=["ArrowLeft"] * 10)
+    click_toggle(lesson, "structure", "pid")
+    assert_slider_follows(lesson, "dead band", keys=["ArrowRight"])
+
+
+def widgets_10(lesson: Lesson) -> None:
+    assert_starts_at(lesson, {"tau_cl [s]": "step_model.tau"})
+    shown = lesson.slider_cell("tau_cl [s]").locator("table").last.inner_text()
+    assert format(lesson.kernel.eval("imc_tuning(step_model.K, step_model.tau).Kc"), ".4g") in shown, shown
+    assert_slider_follows(lesson, "tau_cl [s]", keys=["ArrowLeft"] * 40)
+
+
 WIDGETS = {"01-modelling.ipynb": widgets_01, "03-step-test.ipynb": widgets_03, "04-imc-tuning.ipynb": widgets_04,
-           "05-windup.ipynb": widgets_05, "07-model-vs-measurement.ipynb": widgets_07}
+           "05-windup.ipynb": widgets_05, "07-model-vs-measurement.ipynb": widgets_07,
+           "09-position-control.ipynb": widgets_09, "10-frequency-response.ipynb": widgets_10}
 
 
 @pytest.mark.parametrize("name", NOTEBOOKS)
