@@ -131,3 +131,42 @@ def test_the_watchdog_stops_position_and_sine_modes(tmp_path, mode):
     off = on + np.flatnonzero(v[on:] == 0.0)[0]
     assert 0.45 <= t[off] - t[on] <= 0.501
     assert np.all(v[off:] == 0.0)
+
+
+def test_the_harness_gets_the_backlash_and_the_encoder_side():
+    cmd = SimulatedArduino(BACKLASH, realtime=False, encoder="load").command()
+    k = cmd.index("--backlash")
+    assert float(cmd[k + 1]) == pytest.approx(GAP) and cmd[cmd.index("--load-share") + 1] == "0.9"
+    assert cmd[cmd.index("--encoder") + 1] == "load"
+    assert "--backlash" not in SimulatedArduino(PARAMS).command()
+    from labkit.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="cannot reproduce"):
+        SimulatedArduino(BACKLASH.with_effects(create("deadzone", u_dead=0.5)))
+    with pytest.raises(ParameterError, match="encoder"):
+        SimulatedArduino(PARAMS, encoder="shaft")
+
+
+def test_cli_hil_with_backlash(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    link = tmp_path / "uno"
+    p = subprocess.Popen([sys.executable, "-m", "labkit.cli", "hil", "--fast", "--backlash", "2", "--encoder", "load",
+                          "--link", str(link)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        lines = [p.stdout.readline() for _ in range(4)]     # PTY, link, motor, backlash
+        assert " on /dev/pts/" in lines[0], lines
+        lk = Link(str(link))
+        assert lk.cmd("ID").startswith("OK ID labkit-motor 1.1.0")
+        lk.close()
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=20)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0 and "Traceback" not in err
+    assert "gearbox backlash 2 deg, encoder on the load side" in lines[3]

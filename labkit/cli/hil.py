@@ -31,6 +31,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--driver", choices=("mc33926", "l6207"), default="mc33926",
                    help="motor-driver build to simulate (default mc33926, the Pololu shield)")
     p.add_argument("--fault-at", type=float, metavar="S", help="simulate a driver fault (nSF low) at S seconds")
+    p.add_argument("--backlash", type=float, default=0.0, metavar="DEG",
+                   help="a gearbox dead angle [deg at the output shaft] between the motor side and the load "
+                        "(labkit's backlash effect; default 0: none)")
+    p.add_argument("--encoder", choices=("motor", "load"), default="motor",
+                   help="where the simulated encoder is: the motor shaft (the EMG30's, default) or the load")
     add_force(p, "truth log")
     p.set_defaults(func=run, on_interrupt="the simulated Arduino was stopped")
 
@@ -51,9 +56,18 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError(f"--link {args.link!r} exists and is not a link; choose a path that does not exist "
                              "(e.g. /tmp/labkit-uno).")
     params = lab_motor() if args.motor == "lab" else EMG30
+    plant = params
+    backlash = checks.number("--backlash", args.backlash, "deg", 0.0, 20.0)
+    if backlash:
+        import math
+
+        from labkit.motor.effects import create
+        from labkit.motor.model import MotorModel
+
+        plant = MotorModel(params).with_effects(create("backlash", gap=math.radians(backlash)))
     sim = SimulatedArduino(
-        params, realtime=args.realtime, truth_log=args.truth_log, link=args.link,
-        fault_at=args.fault_at, driver=args.driver,
+        plant, realtime=args.realtime, truth_log=args.truth_log, link=args.link,
+        fault_at=args.fault_at, driver=args.driver, encoder=args.encoder,
     )
     try:
         sim.start()
@@ -64,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"  truth log {args.truth_log}", flush=True)
         print(f"  motor: J = {params.J:.4g} kg m^2, tau_mech = {params.tau_mechanical * 1e3:.0f} ms, "
               f"{params.steady_speed(10):.2f} rad/s at 10 V", flush=True)
+        if backlash or args.encoder != "motor":
+            print(f"  gearbox backlash {backlash:g} deg, encoder on the {args.encoder} side", flush=True)
         print(f"  try: labkit step --port {args.link or sim.port} --from 2 --to 10 --duration 3 --out step.csv", flush=True)
         print("  Ctrl-C stops it.", flush=True)
         while True:
