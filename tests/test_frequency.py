@@ -28,13 +28,15 @@ def test_lockin_recovers_gain_phase_and_its_interval_covers_the_truth():
     t = TS * np.arange(400)
     f, gain, phase = 0.7, 1.9, -0.8
     u = 6 + 3 * np.sin(2 * math.pi * f * t)
-    hits = 0
+    hits = gain_hits = 0
     for _ in range(40):
         y = 11 + 0.2 * t + gain * 3 * np.sin(2 * math.pi * f * t + phase) + rng.normal(0, 0.5, t.size)
         p = lockin(t, u, y, f)
         assert p.gain_db == pytest.approx(20 * math.log10(gain), abs=0.3)
         hits += abs(p.phase_deg - math.degrees(phase)) <= p.phase_ci_deg
-    assert 32 <= hits <= 40                           # a 95 % interval covers the truth about 95 % of the time
+        gain_hits += abs(p.gain_db - 20 * math.log10(gain)) <= p.gain_ci_db
+    # a 95 % interval covers the truth about 95 % of the time (38 of 40; binomial 5-95 %: 36-40)
+    assert 34 <= hits <= 40 and 34 <= gain_hits <= 40
     with pytest.raises(SignalError, match="periods"):
         lockin(t[:10], u[:10], u[:10], 0.1)
 
@@ -79,6 +81,12 @@ def test_margins_of_a_known_loop():
     assert m.phase_margin == pytest.approx(90 - math.degrees(K * T), abs=0.05)
     assert m.gain_margin == pytest.approx(math.pi / (2 * T * K), rel=1e-3)
     assert m.f_gain_crossover == pytest.approx(K / (2 * math.pi), rel=1e-3)
+    # on a coarse grid (as a sweep measures) the crossings are interpolated between the points
+    fc = np.geomspace(0.01, 10, 12)
+    sc = 2j * math.pi * fc
+    coarse = fr.margins_from_response(fc, K * np.exp(-sc * T) / sc)
+    assert coarse.phase_margin == pytest.approx(90 - math.degrees(K * T), abs=1.0)
+    assert coarse.gain_margin == pytest.approx(math.pi / (2 * T * K), rel=0.05)
 
 
 def test_pi_response_is_the_pid_algorithm():
