@@ -46,7 +46,11 @@ def make_position_mystery(seed: int = 0) -> tuple[pd.DataFrame, dict]:
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
         raise ParameterError(f"seed must be a whole number >= 0, got {seed!r}.")
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 19090]))
-    for attempt in range(50):
+    draws = 0
+    while True:
+        draws += 1
+        if draws > 50:  # pragma: no cover - every seed tried cycles within a few draws
+            raise ParameterError(f"seed {seed!r}: no limit-cycling draw in 50 tries; use another seed.")
         motor = draw_motor(rng)
         gap_deg = float(rng.uniform(*GAP_DEG))
         share = float(rng.uniform(*LOAD_SHARE))
@@ -58,8 +62,6 @@ def make_position_mystery(seed: int = 0) -> tuple[pd.DataFrame, dict]:
         cycle = limit_cycle(run.t, run.counts, t_from=DURATION - 25.0, counts_per_rev=motor.counts_per_rev)
         if cycle.cycling:
             break
-    else:  # pragma: no cover - every seed tried cycles within a few draws
-        raise ParameterError(f"seed {seed!r}: no limit-cycling draw in 50 tries; use another seed.")
     cpr = motor.counts_per_rev
     counts = run.counts
     omega = np.zeros(counts.size)
@@ -83,7 +85,7 @@ def make_position_mystery(seed: int = 0) -> tuple[pd.DataFrame, dict]:
         "controller": {"structure": "pid", "Kp": tuning.Kp, "Ti": tuning.Ti, "Td": tuning.Td, "tau_cl": tau_cl},
         "motor": {k: float(v) for k, v in motor.as_dict().items()},
         "cycle": cycle.as_dict(),
-        "draws": attempt + 1,
+        "draws": draws,
         "sample_time": SAMPLE_TIME,
         "n_samples": int(counts.size),
     }
