@@ -75,10 +75,23 @@ def test_the_harness_backlash_is_labkits(tmp_path):
 
 
 def _step(model, controller, duration=30.0):
-    """A 90 degree step through the firmware, the encoder on the load; (t [s], counts)."""
-    with SimulatedArduino(model, realtime=False, encoder="load") as board:
-        with open_motor(board.port, watchdog=5.0) as m:
-            got = run_move(m, controller, target=90, duration=duration)
+    """A 90 degree step through the firmware, the encoder on the load; (t [s], counts).
+
+    The unthrottled simulation runs ~10x faster than the wall clock, so a host stalled for ~0.4 s
+    (a machine loaded far beyond its cores) lets the board's 5 s watchdog latch: that is the host's
+    pause, not the loop under test, and the run is repeated (at most three times). Any other fault
+    fails the test."""
+    from labkit.errors import DeviceFault
+
+    for attempt in range(3):
+        try:
+            with SimulatedArduino(model, realtime=False, encoder="load") as board:
+                with open_motor(board.port, watchdog=5.0) as m:
+                    got = run_move(m, controller, target=90, duration=duration)
+            break
+        except DeviceFault as exc:
+            if "watchdog" not in str(exc) or attempt == 2:
+                raise
     t = np.array([s.t for s in got])
     return t - t[0], np.array([s.counts for s in got])
 

@@ -15,6 +15,8 @@ import pytest
 from labkit.instructor import classroom, grading, grading_lessons
 
 HERE = Path(__file__).resolve().parent.parent / "labkit" / "instructor"
+#: items graded without answer keys: all but lesson 07's two effect items (skipped)
+N_NO_KEYS = len(grading.all_items()) - 2
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +69,7 @@ def test_any_exception_in_one_submission_is_its_row(subs, monkeypatch):
     monkeypatch.setattr(grading.Grader, "_grade_folder", explode)
     g = grading.Grader().grade_class(subs)
     a, b = g.students
-    assert a.passed == a.graded == 18  # no keys: the two effect items are skipped
+    assert a.passed == a.graded == N_NO_KEYS  # no keys: the two effect items are skipped
     assert b.problems == ["could not grade: RecursionError: maximum recursion depth exceeded"]
     assert b.passed == 0 and all(o.reason == "could not grade (see problems)" for o in b.outcomes.values())
 
@@ -77,7 +79,7 @@ def test_time_limit_per_student(subs):
     assert [s.problems for s in g.students] == [["could not grade: took longer than the 0.001 s limit per "
                                                  "submission (a huge or hostile file?)"]] * 2
     ok = grading.Grader(time_limit=60).grade_class(subs)
-    assert all(s.passed == 18 for s in ok.students)
+    assert all(s.passed == N_NO_KEYS for s in ok.students)
     with pytest.raises(grading.ParameterError, match="time_limit"):
         grading.Grader(time_limit=-1)
 
@@ -105,7 +107,7 @@ def test_linked_student_folder_outside_the_class_is_refused(subs, tmp_path):
     (subs / "b").unlink()
     shutil.move(outside, subs / "real-b")
     (subs / "b").symlink_to(subs / "real-b", target_is_directory=True)
-    assert all(s.passed == 18 for s in grading.Grader().grade_class(subs).students)
+    assert all(s.passed == N_NO_KEYS for s in grading.Grader().grade_class(subs).students)
 
 
 def test_fifo_results_does_not_hang(subs):
