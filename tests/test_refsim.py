@@ -17,7 +17,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from refsim.corpus import Spec, build, build_one, main_specs, small_specs, ci_specs
-from refsim.effects import EFFECTS, TrueEffects, draw_effects
+from refsim.effects import TrueEffects, draw_effects
 from refsim.excitation import make_excitation
 from refsim.layouts import LAYOUTS
 from refsim.linear import Axis, simulate_axis, step_exact
@@ -288,26 +288,45 @@ def test_linear_axis_run_tracks_and_has_asymmetric_force():
 
 
 def test_corpus_composition():
+    from refsim.corpus import GEARED, HELD_OUT_SEED, WITH_CURRENT, spec_class
+    from refsim.effects import KINDS, OUTSIDE
+
     specs = main_specs()
     assert len({s.name for s in specs}) == len(specs)
-    single = [s for s in specs if len(s.effects) <= 1 and s.axis == "rotary"]
-    classes = {s.effects[0] if s.effects else "none" for s in single}
-    assert classes == set(EFFECTS) | {"none"}
+    single = [s for s in specs if len(s.physics) <= 1 and s.axis == "rotary" and not s.declare_j
+              or spec_class(s) == "gear_efficiency"]
+    classes = {spec_class(s) for s in single}
+    assert classes == set(KINDS) | {"none"}
     for cls in classes:
-        mine = [s for s in single if (s.effects[0] if s.effects else "none") == cls]
-        assert {s.layout for s in mine} == set(LAYOUTS)
-        assert {s.motor for s in mine} == set(MOTORS)
-        for lay in LAYOUTS:
+        mine = [s for s in single if spec_class(s) == cls]
+        layouts = set(LAYOUTS) - {"angle_current", "counts_current"}
+        if cls == "gear_efficiency":
+            layouts = set(WITH_CURRENT.values())
+            assert all(s.declare_j for s in mine)
+        assert {s.layout for s in mine} == layouts, cls
+        assert {s.motor for s in mine} == (set(GEARED) if cls == "gear_efficiency" else set(MOTORS)), cls
+        for lay in layouts:
             tss = {s.ts for s in mine if s.layout == lay}
             assert {0.01, 0.05} <= tss and len(tss) >= 3
+    # scored names: the Stribeck friction as stiction, the outside kinds as no catalogue effect
+    assert {s.effects for s in specs if spec_class(s) == "stribeck"} == {("stiction",)}
+    assert {s.effects for s in specs if spec_class(s) in OUTSIDE} == {()}
+    fixed_none = [s for s in specs if s.declare_j and not s.physics]
+    assert len(fixed_none) == 3 and {s.motor for s in fixed_none} == {"dd12v"}    # eta = 1: no effect
     assert {s.ts for s in specs} == {0.001, 0.01, 0.02, 0.05}
     assert any(not s.declare_cpr for s in specs)
     assert all(s.declare_cpr for s in specs if s.layout == "counts" or "encoder_quantization" in s.effects)
     small = small_specs()
-    assert 22 <= len(small) <= 26
-    assert {e for s in small for e in s.effects} == set(EFFECTS)
-    assert {s.layout for s in small} >= set(LAYOUTS)
-    assert set(ci_specs()) <= set(small)
+    assert 36 <= len(small) <= 42
+    assert {k for s in small for k in s.physics} == set(KINDS)
+    assert {s.layout for s in small} >= set(LAYOUTS) - {"angle_current"}
+    ci = ci_specs()
+    assert set(ci) <= set(small)
+    assert {k for s in ci for k in s.physics} == set(KINDS) - {OUTSIDE[1]}
+    # the held-out corpus: the same files, every seed another
+    held = main_specs(HELD_OUT_SEED)
+    assert [s.name for s in held] == [s.name for s in specs]
+    assert not {s.seed for s in held} & {s.seed for s in specs}
 
 
 def test_build_is_deterministic_and_loadable(tmp_path):
@@ -364,3 +383,213 @@ def test_scoring_reads_the_chain_else_the_verdict_and_the_mass_from_the_last_ste
     assert fitted_mass(chain) == 35.0                       # the last step of the chain
     assert fitted_mass({"chain": [], "baseline": {"params": {"J": 2.0}}}) == 2.0
     assert fitted_mass({"baseline": {"params": {}}}) is None
+
+
+# ----------------------------------------------------------------------------- issue 17: the new physics
+
+def _steady(motor, eff, v, t_end, n=2001):
+    t, tr = _step(motor, eff, v, t_end=t_end, n=n)
+    return tr
+
+
+def test_backlash_gap_crossing_time_and_plastic_impact():
+    """From one end of the gap the motor side alone (J_m = N^2 J_rotor) crosses it as the closed form
+    says; at the far end it meets the resting load and the speed drops to J_m/J of its value."""
+    from refsim.backlash import gap_crossing_time, simulate_backlash
+
+    m = replace(M6, L=1e-7)
+    g = math.radians(3.0)
+    eff = TrueEffects(backlash=g, backlash_start=-g / 2, names=("backlash",))
+    v = 3.0
+    t_hit = gap_crossing_time(m, v, g)
+    t = np.linspace(0, 3 * t_hit, 30001)
+    tr = simulate_backlash(m, eff, np.array([0.0]), np.array([v]), t)
+    moved = np.nonzero(tr.theta_load > 1e-12)[0][0]
+    assert t[moved - 1] <= t_hit * (1 + 1e-3) and t[moved] >= t_hit * (1 - 1e-3)
+    assert np.all(tr.omega_load[:moved - 1] == 0.0)
+    jm, j = m.N ** 2 * m.j_rotor, m.J
+    k = int(np.searchsorted(t, t_hit))
+    before, after = tr.omega[k - 2], tr.omega[k + 1]
+    assert after == pytest.approx(jm / j * before, rel=0.01)
+    assert tr.omega_load[k + 1] == pytest.approx(after, rel=1e-6)
+    # the motor side leads the load by exactly half the gap on each side
+    assert (tr.theta - tr.theta_load)[-1] == pytest.approx(g / 2, rel=1e-6)
+
+
+def test_backlash_after_a_reversal_the_motor_side_trails_and_a_tiny_gap_is_the_rigid_motor():
+    from refsim.backlash import simulate_backlash
+
+    m = M6
+    g = math.radians(3.0)
+    t = np.linspace(0, 2.0, 2001)
+    cmd_t, cmd_u = np.array([0.0, 1.0]), np.array([4.0, -4.0])
+    tr = simulate_backlash(m, TrueEffects(backlash=g, names=("backlash",)), cmd_t, cmd_u, t)
+    gap = tr.theta - tr.theta_load
+    assert gap[t.searchsorted(0.9)] == pytest.approx(g / 2, rel=1e-6)
+    assert gap[-1] == pytest.approx(-g / 2, rel=1e-6)
+    assert np.all(np.abs(gap) <= g / 2 * (1 + 1e-9))
+    rigid = simulate(m, TrueEffects(), cmd_t, cmd_u, t)
+    # the encoder's angle is ahead of the rigid motor's by the gap crossed (plus the impact's loss)
+    assert tr.omega[-1] == pytest.approx(rigid.omega[-1], rel=1e-4)
+    tiny = simulate_backlash(m, TrueEffects(backlash=1e-6, names=("backlash",)), cmd_t, cmd_u, t)
+    assert np.max(np.abs(tiny.omega - rigid.omega)) < 2e-3 * np.max(np.abs(rigid.omega))
+    assert np.max(np.abs(tiny.theta - rigid.theta)) < 1e-4
+
+
+def test_quadratic_drag_steady_speed():
+    """Kt v / R - Tc - b_tot w - c w^2 = 0 (b_tot = b + Kt Ke / R)."""
+    m = M6
+    c = 2e-4
+    v = 5.0
+    tr = _steady(m, TrueEffects(drag_c=c, names=("quadratic_drag",)), v, t_end=2.0)
+    btot = m.b + m.Kt * m.Ke / m.R
+    a = m.Kt * v / m.R - m.tc
+    w = (-btot + math.sqrt(btot ** 2 + 4 * c * a)) / (2 * c)
+    assert tr.omega[-1] == pytest.approx(w, rel=1e-5)
+    tr = _steady(m, TrueEffects(drag_c=c, names=("quadratic_drag",)), -v, t_end=2.0)
+    assert tr.omega[-1] == pytest.approx(-w, rel=1e-5)
+
+
+@pytest.mark.parametrize("v", [4.5, -3.0])
+def test_supply_sag_steady_state(v):
+    """u_eff = d (V - R_s |i|), d = u / V: with i and w of one sign the steady state solves
+    (R + d R_s) i + Ke w = d V and Kt i = b w + Tc sgn w (linear)."""
+    m = M6
+    rs = 1.5
+    tr = _steady(m, TrueEffects(sag_rs=rs, names=("supply_sag",)), v, t_end=1.5)
+    d, s = v / m.v_supply, math.copysign(1.0, v)
+    A = np.array([[m.R + abs(d) * rs, m.Ke], [m.Kt, -m.b]])
+    i, w = np.linalg.solve(A, [d * m.v_supply, s * m.tc])
+    assert tr.i[-1] == pytest.approx(i, rel=1e-5)
+    assert tr.omega[-1] == pytest.approx(w, rel=1e-5)
+    assert abs(tr.omega[-1]) < abs(m.steady_speed(v))
+
+
+def test_gear_efficiency_current_and_back_emf():
+    """Kt = eta N kt moves the shaft, Ke = N ke sets the back-EMF: at steady speed
+    i = (b w + Tc) / Kt and v = R i + Ke w."""
+    m = replace(M6, eta=0.6)
+    v = 4.0
+    tr = _steady(m, TrueEffects(), v, t_end=1.5)
+    w, i = tr.omega[-1], tr.i[-1]
+    assert i == pytest.approx((m.b * w + m.tc) / (0.6 * m.N * m.kt), rel=1e-5)
+    assert v == pytest.approx(m.R * i + m.N * m.ke * w, rel=1e-6)
+
+
+def test_stribeck_sticks_below_breakaway_and_slides_on_its_curve():
+    """Ts at rest; sliding, Tc + (Ts - Tc) exp(-(w/ws)^2): the steady speed is the curve's root."""
+    from scipy.optimize import brentq
+
+    m = M6
+    ts, ws = 2.5 * m.tc, 1.0
+    eff = TrueEffects(ts=ts, stribeck_ws=ws, names=("stribeck",))
+    v_mid = 1.8 * m.tc * m.R / m.Kt
+    tr = _steady(m, eff, v_mid, t_end=1.0)
+    assert np.all(tr.omega == 0.0)
+    btot = m.b + m.Kt * m.Ke / m.R
+    v = (m.tc + btot * 3 * ws) * m.R / m.Kt          # about 3 ws on the curve's flat end
+    t = np.linspace(0, 2.0, 2001)
+    tr = simulate(m, eff, np.array([0.0, 0.5]), np.array([3.0, v]), t)
+
+    def net(w):
+        return m.Kt * v / m.R - (m.tc + (ts - m.tc) * math.exp(-(w / ws) ** 2)) - btot * w
+
+    assert tr.omega[-1] == pytest.approx(brentq(net, 2 * ws, 10 * ws), rel=1e-5)
+    # slower, on the falling part of the curve, it is slower than with Coulomb friction alone
+    tr0 = simulate(m, TrueEffects(ts=ts, names=("stiction",)), np.array([0.0, 0.5]), np.array([3.0, v]), t)
+    assert tr.omega[-1] < tr0.omega[-1]
+
+
+def test_clutched_pump_acts_only_while_engaged():
+    """outside_a: identical to the plain run before the clutch engages; engaged, the steady speed has the
+    pump's viscous torque; released, the plain steady speed again."""
+    m = M6
+    btot = m.b + m.Kt * m.Ke / m.R
+    eff = TrueEffects(clutch_b=0.8 * btot, clutch_on=1.0, clutch_off=2.0, names=("outside_a",))
+    v = 4.0
+    t = np.linspace(0, 3.0, 3001)
+    tr = simulate(m, eff, np.array([0.0]), np.array([v]), t)
+    plain = simulate(m, TrueEffects(), np.array([0.0]), np.array([v]), t)
+    before = t < 1.0
+    assert np.max(np.abs(tr.omega[before] - plain.omega[before])) < 1e-9
+    w_on = (m.Kt * v / m.R - m.tc) / (btot + 0.8 * btot)
+    assert tr.omega[t.searchsorted(1.99)] == pytest.approx(w_on, rel=1e-4)
+    assert tr.omega[-1] == pytest.approx(plain.omega[-1], rel=1e-4)
+
+
+@pytest.mark.parametrize("name", list(MOTORS))
+def test_eddy_brake_steady_speed_and_no_catalogue_law_of_speed_absorbs_it(name):
+    """outside_b: the steady speed solves Kt v/R - Tc - b_tot w - 2 T_pk x/(1 + x^2) = 0 (x = w/w_c); and
+    the best fit of its torque by the catalogue's laws of speed (Coulomb, viscous, a fan's drag) over
+    the speeds of a run leaves a torque that moves the speed several speed quanta (10 ms)."""
+    from scipy.optimize import brentq, lsq_linear
+
+    from refsim.effects import smooth_torque
+
+    m = MOTORS[name]
+    eff = draw_effects(("outside_b",), m, 0.01, np.random.default_rng(4), 20.0)
+    btot = m.b + m.Kt * m.Ke / m.R
+    v = 0.7 * m.v_supply
+    tr = _steady(m, eff, v, t_end=30 * m.tau_mech)
+    w = brentq(lambda w: m.Kt * v / m.R - m.tc - btot * w + smooth_torque(eff, 0.0, w), 0.0, 100.0)
+    assert tr.omega[-1] == pytest.approx(w, rel=1e-4)
+    grid = np.linspace(0.05, m.steady_speed(0.85 * m.v_supply), 400)
+    law = np.array([smooth_torque(eff, 0.0, x) for x in grid])
+    X = np.c_[-np.ones_like(grid), -grid, -grid ** 2]        # Coulomb, viscous, fan (all >= 0)
+    fit = lsq_linear(X, law, bounds=([-np.inf, -np.inf, 0.0], np.inf))
+    left = np.sqrt(np.mean((law - X @ fit.x) ** 2)) / btot     # as a steady-speed error [rad/s]
+    q = 2 * math.pi / (m.cpr * 0.01)
+    assert left > 3 * q / math.sqrt(12), (left, q)
+
+
+def test_where_truth_names_the_region_the_model_must_fail():
+    from refsim.effects import where_truth
+
+    rng = np.random.default_rng(1)
+    a = draw_effects(("outside_a",), M6, 0.01, rng, 20.0)
+    (w,) = where_truth(a)
+    assert w == {"pattern": "time", "from": a.clutch_on, "to": a.clutch_off}
+    assert 0.15 * 20 <= a.clutch_on < a.clutch_off <= 0.68 * 20
+    b = draw_effects(("outside_b",), M6, 0.01, rng, 20.0)
+    assert {x["pattern"] for x in where_truth(b)} == {"speed", "speed_squared"}
+    assert where_truth(draw_effects(("backlash",), M6, 0.01, rng, 20.0)) == []
+
+
+NEW_KINDS = ("backlash", "quadratic_drag", "supply_sag", "gear_efficiency", "stribeck", "outside_a", "outside_b")
+
+
+@pytest.mark.parametrize("kind", NEW_KINDS)
+def test_one_short_file_of_each_new_kind_and_its_truth(tmp_path, kind):
+    """A short run (8 s at 50 ms) of each new kind: the file loads, the truth entry names the scored set,
+    the region where the model must fail, the parameters, and the effect shows above the rounding."""
+    from labkit.measurement.files import load_measurement
+    from refsim.corpus import GEARED, WITH_CURRENT, class_spec
+
+    motor = GEARED[0] if kind == "gear_efficiency" else "dd12v"
+    layout = WITH_CURRENT["counts"] if kind == "gear_efficiency" else "speed"
+    spec = class_spec(kind, layout, 0.05, motor, True, declare_j=kind == "gear_efficiency", duration=8.0)
+    (name, e), = build_one(spec, tmp_path).items()
+    text = (tmp_path / name).read_text()
+    head = [ln for ln in text.splitlines() if ln.startswith("#")]
+    df = load_measurement(tmp_path / name)
+    assert len(df) == e["samples"] == 160
+    assert f"# supply_voltage: {MOTORS[motor].v_supply}" in head
+    assert e["kind"] == kind and e["outside"] == kind.startswith("outside")
+    assert e["effects"] == ({"stribeck": ["stiction"]}.get(kind, [] if e["outside"] else [kind]))
+    assert set(e["effect_params"]) == {kind}
+    assert e["effect_over_noise"] > 2.0, e
+    if kind == "gear_efficiency":
+        assert "i" in df.columns and "# fixed: J" in head
+        assert e["fixed"] == ["J"] and e["j_declared"] == pytest.approx(e["motor_params"]["J"], rel=0.02)
+        assert e["motor_params"]["Kt"] == pytest.approx(e["effect_params"][kind]["eta"] * e["motor_params"]["Ke"])
+    else:
+        assert not any(ln.startswith("# J:") or ln.startswith("# fixed:") for ln in head)
+    if kind == "outside_a":
+        (w,) = e["where"]
+        p = e["effect_params"][kind]
+        assert (w["pattern"], w["from"], w["to"]) == ("time", p["clutch_on"], p["clutch_off"])
+        assert 0 < w["from"] < w["to"] < 8.0
+    elif kind == "outside_b":
+        assert {w["pattern"] for w in e["where"]} == {"speed", "speed_squared"}
+    else:
+        assert e["where"] == []

@@ -8,10 +8,13 @@ on data labkit did not make (issue 9, part 7).
 Modules
 -------
 motor      motor-side parameters, the three reference motors, the ODE with sticking/current-limit events
-effects    the physical effects (driver, friction, load, sensor, thermal), as parameters of the true motor
+effects    the physical effects (driver, friction, load, sensor, thermal, the gear-motor effects, two kinds
+           outside labkit's catalogue), as parameters of the true motor
+backlash   the two-body motor with a dead angle between the encoder's side and the load
 excitation realistic inputs: rest, steps, staircases, reversals, a PRBS-like section
 sensors    encoder counting, firmware speed, current ADC
 layouts    the four file layouts written as measurement CSVs
 linear     a force-input linear axis under position control (1 kHz), exact piecewise solution
-corpus     the corpus builder: ``python -m tests.refsim.corpus OUTDIR [--small|--test]``
+corpus     the corpus builder: ``python -m tests.refsim.corpus OUTDIR [--small|--test|--held-out]``
+score      scoring a diagnosis JSON against truth.json (effect sets, equivalents, unexplained and where)
 """

@@ -1,14 +1,19 @@
-"""Build the discovery corpus: ``python -m tests.refsim.corpus OUTDIR [--small | --test] [--jobs 2]``.
+"""Build the discovery corpus: ``python -m tests.refsim.corpus OUTDIR [--small | --test] [--held-out] [--jobs 2]``.
 
 Writes one measurement CSV per file spec and ``truth.json`` (file -> true effect set, motor,
 layout, sample time, declared/actual encoder, effect parameters, output-shaft motor values).
 
-Main corpus: every effect of :data:`tests.refsim.effects.EFFECTS` and ``none``, on each of the four
-layouts, at 10 ms and 50 ms and a third sample time (1 ms or 20 ms, alternating), the three
-motors rotated over the classes; plus two-effect runs and a force-input linear axis (1 kHz).
-``--small`` writes a subset of about 24 files (every effect and layout, 10 and 50 ms);
-``--test`` the 14 files of ``tests/test_discovery_corpus.py``. Seeds are fixed: the same
-command writes the same files.
+Main corpus: every kind of :data:`tests.refsim.effects.KINDS` (the ten effects, the four gear-motor
+effects, a Stribeck friction scored as ``stiction`` and two kinds of physics outside labkit's
+catalogue) and ``none``, on each of the four layouts, at 10 ms and 50 ms and a third sample
+time (1 ms or 20 ms, alternating), the three motors rotated over the classes (gear_efficiency: the
+two geared motors, every file with the current); plus two-effect runs, three no-effect files
+that declare a fixed inertia, and a force-input linear axis (1 kHz).
+``--small`` writes a subset of about 36 files (every kind and layout, 10 and 50 ms);
+``--test`` the files of ``tests/test_discovery_corpus.py``. Seeds are fixed: the same
+command writes the same files. ``--held-out`` writes the same specs with another base seed
+(:data:`HELD_OUT_SEED`): new draws of every parameter, disturbance and excitation. Nobody tunes on
+it: it is scored once, when the work is done (``benchmarks/bench_discovery.py`` marks it scored).
 """
 
 from __future__ import annotations
@@ -23,19 +28,28 @@ from pathlib import Path
 
 import numpy as np
 
-from .effects import EFFECTS, THERMAL_TARGET, draw_effects
+from .backlash import simulate_backlash
+from .effects import (KINDS, OUTSIDE, THERMAL_TARGET, TrueEffects, catalogue_names, draw_effects,
+                      where_truth)
 from .excitation import make_excitation
-from .layouts import LAYOUTS, measure, write_csv
+from .layouts import MAIN_LAYOUTS, measure, write_csv
 from .linear import Axis, simulate_axis
 from .motor import MOTORS, Disturbance, simulate, with_thermal
 
 MOTOR_ORDER = ("gm6v100", "gm24v15", "dd12v")
-LAYOUT_ORDER = tuple(LAYOUTS)
+#: gear_efficiency needs a gearbox: the two geared motors only
+GEARED = ("gm6v100", "gm24v15")
+LAYOUT_ORDER = MAIN_LAYOUTS
+#: gear_efficiency files log the current in every layout (the speed slot becomes speed_current too)
+WITH_CURRENT = {"speed": "speed_current", "angle": "angle_current", "counts": "counts_current",
+                "speed_current": "speed_current"}
 #: run length [s] per sample time [s]
 DURATION = {0.001: 10.0, 0.01: 20.0, 0.02: 24.0, 0.05: 40.0}
 TWO_EFFECTS = (("asymmetric_friction", "delay"), ("deadzone", "load_torque"),
                ("stiction", "voltage_saturation"), ("current_limit", "thermal_drift"))
 BASE_SEED = 20260916
+#: base seed of the held-out corpus (``--held-out``): scored once, never tuned on
+HELD_OUT_SEED = 20270217
 
 
 @dataclass(frozen=True)
@@ -49,39 +63,69 @@ class Spec:
     ts: float
     declare_cpr: bool
     axis: str = "rotary"
+    kinds: tuple = ()        # the physics (KINDS) when it differs from ``effects`` (stribeck, outside_*)
+    declare_j: bool = False  # '# J:' (lesson 02's inertia, within 2 %) and '# fixed: J' in the header
+    duration: float | None = None   # run length [s]; None: DURATION[ts]
+    base_seed: int = BASE_SEED
 
     @property
     def seed(self) -> int:
-        return BASE_SEED + zlib.crc32(self.name.encode())
+        return self.base_seed + zlib.crc32(self.name.encode())
+
+    @property
+    def physics(self) -> tuple:
+        """The kinds of physics in the run (``kinds``, else the effect names)."""
+        return self.kinds or self.effects
 
 
 def _ms(ts: float) -> str:
     return f"{int(round(ts * 1000))}ms"
 
 
-def main_specs() -> list[Spec]:
-    """The main corpus (132 single-effect / no-effect files, 8 two-effect files, 2 linear-axis runs)."""
+def class_spec(kind: str, layout: str, ts: float, motor: str, declare: bool, **kw) -> Spec:
+    """The spec of one single-kind (or ``none``) file; its name is ``kind__layout__Tms__motor``."""
+    physics = () if kind == "none" else (kind,)
+    effects = tuple(catalogue_names(physics))
+    kinds = physics if physics and effects != physics else ()
+    return Spec(f"{kind}__{layout}__{_ms(ts)}__{motor}", effects, motor, layout, ts, declare, kinds=kinds, **kw)
+
+
+def main_specs(base_seed: int = BASE_SEED) -> list[Spec]:
+    """The main corpus: 12 files of each class (``none`` and every kind: 4 layouts x 3 sample times),
+    8 two-effect files, 3 no-effect files with a fixed declared inertia, 2 linear-axis runs."""
     specs = []
-    classes = ("none",) + EFFECTS
+    classes = ("none",) + KINDS
     for ie, eff in enumerate(classes):
         for il, layout in enumerate(LAYOUT_ORDER):
             extra = 0.001 if (ie + il) % 2 == 0 else 0.02
             for j, ts in enumerate((0.01, 0.05, extra)):
                 motor = MOTOR_ORDER[(ie + il + j) % 3]
-                effects = () if eff == "none" else (eff,)
+                lay, fixed_j = layout, False
+                if eff == "gear_efficiency":
+                    motor, lay, fixed_j = GEARED[(ie + il + j) % 2], WITH_CURRENT[layout], True
                 # counts need the resolution to mean an angle; encoder_quantization is "coarser than
                 # declared"; otherwise about one file in three leaves the resolution to be inferred
                 declare = layout == "counts" or eff == "encoder_quantization" or (ie + 2 * il + j) % 3 != 0
-                specs.append(Spec(f"{eff}__{layout}__{_ms(ts)}__{motor}", effects, motor, layout, ts, declare))
+                specs.append(class_spec(eff, lay, ts, motor, declare, declare_j=fixed_j, base_seed=base_seed))
     for k, pair in enumerate(TWO_EFFECTS):
         for j, (layout, ts) in enumerate((("speed", 0.01), ("counts", 0.05))):
             motor = MOTOR_ORDER[(k + j) % 3]
             specs.append(Spec(f"{'+'.join(pair)}__{layout}__{_ms(ts)}__{motor}", pair, motor, layout, ts,
-                              declare_cpr=True))
+                              declare_cpr=True, base_seed=base_seed))
+    # a fixed declared inertia alone is no effect: the direct drive (no gearbox, eta = 1), with the current
+    for layout, ts in (("speed_current", 0.01), ("angle_current", 0.05), ("counts_current", 0.02)):
+        specs.append(Spec(f"none-fixedJ__{layout}__{_ms(ts)}__dd12v", (), "dd12v", layout, ts, True,
+                          declare_j=True, base_seed=base_seed))
     specs.append(Spec("asymmetric_friction__linear__1ms__axis", ("asymmetric_friction",), "axis", "linear",
-                      0.001, True, axis="linear"))
-    specs.append(Spec("none__linear__1ms__axis", (), "axis", "linear", 0.001, True, axis="linear"))
+                      0.001, True, axis="linear", base_seed=base_seed))
+    specs.append(Spec("none__linear__1ms__axis", (), "axis", "linear", 0.001, True, axis="linear",
+                      base_seed=base_seed))
     return specs
+
+
+def spec_class(spec: Spec) -> str:
+    """The class a spec belongs to: its kind (``none`` for none; ``a+b`` for a pair)."""
+    return "+".join(spec.physics) if spec.physics else "none"
 
 
 def _pick(specs, names):
@@ -90,15 +134,17 @@ def _pick(specs, names):
 
 
 def small_specs() -> list[Spec]:
-    """About 24 files: each class twice (10 ms and 50 ms, two layouts), two pairs, the linear axis."""
+    """About 36 files: each class twice (10 ms and 50 ms, two layouts), two pairs, the linear axis."""
     specs = main_specs()
     out = []
-    classes = ("none",) + EFFECTS
+    classes = ("none",) + KINDS
     for ie, eff in enumerate(classes):
         for ts, shift in ((0.01, 0), (0.05, 2)):
             layout = LAYOUT_ORDER[(ie + shift) % 4]
-            out += [s for s in specs if s.effects == (() if eff == "none" else (eff,))
-                    and s.layout == layout and s.ts == ts]
+            if eff == "gear_efficiency":
+                layout = WITH_CURRENT[layout]
+            out += [s for s in specs if spec_class(s) == eff and s.layout == layout and s.ts == ts
+                    and not s.name.startswith("none-")]
     out += [s for s in specs if s.effects in (TWO_EFFECTS[0], TWO_EFFECTS[1]) and
             ((s.effects == TWO_EFFECTS[0] and s.ts == 0.01) or (s.effects == TWO_EFFECTS[1] and s.ts == 0.05))]
     out += [s for s in specs if s.name == "asymmetric_friction__linear__1ms__axis"]
@@ -106,15 +152,18 @@ def small_specs() -> list[Spec]:
 
 
 def ci_specs() -> list[Spec]:
-    """14 files for the CI test: each class once (layouts rotate, 10/50 ms alternate), a second
-    no-effect file, one two-effect file and the linear axis."""
+    """The files of the CI test: each catalogue class once (layouts rotate, 10/50 ms alternate), the
+    new kinds once each, one out-of-catalogue file, a second no-effect file, one two-effect file
+    and the linear axis."""
     small = small_specs()
     out = []
-    classes = ("none",) + EFFECTS
+    classes = ("none",) + KINDS
     for ie, eff in enumerate(classes):
+        if eff == OUTSIDE[1]:
+            continue                       # one out-of-catalogue file in CI (the rest: the benchmark)
         want = 0.01 if ie % 2 == 0 else 0.05
-        out += [s for s in small if s.effects == (() if eff == "none" else (eff,)) and s.ts == want]
-    out += [s for s in small if s.effects == () and s.ts == 0.05]
+        out += [s for s in small if spec_class(s) == eff and s.ts == want]
+    out += [s for s in small if s.effects == () and not s.kinds and s.ts == 0.05]
     out += [s for s in small if s.effects == TWO_EFFECTS[0]]
     out += [s for s in small if s.axis == "linear"]
     return out
@@ -127,49 +176,86 @@ def build_one(spec: Spec, outdir: Path) -> dict:
     if spec.axis == "linear":
         return _build_linear(spec, outdir, rng, t0)
     motor = MOTORS[spec.motor]
-    duration = DURATION[spec.ts]
+    duration = spec.duration or DURATION[spec.ts]
     t, u = make_excitation(motor.v_supply, spec.ts, duration, rng)
-    eff = draw_effects(spec.effects, motor, spec.ts, rng, duration)
+    eff = draw_effects(spec.physics, motor, spec.ts, rng, duration)
     dist = Disturbance.draw(motor.dist, rng)
+    if eff.eta is not None:
+        motor = replace(motor, eta=eff.eta)
     if "thermal_drift" in spec.effects:
         pilot = simulate(motor, replace(eff, rth=None), t, u, t, dist)
         eff = with_thermal(eff, float(np.mean(motor.R * pilot.i ** 2)), THERMAL_TARGET)
-    traj = simulate(motor, eff, t, u, t, dist)
-    change = _effect_change(motor, eff, t, u, dist, traj, spec.ts) if spec.effects else 0.0
+    traj = _simulate(motor, eff, t, u, dist)
+    change = _effect_change(motor, eff, t, u, dist, traj, spec.ts) if spec.physics else {}
     cols = {"t": t, "u": u}
     cols.update(measure(traj, motor, eff.edge_step, spec.ts, spec.layout, rng))
-    meta = {"sample_time": spec.ts, "v_supply": motor.v_supply, "Ra": motor.R, "La": motor.L,
-            "gear_ratio": motor.N}
+    meta = {"sample_time": spec.ts, "v_supply": motor.v_supply, "supply_voltage": motor.v_supply,
+            "Ra": motor.R, "La": motor.L, "gear_ratio": motor.N}
     if spec.declare_cpr:
         meta["counts_per_rev"] = motor.cpr
+    j_declared = None
+    if spec.declare_j:
+        # lesson 02's inertia (geometry and the rotor's datasheet value): within 2 % of the truth
+        j_declared = eff.j_declared if eff.j_declared is not None else float(
+            motor.J * (1.0 + rng.uniform(-0.02, 0.02)))
+        meta["J"] = f"{j_declared:.6g}"
+        meta["fixed"] = "J"
     fname = spec.name + ".csv"
     write_csv(outdir / fname, cols, meta, comment="generated by tests/refsim (independent reference simulator)")
     entry = {
-        "effects": sorted(spec.effects), "motor": spec.motor, "layout": spec.layout, "sample_time": spec.ts,
-        "samples": int(t.size), "axis": "rotary", "seed": spec.seed,
+        "effects": sorted(spec.effects), "kind": spec_class(spec), "outside": any(k in OUTSIDE for k in spec.physics),
+        "where": where_truth(eff),
+        "motor": spec.motor, "layout": spec.layout, "sample_time": spec.ts,
+        "samples": int(t.size), "axis": "rotary", "seed": spec.seed, "held_out": spec.base_seed != BASE_SEED,
         "counts_per_rev": motor.cpr, "counts_per_rev_declared": spec.declare_cpr,
         "effective_counts_per_rev": motor.cpr // eff.edge_step,
+        "j_declared": None if j_declared is None else float(meta["J"]), "fixed": ["J"] if spec.declare_j else [],
         "effect_params": eff.as_dict(), "motor_params": motor.output_shaft(),
-        "effect_rms_change": change,
+        "effect_rms_change": change.get("rms_change", 0.0),
+        "effect_over_noise": change.get("over_noise", 0.0),
         "max_temperature_rise": float(np.max(traj.temp)), "mode_switches": traj.events,
         "seconds": time.perf_counter() - t0,
     }
+    if eff.backlash is not None:
+        entry["motor_params"].update(J_motor_side=motor.N ** 2 * motor.j_rotor, J_load=motor.j_load)
     return {fname: entry}
 
 
-def _effect_change(motor, eff, t, u, dist, traj, ts) -> float:
-    """How much the effects change the run: RMS of (speed with - speed without the effects) over
-    the RMS speed, same input and disturbance. The true speed for the physical effects; the
-    firmware speed for encoder_quantization (a sensor effect, invisible in the true speed)."""
-    from .sensors import encoder_counts, firmware_speed
-    from .effects import TrueEffects
+def _simulate(motor, eff, t, u, dist):
+    if eff.backlash is not None:
+        return simulate_backlash(motor, eff, t, u, t, dist)
+    return simulate(motor, eff, t, u, t, dist)
 
-    if eff.names == ("encoder_quantization",):
-        w = firmware_speed(encoder_counts(traj.theta, motor.cpr, 0.0, eff.edge_step), motor.cpr, ts)
-        w0 = firmware_speed(encoder_counts(traj.theta, motor.cpr, 0.0, 1), motor.cpr, ts)
+
+def _effect_change(motor, eff, t, u, dist, traj, ts) -> dict:
+    """How much the effects change the run, against the same run (input, disturbance) without them.
+
+    ``rms_change``: RMS(speed with - speed without) / RMS(speed without), on the true speed for the
+    physical effects; on the firmware speed (counts per sample) for encoder_quantization (a sensor
+    effect, invisible in the true speed) and backlash (its gap crossings last less than a sample).
+    ``over_noise``: RMS(firmware speed with - without) over the RMS of the firmware speed's own
+    rounding, ``q / sqrt(12)`` with ``q = 2 pi / (cpr Ts)`` (how far above the sensor's noise the
+    effect shows). Without gear_efficiency means eta = 1; without the others, no effect at all.
+    """
+    from .sensors import encoder_counts, firmware_speed
+
+    def fw(tr, step=1):
+        return firmware_speed(encoder_counts(tr.theta, motor.cpr, 0.0, step), motor.cpr, ts)
+
+    if eff.eta is not None:
+        ref = simulate(replace(motor, eta=1.0), replace(eff, eta=None), t, u, t, dist)
     else:
-        w, w0 = traj.omega, simulate(motor, TrueEffects(), t, u, t, dist).omega
-    return float(np.sqrt(np.mean((w - w0) ** 2)) / np.sqrt(np.mean(w0 ** 2)))
+        ref = simulate(motor, TrueEffects(), t, u, t, dist)
+    if eff.names == ("encoder_quantization",):
+        w, w0 = fw(traj, eff.edge_step), fw(traj)
+    elif eff.backlash is not None:
+        w, w0 = fw(traj), fw(ref)
+    else:
+        w, w0 = traj.omega, ref.omega
+    d_fw = fw(traj, eff.edge_step) - (fw(traj) if eff.names == ("encoder_quantization",) else fw(ref))
+    q = 2 * np.pi / (motor.cpr * ts)
+    return {"rms_change": float(np.sqrt(np.mean((w - w0) ** 2)) / np.sqrt(np.mean(w0 ** 2))),
+            "over_noise": float(np.sqrt(np.mean(d_fw ** 2)) / (q / np.sqrt(12.0)))}
 
 
 def _build_linear(spec: Spec, outdir: Path, rng, t0) -> dict:
@@ -179,8 +265,10 @@ def _build_linear(spec: Spec, outdir: Path, rng, t0) -> dict:
     write_csv(outdir / fname, {"t": run["t"], "torque": run["force"], "theta": run["position"]},
               {"sample_time": spec.ts, "axis": "linear"},
               comment="generated by tests/refsim - linear axis, torque is the force [N], theta the position [m]")
-    entry = {"effects": sorted(spec.effects), "motor": "axis", "layout": "linear", "sample_time": spec.ts,
+    entry = {"effects": sorted(spec.effects), "kind": spec_class(spec), "outside": False, "where": [],
+             "motor": "axis", "layout": "linear", "sample_time": spec.ts,
              "samples": int(run["t"].size), "axis": "linear", "seed": spec.seed, "mass": ax.M,
+             "held_out": spec.base_seed != BASE_SEED,
              "effect_params": ({"asymmetric_friction": {"fc_pos": ax.fc_pos, "fc_neg": ax.fc_neg}}
                                if spec.effects else {}),
              "motor_params": {"M": ax.M, "Fv": ax.Fv, "Fc_pos": ax.fc_pos, "Fc_neg": ax.fc_neg,
@@ -221,11 +309,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tests.refsim.corpus", description=__doc__.splitlines()[0])
     ap.add_argument("outdir")
     g = ap.add_mutually_exclusive_group()
-    g.add_argument("--small", action="store_true", help="the ~24-file subset")
-    g.add_argument("--test", action="store_true", help="the 14 files of the CI test")
+    g.add_argument("--small", action="store_true", help="the ~36-file subset")
+    g.add_argument("--test", action="store_true", help="the files of the CI test")
+    g.add_argument("--held-out", action="store_true",
+                   help=f"the main specs with the held-out base seed {HELD_OUT_SEED}: score it ONCE, never tune on it")
     ap.add_argument("--jobs", type=int, default=1)
     a = ap.parse_args(argv)
-    specs = small_specs() if a.small else ci_specs() if a.test else main_specs()
+    specs = (small_specs() if a.small else ci_specs() if a.test else
+             main_specs(HELD_OUT_SEED) if a.held_out else main_specs())
     t0 = time.perf_counter()
 
     def progress(k, n, e):

@@ -1,4 +1,4 @@
-"""The four file layouts, written as measurement CSV files with ``# key: value`` metadata.
+"""The file layouts (four main ones, two more with the current), written as measurement CSV files with ``# key: value`` metadata.
 
 The writer is this module's own (the format is the contract of
 ``labkit/measurement/files.py``: leading ``# key: value`` lines, then a header row and
@@ -20,7 +20,12 @@ LAYOUTS = {
     "angle": ("t", "u", "theta"),
     "counts": ("t", "u", "counts"),
     "speed_current": ("t", "u", "omega", "i"),
+    # with the current logged (the gear_efficiency files: the current shows Ke, the motion Kt)
+    "angle_current": ("t", "u", "theta", "i"),
+    "counts_current": ("t", "u", "counts", "i"),
 }
+#: The four layouts every class of the corpus is written in.
+MAIN_LAYOUTS = ("speed", "angle", "counts", "speed_current")
 
 _FORMATS = {"t": "{:.6f}", "u": "{:.6g}", "torque": "{:.6g}", "omega": "{:.10g}", "theta": "{:.10g}",
             "counts": "{:d}", "i": "{:.6g}"}

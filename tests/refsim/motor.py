@@ -9,14 +9,19 @@ Parameterisation (the motor's own datasheet quantities, converted to the output 
 Equations (output shaft; the same physics as the paper's Eqs. 1-5, with the effects of
 :mod:`tests.refsim.effects` where they physically act)::
 
-    L di/dt  = v(t) - R(T) i - Ke(T) omega                 (armature; di/dt = 0 at the current limit)
-    J domega/dt = Kt(T) i - b omega - Tc(sgn omega) + tau_ext(t, theta)      while sliding
+    L di/dt  = v(t, i) - R(T) i - Ke(T) omega              (armature; di/dt = 0 at the current limit)
+    J domega/dt = Kt(T) i - b omega - Tf(omega) sgn omega + tau_ext(t, theta) + tau_s(t, omega)
+                                                           while sliding
     omega = 0                                              while stuck, until |Kt i + tau_ext| > Ts
     dtheta/dt = omega
     Cth dT/dt = R(T) i^2 - T / Rth                         (winding temperature rise, thermal_drift)
 
 with ``tau_ext = -load + a sin(k theta + phi) + d(t)`` (``d`` a small random disturbance torque:
-brush and gear-mesh torque noise). Sliding carries the friction of a fixed sign until an
+brush and gear-mesh torque noise), ``tau_s`` the smooth torques of
+:func:`tests.refsim.effects.smooth_torque` (fan, clutched pump, eddy-current brake; zero at rest),
+``Tf`` the sliding friction (``Tc``, or the Stribeck curve falling from ``Ts`` to ``Tc``), and
+``v(t, i) = d (V_supply - R_s |i|)`` behind a source resistance ``R_s`` (supply_sag; else
+``v = d V_supply``, duty ``d``). Sliding carries the friction of a fixed sign until an
 event at ``omega = 0``; there the shaft sticks if the driving torque is within the breakaway
 band, else it reverses. A stuck shaft leaves by an event when the driving torque crosses the
 breakaway torque. The current limit is entered and left by events as well, so every
@@ -31,7 +36,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from .effects import ALPHA_CU, ALPHA_FERRITE, TrueEffects
+from .effects import ALPHA_CU, ALPHA_FERRITE, TrueEffects, smooth_torque, stribeck_friction
 
 
 @dataclass(frozen=True)
@@ -201,6 +206,8 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
     keep = np.r_[True, np.diff(v_cmd) != 0]
     tb, vb = tb[keep], v_cmd[keep]
     inner = [float(x) for x in tb if 0.0 < x < t_end]
+    if eff.clutch_b:            # the clutch engages and releases at piece boundaries
+        inner = sorted(set(inner) | {x for x in (eff.clutch_on, eff.clutch_off) if 0.0 < x < t_end})
     seg_t = [0.0] + inner + [t_end]
 
     def v_at(x):
@@ -221,6 +228,11 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
     thermal = eff.rth is not None and eff.rth > 0
     rth, cth = (eff.rth, eff.cth) if thermal else (1.0, 1.0)
     load, ra, rk, rph = eff.load, eff.ripple_amp, eff.ripple_order, eff.ripple_phase
+    ws = eff.stribeck_ws
+    smooth = bool(eff.drag_c or eff.clutch_b or eff.eddy_tpk)
+    rs, vsup = eff.sag_rs, motor.v_supply
+    if rs is not None and imax is not None:
+        raise ValueError("supply_sag with current_limit is not modelled (the limit's voltage would sag too)")
 
     def tau_ext(t, th):
         return -load + ra * math.sin(rk * th + rph) + dist(t)
@@ -239,6 +251,7 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
     atol = np.array([1e-7, 1e-7, 1e-9, 1e-6])
     for k in range(len(seg_t) - 1):
         ta, tz, v = seg_t[k], seg_t[k + 1], seg_v[k]
+        clutch = bool(eff.clutch_b) and eff.clutch_on <= ta < eff.clutch_off
         t = ta
         stall = 0
         while t < tz - 1e-13:
@@ -253,13 +266,16 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
             if c != 0 and c * (v - Rt * y[0] - Ke * kf * y[1]) < 0:
                 c = 0
 
-            def rhs(tt, yy, s=s, c=c, v=v):
+            def rhs(tt, yy, s=s, c=c, v=v, clutch=clutch):
                 i, w, th, T = yy
                 Rt, kf = consts(T)
-                di = 0.0 if c else (v - Rt * i - Ke * kf * w) / L
+                vv = v if rs is None else v * (1.0 - rs * abs(i) / vsup)
+                di = 0.0 if c else (vv - Rt * i - Ke * kf * w) / L
                 if s:
-                    fr = tc_pos if s > 0 else tc_neg
-                    dw = (Kt * kf * i + tau_ext(tt, th) - b * w - fr * s) / J
+                    fr = (stribeck_friction(tc_pos, brk_pos, ws, w) if s > 0 else
+                          stribeck_friction(tc_neg, brk_neg, ws, w))
+                    tq = smooth_torque(eff, tt, w, clutch) if smooth else 0.0
+                    dw = (Kt * kf * i + tau_ext(tt, th) + tq - b * w - fr * s) / J
                     dth = w
                 else:
                     dw = dth = 0.0
