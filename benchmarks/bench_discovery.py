@@ -24,9 +24,9 @@ the trivial alternative "always answer none" as the chance level.
 (target >= 90 %) and the count with a verdict outside E's class and ``unexplained`` null (target 0).
 
 Resumable: each diagnosis is cached as JSON under ``CORPUS/.score-cache/<labkit revision>/<mode>/``
-(the revision is the git commit, plus a hash of uncommitted changes under labkit/), keyed by the
-CSV's SHA-256 and the arguments; an interrupted run continues where it stopped, and a new labkit
-commit starts afresh. Progress goes to stderr, one line per file.
+(the revision is the git tree of labkit/, plus a hash of uncommitted changes under it), keyed by
+the CSV's SHA-256 and the arguments; an interrupted run continues where it stopped, and a changed
+labkit starts afresh (a commit that leaves labkit/ alone keeps the cache). Progress goes to stderr, one line per file.
 
 The held-out corpus (``python -m tests.refsim.corpus HELDOUT --held-out``; another base seed) is
 looked at ONCE: nobody tunes on it. Scoring it writes ``HELD-OUT-SCORED.txt`` into it; a second
@@ -43,6 +43,7 @@ import hashlib
 import io
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -86,13 +87,16 @@ def diagnose_json(path: str, candidates=None, use_subprocess: bool = False) -> t
         return None, f"not JSON on stdout ({exc})"
 
 
+def _git(*args) -> str:
+    return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True).stdout.strip()
+
+
 def labkit_revision() -> str:
-    """The git commit of this worktree, with ``-dirty-<hash>`` when labkit/ has uncommitted changes."""
-    def git(*args):
-        return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True).stdout
-    head = git("rev-parse", "--short=12", "HEAD").strip() or "unknown"
-    diff = git("diff", "HEAD", "--", "labkit")
-    return head + (f"-dirty-{hashlib.sha256(diff.encode()).hexdigest()[:8]}" if diff else "")
+    """What the diagnoses depend on: the git tree of labkit/ (unchanged by commits elsewhere), with
+    ``-dirty-<hash>`` when labkit/ has uncommitted changes (untracked files under it included)."""
+    tree = _git("rev-parse", "--short=12", "HEAD:labkit") or "unknown"
+    diff = _git("diff", "HEAD", "--", "labkit") + _git("ls-files", "--others", "--exclude-standard", "labkit")
+    return "tree-" + tree + (f"-dirty-{hashlib.sha256(diff.encode()).hexdigest()[:8]}" if diff else "")
 
 
 def _sha256(path: Path) -> str:
@@ -142,10 +146,15 @@ def run_all(jobs: list, n_jobs: int) -> list:
     def progress(r):
         done.append(r)
         row = S.score(r["js"], r["entry"], r["error"], r.get("left_out"))
-        state = ("ERROR" if r["error"] else ("ok " if row["right"] else "BAD")) if row["class"] != "outside" else \
-            ("outside")
+        if r["error"]:
+            state = "ERROR"
+        elif r.get("left_out"):
+            state = {True: "BAD", False: "ok ", S.NA: "n/a"}[row["bad"]]
+        else:
+            state = "outside" if row["class"] == "outside" else ("ok " if row["right"] else "BAD")
         u = row["unexplained"]
-        print(f"[{len(done)}/{n}] {r['mode']} {r['file']}: {state} got={'+'.join(row['got'] or []) or 'none'}"
+        print(f"[{len(done)}/{n}] {r['mode']} {r['file']}: {state} verdict={row['verdict']} "
+              f"chain={'+'.join(row['got'] or []) or '-'}"
               f" unexplained={'n/a' if u == S.NA else ('set' if u else 'null')} {r['seconds']:.1f} s"
               + (" (cached)" if r["cached"] else ""), file=sys.stderr, flush=True)
 
@@ -319,7 +328,7 @@ def _times(rows: list) -> list:
     ts = sorted(r["seconds"] for r in rows)
     if not ts:
         return []
-    return [f"time per file: mean {sum(ts) / len(ts):.1f} s, median {ts[len(ts) // 2]:.1f} s, max {ts[-1]:.1f} s, "
+    return [f"time per file: mean {sum(ts) / len(ts):.1f} s, median {statistics.median(ts):.1f} s, max {ts[-1]:.1f} s, "
             f"total {sum(ts):.0f} s (cached diagnoses keep the time of their first run)"]
 
 
@@ -398,7 +407,8 @@ def main(argv=None) -> int:
     print(f"corpus {folder}; labkit {rev}; {len(jobs)} diagnoses ({'leave-one-out' if a.leave_one_out else 'full'})"
           + (f"; cache {cache_root}" if cache_root else ""), file=sys.stderr)
     results = run_all(jobs, a.jobs)
-    header = f"corpus: {folder} (held-out: {any(truth[f].get('held_out') for f in names)}); labkit {rev}"
+    header = (f"corpus: {folder} (held-out: {any(truth[f].get('held_out') for f in names)}); "
+              f"labkit {rev} (commit {_git('rev-parse', '--short=12', 'HEAD')})")
     if a.leave_one_out:
         missing = sorted({e for _, e, _ in plan} - set(catalogue_for({})))
         text, data = report_loo(results)
