@@ -531,10 +531,15 @@ def test_eddy_brake_steady_speed_and_no_catalogue_law_of_speed_absorbs_it(name):
     btot = m.b + m.Kt * m.Ke / m.R
     v = 0.7 * m.v_supply
     tr = _steady(m, eff, v, t_end=30 * m.tau_mech)
-    w = brentq(lambda w: m.Kt * v / m.R - m.tc - btot * w + smooth_torque(eff, 0.0, w), 0.0, 100.0)
+    def eddy(w):                                        # written here, not taken from refsim
+        x = w / eff.eddy_wc
+        return 2 * eff.eddy_tpk * x / (1 + x * x)
+
+    w = brentq(lambda w: m.Kt * v / m.R - m.tc - btot * w - eddy(w), 0.0, 100.0)
     assert tr.omega[-1] == pytest.approx(w, rel=1e-4)
     grid = np.linspace(0.05, m.steady_speed(0.85 * m.v_supply), 400)
     law = np.array([smooth_torque(eff, 0.0, x) for x in grid])
+    assert np.allclose(law, -eddy(grid))
     X = np.c_[-np.ones_like(grid), -grid, -grid ** 2]        # Coulomb, viscous, fan (all >= 0)
     fit = lsq_linear(X, law, bounds=([-np.inf, -np.inf, 0.0], np.inf))
     left = np.sqrt(np.mean((law - X @ fit.x) ** 2)) / btot     # as a steady-speed error [rad/s]
