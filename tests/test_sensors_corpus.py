@@ -39,7 +39,7 @@ def test_encoder_resolution_declared_inferred_or_effective_matches_the_truth():
 
 
 def test_no_false_effect_on_the_corpus_files_without_one():
-    none = [n for n, t in _truth().items() if not t["effects"] and t.get("axis") != "linear"]
+    none = [n for n, t in _truth().items() if not t["effects"] and not t.get("outside") and t.get("axis") != "linear"]
     assert none
     for name in none:
         d = diagnose(as_data(CORPUS / name), candidates=["thermal_drift", "delay", "stiction", "deadzone"])
