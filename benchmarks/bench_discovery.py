@@ -253,7 +253,8 @@ def report(results: list, truth: dict) -> tuple[str, dict]:
                      + (f"; engine / always-none = {s['right'][0] / chance:.2f}" if chance else ""))
     lines += [f"no-effect files, unexplained null: {S.fmt_share(s['none_null'], S.TARGETS['none_null'])}",
               f"out-of-catalogue files, unexplained set: {S.fmt_share(s['outside_set'], S.TARGETS['outside_set'])}",
-              f"out-of-catalogue files, where points at the truth: {S.fmt_share(s['outside_points_at'])}",
+              f"out-of-catalogue files, unexplained set and its where points at the truth: "
+              f"{S.fmt_share(s['outside_points_at'], S.TARGETS['outside_points_at'])}",
               f"catalogue files whose unexplained is set (the chain leaves more than noise): "
               f"{S.fmt_share(s['catalogue_unexplained_set'])}"]
     errs = [r for r in rows if r["error"]]

@@ -35,7 +35,9 @@ NA = "n/a"
 STATIC_EQUIVALENTS = {"load_torque": ("asymmetric_friction",), "asymmetric_friction": ("load_torque",)}
 
 #: Targets of issue 17 (shares of files).
-TARGETS = {"right": 0.95, "none_null": 0.95, "outside_set": 0.90, "loo_set": 0.90}
+#: ("unexplained is set in at least 90 %, with a where that points at the right region": pointing
+#: implies set, so outside_points_at is the stricter of the two.)
+TARGETS = {"right": 0.95, "none_null": 0.95, "outside_set": 0.90, "outside_points_at": 0.90, "loo_set": 0.90}
 
 
 def effect_set(js: dict) -> set:
