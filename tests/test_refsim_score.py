@@ -204,3 +204,20 @@ def test_bench_report_says_n_a_without_unexplained_and_marks_a_held_out_corpus(t
     out = capsys.readouterr().out
     assert "WARNING" in out and "rev1" in out
     assert len((tmp_path / b.HELD_OUT_MARK).read_text().splitlines()) == 2
+
+
+def test_bench_report_with_unexplained_present():
+    b = _bench()
+    good = js([], verdict="unexplained", unexplained=unexp(dict(TIME, share=0.8), {"pattern": "speed", "share": 0.2}))
+    res = [{"file": "a.csv", "js": good, "entry": OUT_A, "error": None, "seconds": 1.0},
+           {"file": "b.csv", "js": js([], unexplained=None), "entry": OUT_B, "error": None, "seconds": 1.0},
+           {"file": "n.csv", "js": js([], unexplained=None), "entry": NONE, "error": None, "seconds": 1.0}]
+    text, data = b.report(res, {"a.csv": OUT_A, "b.csv": OUT_B, "n.csv": NONE})
+    assert "out-of-catalogue files, unexplained set: 1/2 = 50 %  [target >= 90 %: NOT met]" in text
+    assert "where points at the truth: 1/2 = 50 %" in text
+    assert "no-effect files, unexplained null: 1/1 = 100 %  [target >= 95 %: met]" in text
+    loo = [{"file": "d.csv", "js": js(["stiction"], unexplained=None), "entry": DELAY, "error": None,
+            "seconds": 2.0, "left_out": "delay"}]
+    text, data = b.report_loo(loo)
+    assert "bad (verdict outside the class with unexplained null): 1/1  [target 0: NOT met]" in text
+    assert data["leave_one_out"]["delay"]["verdicts"] == {"stiction": 1}
