@@ -25,10 +25,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
-
 from .effects import TrueEffects
-from .motor import Disturbance, Motor, Trajectory, driver_voltage
+from .motor import Disturbance, Motor, Trajectory, driver_voltage, solve_piece
 
 
 @dataclass
@@ -83,8 +81,8 @@ def simulate_backlash(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: 
         a = (drive(t, y) - (bm + bL) * y[1] - tc * s) / J
         return JL * a + bL * y[1]
 
-    def start_moving(td):
-        return 1 if td > tc else (-1 if td < -tc else 0)
+    def start_moving(td, margin=0.0):
+        return 1 if td > tc + margin else (-1 if td < -tc - margin else 0)
 
     # y = [i, omega_m, theta_m, omega_L, theta_L]; c: contact side (+1 motor ahead, -1 behind, 0 in
     # the gap); s: sliding direction of the motor side (of both in contact; 0 stuck)
@@ -98,9 +96,11 @@ def simulate_backlash(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: 
         t = ta
         stall = 0
         while t < tz - 1e-13:
-            # the mode consistent with the state at the start of a piece
+            # the mode consistent with the state at the start of a piece (after chatter, a restart
+            # needs the threshold passed by eps_t: as in tests.refsim.motor.simulate)
+            m_eps = eps_t if stall >= 3 else 0.0
             if s == 0:
-                m = start_moving(drive(t, y))
+                m = start_moving(drive(t, y), m_eps)
                 if m and c and m != c:
                     c = 0                       # the motor side leaves the contact into the gap
                 s = m
@@ -118,8 +118,10 @@ def simulate_backlash(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: 
 
             evs, kinds = [], []
             if s:
-                def stop(tt, yy):
-                    return yy[1]
+                w_eps = 1e-9 if stall >= 3 else 0.0    # after chatter: as in tests.refsim.motor.simulate
+
+                def stop(tt, yy, s=s, w_eps=w_eps):
+                    return yy[1] + s * w_eps
                 stop.terminal, stop.direction = True, -s
                 evs.append(stop)
                 kinds.append("stop")
@@ -150,11 +152,7 @@ def simulate_backlash(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: 
                 hit_n.terminal, hit_n.direction = True, -1
                 evs += [hit_p, hit_n]
                 kinds += ["hit+", "hit-"]
-            sol = solve_ivp(rhs, (t, tz), y, method="LSODA", events=evs, dense_output=True, rtol=rtol,
-                            atol=atol, max_step=max_step)
-            if sol.status < 0 or not np.isfinite(sol.y).all():
-                sol = solve_ivp(rhs, (t, tz), y, method="Radau", events=evs, dense_output=True, rtol=rtol,
-                                atol=atol, max_step=max_step)
+            sol = solve_piece(rhs, (t, tz), y, evs, rtol, atol, max_step)
             if sol.status < 0:
                 raise RuntimeError(f"backlash integration failed at t={t}: {sol.message}")
             t_new = float(sol.t[-1])
@@ -170,7 +168,7 @@ def simulate_backlash(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: 
                     y[1] = 0.0
                     if c:
                         y[3] = 0.0
-                    m = start_moving(drive(t_new, y))
+                    m = start_moving(drive(t_new, y), m_eps)
                     if m and c and m != c:
                         c = 0
                     s = m

@@ -255,13 +255,18 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
         t = ta
         stall = 0
         while t < tz - 1e-13:
-            # make the mode consistent with the state at the start of a piece
+            # make the mode consistent with the state at the start of a piece. A drive torque that sits
+            # on the breakaway threshold just as the shaft stops (a decaying current crossing it at that
+            # instant) can restart and stop the shaft in pieces of no length: after three such pieces
+            # the shaft restarts only beyond the threshold by eps_t, as the breakaway event does, and
+            # stops just past zero speed (w_eps below); runs that never chatter are unchanged
             Rt, kf = consts(y[3])
+            m_eps = eps_t if stall >= 3 else 0.0
             if s == 0:
                 td = drive_torque(t, y)
-                if td > brk_pos:
+                if td > brk_pos + m_eps:
                     s = 1
-                elif td < -brk_neg:
+                elif td < -brk_neg - m_eps:
                     s = -1
             if c != 0 and c * (v - Rt * y[0] - Ke * kf * y[1]) < 0:
                 c = 0
@@ -284,8 +289,13 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
 
             evs, kinds = [], []
             if s:
-                def stop(tt, yy):
-                    return yy[1]
+                # after chatter, a stop is a speed just past zero (w_eps): a shaft restarted by a drive
+                # torque that falls below the friction at once moves by a hair and then stops, instead
+                # of stopping again at the instant it started
+                w_eps = 1e-9 if stall >= 3 else 0.0
+
+                def stop(tt, yy, s=s, w_eps=w_eps):
+                    return yy[1] + s * w_eps
                 stop.terminal, stop.direction = True, -s
                 evs.append(stop)
                 kinds.append("stop")
@@ -317,12 +327,7 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
                     lim_off.terminal, lim_off.direction = True, -1
                     evs.append(lim_off)
                     kinds.append("free")
-            sol = solve_ivp(rhs, (t, tz), y, method=method, events=evs, dense_output=True, rtol=rtol,
-                            atol=atol, max_step=max_step)
-            if sol.status >= 0 and not (np.isfinite(sol.y).all()
-                                        and all(np.isfinite(ye).all() for ye in sol.y_events)):
-                sol = solve_ivp(rhs, (t, tz), y, method="Radau", events=evs, dense_output=True, rtol=rtol,
-                                atol=atol, max_step=max_step)
+            sol = solve_piece(rhs, (t, tz), y, evs, rtol, atol, max_step, method)
             if sol.status < 0:
                 raise RuntimeError(f"reference integration failed at t={t}: {sol.message}")
             t_new = float(sol.t[-1])
@@ -338,7 +343,7 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
                 if kind == "stop":
                     y[1] = 0.0
                     td = drive_torque(t_new, y)
-                    s = 1 if td > brk_pos else (-1 if td < -brk_neg else 0)
+                    s = 1 if td > brk_pos + m_eps else (-1 if td < -brk_neg - m_eps else 0)
                 elif kind == "break+":
                     s = 1
                 elif kind == "break-":
@@ -363,6 +368,33 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
         t0, t1, f = pieces[j]
         out[:, m] = f(np.clip(t_samples[m], t0, t1))
     return Trajectory(t_samples, out[0], out[1], out[2], out[3], n_events)
+
+
+def solve_piece(rhs, span, y, events, rtol, atol, max_step, method="LSODA"):
+    """``solve_ivp`` on one piece with dense output and events; a piece on which ``method`` returns a
+    non-finite state (LSODA does, rarely, while a stuck shaft's current decays to zero) or whose event
+    root cannot be bracketed (``ValueError`` from scipy's event search: the dense interpolant and the
+    step's end disagree in sign by a rounding) or fails is redone with Radau, then with a tenth of the
+    step. A run that passes at once is unchanged by the fallbacks (the corpus files stay the same)."""
+    def run(m, step):
+        return solve_ivp(rhs, span, y, method=m, events=events, dense_output=True, rtol=rtol, atol=atol,
+                         max_step=step)
+
+    def finite(sol):
+        return np.isfinite(sol.y).all() and all(np.isfinite(ye).all() for ye in sol.y_events)
+
+    sol, why = None, ""
+    for m, step in ((method, max_step), ("Radau", max_step), ("Radau", max_step / 10)):
+        try:
+            sol = run(m, step)
+        except ValueError as exc:
+            why = str(exc)
+            continue
+        if sol.status >= 0 and finite(sol):
+            return sol
+    if sol is None:
+        raise RuntimeError(f"reference integration failed on [{span[0]}, {span[1]}] s: {why}")
+    return sol
 
 
 def with_thermal(eff: TrueEffects, mean_power: float, target: float) -> TrueEffects:
