@@ -598,3 +598,24 @@ def test_one_short_file_of_each_new_kind_and_its_truth(tmp_path, kind):
         assert {w["pattern"] for w in e["where"]} == {"speed", "speed_squared"}
     else:
         assert e["where"] == []
+
+
+def test_a_piece_whose_event_root_scipy_cannot_bracket_is_redone(monkeypatch):
+    """scipy's event search raises ValueError when its interpolant and the step's end disagree in sign:
+    the piece is redone with Radau, and the run equals the one that never failed (within the tolerance)."""
+    import refsim.motor as rm
+
+    real, calls = rm.solve_ivp, []
+
+    def flaky(*args, **kw):
+        calls.append(kw["method"])
+        if len(calls) == 1:
+            raise ValueError("f(a) and f(b) must have different signs")
+        return real(*args, **kw)
+
+    t = np.linspace(0, 1.0, 1001)
+    ref = simulate(M6, TrueEffects(), np.array([0.0]), np.array([4.0]), t)
+    monkeypatch.setattr(rm, "solve_ivp", flaky)
+    tr = simulate(M6, TrueEffects(), np.array([0.0]), np.array([4.0]), t)
+    assert calls[:2] == ["LSODA", "Radau"]
+    assert np.allclose(tr.omega, ref.omega, rtol=0, atol=1e-5 * np.max(ref.omega))
