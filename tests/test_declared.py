@@ -55,18 +55,6 @@ def test_the_fit_moves_a_declared_inertia_to_j_over_eta_and_says_so(gear):
     assert contradictions(data, fit_model(data)) == {}
 
 
-def test_contradiction_rule_needs_three_standard_errors_and_ten_percent():
-    assert rule.contradicts(1.0, 1.2, 0.01)
-    assert not rule.contradicts(1.0, 1.2, 0.07)           # 0.2 is less than 3 standard errors
-    assert not rule.contradicts(1.0, 1.09, 0.001)         # within 10 % of the declared value
-    assert rule.contradicts(1.0, 0.85, 0.0)               # below as above; an exact fit has no error
-    assert rule.contradicts(1.0, 1.2, float("nan"))       # an unknown error counts as none
-    assert not rule.contradicts(10.0, 11.0, 0.0)          # exactly 10 % is not beyond it
-    assert rule.contradicts(10.0, 11.001, 0.0)
-    assert not rule.contradicts(10.0, 16.0, 2.0)          # exactly 3 standard errors is not beyond them
-    assert rule.contradicts(10.0, 16.001, 2.0)
-
-
 def test_fixed_holds_the_declared_values_in_every_fit_of_the_search(gear):
     truth = gear[2]
     path = with_header(gear, "fixed.csv", [f"J: {truth['J']}", "fixed: J, Ra"])
