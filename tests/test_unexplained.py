@@ -229,7 +229,11 @@ def test_where_regions_and_shares():
     assert speed["samples"] == pytest.approx(slow.mean(), rel=1e-3) and 0.03 < slow.mean() < 0.5
     rev = out["reversal"]
     assert rev["reversals"] >= 5 and 0 < rev["share"] <= 1
-    assert set(out["direction"]) >= {"share", "forward_mean", "backward_mean"}
+    # the excess has no mean each way: the direction tells nothing and is left out
+    assert "direction" not in out
+    alone = U.where(["direction"], t, u, w, e, np.ones(N))
+    assert [d["pattern"] for d in alone] == ["direction"] and alone[0]["share"] < U.WHERE_MIN
+    assert set(alone[0]) >= {"share", "forward_mean", "backward_mean"}
     # ranked by how telling: all of the excess in a range of speeds beats the rest
     assert U.where(["direction", "reversal", "speed"], t, u, w, e, np.ones(N))[0]["pattern"] == "speed"
     # nothing above the floor: nowhere

@@ -91,6 +91,9 @@ UNITS = {"time": "s", "speed": "rad/s", "voltage": "V", "current": "A", "acceler
 #: held speed repeats with that speed. 10 ms is well below the time scales a missing effect acts on (the
 #: paper's motor: a 150 ms time constant, sampled at 50 ms), so only runs sampled faster are averaged
 COUNTS_BLOCK_S = 0.01
+#: a pattern after the first is reported when it tells at least this much (``share - samples`` for a region,
+#: ``share`` for a structured pattern)
+WHERE_MIN = 0.15
 #: at most this many patterns are reported
 WHERE_MAX = 4
 #: the families of :func:`model_features` and the pattern each one is reported as
@@ -540,8 +543,8 @@ def where(found: list[str], t, u, omega, e, sigma, *, excess=None, theta=None, c
     ----------
     found : list of str
         Patterns (:data:`PATTERNS`) the residual follows. The entries come back ranked by how telling
-        they are (``share - samples`` for a region, ``share`` for a structured pattern), at most
-        :data:`WHERE_MAX`.
+        they are (``share - samples`` for a region, ``share`` for a structured pattern), those after the
+        first only when they tell at least :data:`WHERE_MIN`, at most :data:`WHERE_MAX`.
     t, u, omega : arrays
         Times [s], input [V] (or None) and the model's speed [rad/s].
     e, sigma : arrays
@@ -602,9 +605,11 @@ def where(found: list[str], t, u, omega, e, sigma, *, excess=None, theta=None, c
             entry["unit"] = unit["speed"]
         out.append({k: (float(f"{v:.4g}") if isinstance(v, float) else v) for k, v in entry.items()})
     # the most telling first: a region by how much more of the excess it holds than of the samples, a
-    # structured pattern by the share it explains
+    # structured pattern by the share it explains; one that tells little (a region as wide as the excess
+    # is spread) is left out, unless it is all there is
     out.sort(key=lambda d: -(d["share"] - d.get("samples", 0.0)))
-    return out[:WHERE_MAX]
+    kept = [d for j, d in enumerate(out) if j == 0 or d["share"] - d.get("samples", 0.0) >= WHERE_MIN]
+    return kept[:WHERE_MAX]
 
 
 # ----------------------------------------------------------------------------- the verdict on the residual
