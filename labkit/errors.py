@@ -52,3 +52,8 @@ class DeadlineMissed(LabkitError, RuntimeError):
 
 class SimulatorError(DeviceError):
     """The simulated Arduino (simavr harness) is not built, did not start, or stopped unexpectedly."""
+
+
+class EffectError(LabkitError, ValueError):
+    """A user's effect (a file of ``@torque_effect``/``@voltage_effect`` functions) cannot be used: a syntax
+    error, a wrong signature, an exception or a non-finite result; the message names the file and effect."""

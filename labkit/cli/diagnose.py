@@ -27,8 +27,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--with", dest="with_effects", action="append", default=[], metavar="A[,B...]",
                    help="start from the base model plus these effects (comma list, or repeat)")
     p.add_argument("--candidates", default=None, metavar="A,B,...",
-                   help="comma-separated effects to try (default: all ten; five mechanical ones for a "
-                        "torque-input run)")
+                   help="comma-separated effects to try (default: the catalogue and the --effects ones; five "
+                        "mechanical ones for a torque-input run)")
+    p.add_argument("--effects", dest="effects_files", action="append", default=[], metavar="MY_EFFECTS.py",
+                   help="a Python file of your own effects (@torque_effect / @voltage_effect functions, "
+                        "labkit.motor.effects.user): they are fitted and searched like the catalogue's. "
+                        "The file is run as your own code; repeat for several files")
     p.add_argument("--max-effects", type=int, default=4, metavar="N",
                    help="largest number of effects in a chain (default 4; 1 = a single round)")
     p.add_argument("--separate", default=None, metavar="A,B",
@@ -39,15 +43,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _names(text: str, option: str) -> list[str]:
+def _names(text: str, option: str, user: tuple = ()) -> list[str]:
     from labkit.errors import ParameterError
     from labkit.motor.effects import CATALOGUE
 
+    known = list(CATALOGUE) + [n for n in user if n not in CATALOGUE]
     names = [c.strip() for c in text.split(",") if c.strip()]
-    bad = [c for c in names if c not in CATALOGUE]
+    bad = [c for c in names if c not in known]
     if bad or not names:
-        raise ParameterError(f"{option} {text!r}: unknown effect(s) {bad or [text]!r}; use names from {list(CATALOGUE)!r}.")
+        extra = "" if user else " (your own effects: --effects MY_EFFECTS.py)"
+        raise ParameterError(f"{option} {text!r}: unknown effect(s) {bad or [text]!r}; use names from {known!r}{extra}.")
     return names
+
+
+def load_user_effects(files) -> tuple[str, ...]:
+    """The effects defined in the ``--effects`` files (each run as the user's own code)."""
+    from labkit.motor.effects.user import load_effects
+
+    names: list[str] = []
+    for f in files:
+        names += load_effects(f)
+    return tuple(dict.fromkeys(names))
 
 
 def _check_out(args) -> Path | None:
@@ -138,9 +154,10 @@ def _run(args: argparse.Namespace, counter: Counter) -> int:
     from labkit.discovery.separate import separating_input
     from labkit.measurement.files import load_measurement
 
-    with_effects = [n for text in args.with_effects for n in _names(text, "--with")]
-    candidates = _names(args.candidates, "--candidates") if args.candidates else None
-    pair = _names(args.separate, "--separate") if args.separate else None
+    user = load_user_effects(args.effects_files)
+    with_effects = [n for text in args.with_effects for n in _names(text, "--with", user)]
+    candidates = _names(args.candidates, "--candidates", user) if args.candidates else None
+    pair = _names(args.separate, "--separate", user) if args.separate else None
     if pair is not None and len(pair) != 2:
         raise ParameterError(f"--separate {args.separate!r}: give exactly two effects, e.g. "
                              "--separate load_torque,asymmetric_friction.")
@@ -149,6 +166,16 @@ def _run(args: argparse.Namespace, counter: Counter) -> int:
     out = _check_out(args)
     df = load_measurement(args.file)
     fitter = fitter_for(df)             # voltage input: output error; torque input: inverse dynamics
+    if user:
+        from labkit.discovery.fitters import is_torque_input
+        from labkit.motor.effects import CATALOGUE
+
+        if is_torque_input(df):
+            raise ParameterError(f"--effects: your effects {list(user)!r} are fitted by simulating the voltage-driven "
+                                 f"motor, but {args.file!r} has a torque input; use a run recorded with a voltage "
+                                 "command u [V].")
+        if candidates is None:
+            candidates = list(CATALOGUE) + [n for n in user if n not in CATALOGUE]
     data = fitter.prepare(df)
     baseline = None
     sim = fitter.simulator(data)

@@ -106,6 +106,7 @@ def motor_scales(params: MotorParams, data: Data) -> dict:
     return {"N m": torque, "V": data.v_supply / EMG30.v_supply, "A": stall_i / ref_stall_i,
             "1/A^2": (ref_stall_i / stall_i) ** 2,
             "N m s/rad": (params.Ks ** 2 / params.Ra + params.B) / (EMG30.Ks ** 2 / EMG30.Ra + EMG30.B),
+            "rad/s": (data.v_supply / params.Ks) / (EMG30.v_supply / EMG30.Ks), "ohm": params.Ra / EMG30.Ra,
             "sample_time": data.sample_time, "duration": float(data.t[-1] - data.t[0]), "Tc": params.Tc}
 
 

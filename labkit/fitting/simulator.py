@@ -88,16 +88,19 @@ class Simulator:
         """
         self.evaluations += 1
         self._use(self.dt_for(model))
-        coef = model.coefficients().to_array(self.dt)
+        pc = model.coefficients()
+        coef = pc.to_array(self.dt)
+        hooks = pc.hooks()
         state = np.zeros(kernel.N_STATE)
         state[kernel.S_THETA] = self.theta0
         state[kernel.S_STUCK] = 1.0
+        state[kernel.S_TIME] = self.data.t[0]
         buf = kernel.delay_buffer(coef)
         gv, gi, gw, gth = self.grid
         gi[0], gw[0], gth[0] = 0.0, 0.0, self.theta0
         anchored = self.data.theta is not None and any(getattr(e, "uses_angle", False) for e in model.effects)
         if not anchored:
-            kernel.run(coef, state, buf, self.v_cmd, self.dt, gv, gi[1:], gw[1:], gth[1:])
+            kernel.advance(coef, hooks, state, buf, self.v_cmd, self.dt, gv, gi[1:], gw[1:], gth[1:])
         else:
             step = max(1, int(round(self.anchor_s / self.data.sample_time)))
             starts = self.k[::step]
@@ -107,10 +110,14 @@ class Simulator:
                 if b <= a:
                     continue
                 state[kernel.S_THETA] = theta_meas[j]
-                kernel.run(coef, state, buf, self.v_cmd[a:b], self.dt, gv[a:b], gi[a + 1:b + 1],
-                           gw[a + 1:b + 1], gth[a + 1:b + 1])
+                kernel.advance(coef, hooks, state, buf, self.v_cmd[a:b], self.dt, gv[a:b], gi[a + 1:b + 1],
+                               gw[a + 1:b + 1], gth[a + 1:b + 1])
             # the output angle is the simulated one (speed integrated), not the anchored one
             gth[1:] = self.theta0 + np.cumsum(0.5 * (gw[1:] + gw[:-1]) * self.dt)
+        if hooks is not None:
+            from labkit.motor.effects.user import check_outputs
+
+            check_outputs(model, float(self.data.t[0]), self.dt, self.v_cmd, gw, gth, gi)
         cpr = model.params.counts_per_rev
         out = {"t": self.data.t, "u": self.data.u, "omega": self._at(gw), "theta": self._at(gth),
                "i": self._at(gi), "v": gv[np.minimum(self.k, self.n - 1)]}

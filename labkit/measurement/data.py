@@ -53,6 +53,8 @@ class Data:
     notes: list = field(default_factory=list)
     input_t: np.ndarray | None = None
     input_u: np.ndarray | None = None
+    #: the source voltage the file declares (``# supply_voltage:``) [V], None: not declared
+    supply_voltage: float | None = None
 
     def __post_init__(self) -> None:
         if self.motor is None:
@@ -85,6 +87,7 @@ class Data:
         """
         from labkit.measurement.files import check_measurement
         from labkit.measurement.motorfile import declared_motor
+        from labkit.measurement.supply import supply_voltage
 
         if "omega_source" not in df.attrs or "input" not in df.attrs or "speed_sensor" not in df.attrs:
             df = check_measurement(df)
@@ -111,7 +114,8 @@ class Data:
                    theta_source=str(df.attrs.get("theta_source", "measured")),
                    counts_per_rev_source=str(df.attrs.get("counts_per_rev_source", "declared")),
                    effective_counts_per_rev=df.attrs.get("effective_counts_per_rev"),
-                   motor=motor, motor_source=motor_source, motor_keys=motor_keys)
+                   motor=motor, motor_source=motor_source, motor_keys=motor_keys,
+                   supply_voltage=supply_voltage(df.attrs, str(df.attrs.get("source", "data"))))
         return decimate(data, MAX_SAMPLES if max_samples is None else max_samples, progress=progress)
 
     def encoder_counts(self) -> np.ndarray:
@@ -215,7 +219,7 @@ def decimate(data: Data, max_samples: int = MAX_SAMPLES, progress=None) -> Data:
                counts_per_rev_source=data.counts_per_rev_source, motor=data.motor,
                effective_counts_per_rev=data.effective_counts_per_rev,
                motor_source=data.motor_source, motor_keys=data.motor_keys, notes=list(data.notes) + [note],
-               input_t=data.input_t, input_u=data.input_u)
+               input_t=data.input_t, input_u=data.input_u, supply_voltage=data.supply_voltage)
     if progress is not None:
         progress(1, 1, note)
     return out

@@ -50,6 +50,26 @@ external torques act on the motor side; the load turns freely on its bearing. Wi
 
 A run from rest starts with the load in the middle of the gap; the state keeps the
 load's speed, its place in the gap (as a fraction of ``g/2``) and the contact side.
+
+The other gear-motor hooks
+--------------------------
+* Quadratic drag ``T = -c omega |omega|`` (a fan, a propeller) is held over a step as the
+  other external torques are, at the step's starting speed, as the exact solution of the
+  drag alone over the step (``dw/dt = -(c/J) w|w|`` gives ``w / (1 + (c/J)|w| h)``): the held
+  torque is ``-c w|w| / (1 + c |w| h / J)``, which differs from ``-c w|w|`` by the relative
+  ``c |w| h / J`` (3e-4 for a fan on the lab's load) and never reverses the speed, however
+  coarse the step.
+* Supply sag: with duty ``d = u / V_s`` the bridge applies ``d (V_s - R_s i_s)`` with
+  ``i_s = sgn(d) i``: in Eq. (1) a resistance ``|d| R_s`` in series with the winding, so the
+  step stays exact (re-discretised when the duty moves the resistance by 1e-5 of ``R_a``).
+* Gear efficiency ``eta``: the gearbox passes ``eta`` of the motor's torque, ``T_d = eta K_s i``,
+  while the back-EMF stays ``K_s omega``. Eq. (5) divided by ``eta`` is the paper's model with
+  ``J, B, T_c`` and every external torque divided by ``eta``: the kernel steps exactly that.
+* User effects: :func:`run_hooked` takes two compiled functions (numba ``cfunc`` of
+  :data:`HOOK_SIGNATURE`): a torque added to the external torque (held over the step, like
+  the others) and the voltage that reaches the winding from the driver's output (held over
+  the step, like the command). Each sees the state at the step's start ``(omega, theta, i,
+  u, t)`` and its parameters from the coefficient vector.
 """
 
 from __future__ import annotations
@@ -80,14 +100,51 @@ THERMAL_KS = 22
 # Backlash: the dead angle g between the motor side and the load [rad] (0: none), and the share s of
 # the inertia J beyond it (the load's) [1].
 GAP, LOAD_SHARE = 23, 24
-N_COEF = 25
+# Quadratic drag (fan, propeller): T = -c omega |omega|, c [N m s^2/rad^2].
+DRAG = 25
+# Supply sag: the source resistance R_s behind the bridge [ohm] and the supply voltage V_s the duty
+# d = u / V_s refers to [V]: u_eff = d (V_s - R_s i_s), i_s = sgn(d) i the current drawn from the source.
+SAG_R, SAG_V = 26, 27
+# Gear efficiency eta [1]: the torque constant is eta K_s, the back-EMF constant K_s (Kt = eta Ke).
+ETA = 28
+# User effects (labkit.motor.effects.user): the parameters passed to the torque hook and to the
+# voltage hook (N_HOOK_PARAMS slots each, unused ones 0).
+N_HOOK_PARAMS = 8
+TORQUE_PARAMS = 29
+VOLTAGE_PARAMS = TORQUE_PARAMS + N_HOOK_PARAMS
+N_COEF = VOLTAGE_PARAMS + N_HOOK_PARAMS
 
 # Indices into the state vector. Backlash: the load's speed [rad/s], its place in the gap
 # delta / (g/2) in [-1, 1] (0: the middle) and the contact (+1: the motor side pushes the load
 # forwards at delta = +g/2, -1: backwards at -g/2, 0: none).
 S_I, S_OMEGA, S_THETA, S_STUCK, S_RTH, S_BUFIDX = range(6)
 S_LOAD_OMEGA, S_GAP, S_CONTACT = range(6, 9)
-N_STATE = 9
+# The time [s] at the start of the next step (the user hooks see it).
+S_TIME = 9
+N_STATE = 10
+
+
+def _hook_signature():
+    from numba import types
+
+    f8 = types.float64
+    return f8(*([f8] * (5 + N_HOOK_PARAMS)))
+
+
+try:
+    #: The signature of a hook: ``(omega, theta, i, u, t, p0, ..., p7) -> float`` (all float64).
+    HOOK_SIGNATURE = _hook_signature()
+except ImportError:  # pragma: no cover - exercised only without numba
+    HOOK_SIGNATURE = None
+
+
+def advance(coef, hooks, state, buf, v_cmd, h, out_v, out_i, out_w, out_th) -> None:
+    """:func:`run`, or :func:`run_hooked` with ``hooks = (torque_hook, voltage_hook)`` when not ``None``
+    (:meth:`labkit.motor.model.PlantCoefficients.hooks`)."""
+    if hooks is None:
+        run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th)
+    else:
+        run_hooked(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th, hooks[0], hooks[1])
 
 
 def delay_buffer(coef) -> np.ndarray:
@@ -270,21 +327,47 @@ def _discretize_pair(Rcur, La, Ks, Jk, coef, hh, dpos, dneg):
     discretize(Rcur, La, Ks, Jk, coef[B_NEG], hh, dneg)
 
 
+def run_hooked(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th, torque_hook, voltage_hook):
+    """:func:`run` with the compiled hooks of user effects (either may be ``None``: no effect of that kind)."""
+    run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th, torque_hook, voltage_hook)
+
+
 @njit(cache=True)
-def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
+def _scaled_by_efficiency(coef):
+    """A copy of ``coef`` with ``J``, ``B`` and the friction torques divided by the gear efficiency (the
+    kernel then divides every external torque too): Eq. (5) with ``T_d = eta K_s i``, divided by ``eta``."""
+    c = coef.copy()
+    inv = 1.0 / coef[ETA]
+    for j in (J, B_POS, B_NEG, TC_POS, TC_NEG, TBRK_POS, TBRK_NEG):
+        c[j] = coef[j] * inv
+    return c
+
+
+@njit(cache=True)
+def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th, torque_hook=None, voltage_hook=None):
     """Advance the plant ``len(v_cmd)`` internal steps of ``h`` [s].
 
     ``v_cmd[k]`` is the commanded voltage [V] held over step k. ``state`` and the
     delay buffer ``buf`` are updated in place, so consecutive calls continue one
-    trajectory. ``out_*[k]`` receive the applied voltage [V] during step k and the
+    trajectory. ``out_*[k]`` receive the applied voltage [V] at the start of step k and the
     current [A], speed [rad/s] and angle [rad] at its end (with backlash: of the motor
-    side, where the encoder is).
+    side, where the encoder is). ``torque_hook``/``voltage_hook``: compiled user effects
+    (:func:`run_hooked`); ``None`` compiles their calls out.
     """
     n = v_cmd.shape[0]
+    inv_eta = 1.0 / coef[ETA]
+    if inv_eta != 1.0:
+        coef = _scaled_by_efficiency(coef)
     Ra0 = coef[R]
     La = coef[L]
     Ks = coef[KS]
     Jm = coef[J]
+    drag = coef[DRAG]
+    rs = coef[SAG_R]
+    vs = coef[SAG_V]
+    tp = coef[TORQUE_PARAMS:TORQUE_PARAMS + N_HOOK_PARAMS]
+    vp = coef[VOLTAGE_PARAMS:VOLTAGE_PARAMS + N_HOOK_PARAMS]
+    t0 = state[S_TIME]
     vlim = min(coef[V_MAX], coef[V_SUPPLY])  # driver saturation and supply clamp: the lower one acts
     dz = coef[DEADZONE]
     nd = int(coef[DELAY_STEPS])
@@ -327,6 +410,7 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
     delta = state[S_GAP] * hg
     contact = state[S_CONTACT]
     for k in range(n):
+        tk = t0 + k * h
         # --- drive stage: delay, deadzone, driver saturation, supply clamp ---
         v = v_cmd[k]
         if fr > 0.0:
@@ -350,10 +434,16 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
             v = vd
         v = math.copysign(max(abs(v) - dz, 0.0), v)  # deadzone: |v| loses dz (0 inside it)
         v = min(max(v, -vlim), vlim)
+        if voltage_hook is not None:
+            v = voltage_hook(w, th, i, v, tk, vp[0], vp[1], vp[2], vp[3], vp[4], vp[5], vp[6], vp[7])
         # --- thermal: winding resistance rises with i^2 (first order), K_s falls with it ---
-        if gth > 0.0:
-            rth += h / tth * (gth * i * i - rth)
+        # --- supply sag: the source resistance seen through the bridge, |d| R_s in series ---
+        if gth > 0.0 or rs > 0.0:
+            if gth > 0.0:
+                rth += h / tth * (gth * i * i - rth)
             Rnew = Ra0 * (1.0 + rth)
+            if rs > 0.0:
+                Rnew += rs * abs(v) / vs
             if abs(Rnew - Rcur) > 1e-5 * Ra0:  # re-discretise when R moved by 0.001 %
                 Rcur = Rnew
                 Ks = Ks0 * (1.0 - kth * rth)
@@ -364,6 +454,16 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
         tx = text
         if ramp != 0.0:
             tx += ramp * math.sin(rn * th + rph)
+        if drag != 0.0:
+            # quadratic drag, held as the exact solution of the drag alone over the step (docstring)
+            tx -= drag * w * abs(w) / (1.0 + drag * abs(w) * h * inv_eta / Jm)
+        if torque_hook is not None:
+            tx += torque_hook(w, th, i, v, tk, tp[0], tp[1], tp[2], tp[3], tp[4], tp[5], tp[6], tp[7])
+        if inv_eta != 1.0:
+            tx *= inv_eta      # every external torque, as J, B and T_c (_scaled_by_efficiency)
+        vout = v
+        if rs > 0.0:
+            vout = v - rs * abs(v) / vs * i     # the voltage at the winding at the step's start
         # --- Eq. (2): Coulomb friction holds the shaft or opposes its motion ---
         if gap <= 0.0:
             fast = False
@@ -422,7 +522,7 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
                     wl = w
         # --- driver current limit ---
         i = min(max(i, -imax), imax)
-        out_v[k] = v
+        out_v[k] = vout
         out_i[k] = i
         out_w[k] = w
         out_th[k] = th
@@ -435,3 +535,4 @@ def run(coef, state, buf, v_cmd, h, out_v, out_i, out_w, out_th):
     state[S_LOAD_OMEGA] = wl
     state[S_GAP] = delta / hg if gap > 0.0 else 0.0
     state[S_CONTACT] = contact
+    state[S_TIME] = t0 + n * h

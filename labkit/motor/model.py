@@ -54,6 +54,16 @@ class PlantCoefficients:
     gap [rad], load_share [1]
         Backlash: dead angle between the motor side (encoder) and the load, and the share of
         ``J`` beyond it (0: none; :class:`labkit.motor.effects.gearbox.Backlash`).
+    drag [N m s^2/rad^2]
+        Quadratic drag ``-drag omega |omega|`` (0: none).
+    sag_R [ohm], sag_V [V]
+        Source resistance behind the bridge and the supply voltage the duty refers to
+        (``sag_V`` 0: the motor's ``v_supply``).
+    eta [1]
+        Gear efficiency: torque constant ``eta K_s``, back-EMF constant ``K_s`` (1: none).
+    user_torque, user_voltage
+        User effects (:mod:`labkit.motor.effects.user`) of each kind, in order, with their values:
+        tuples of ``(effect class, values)``; compiled into the kernel's hooks by :meth:`hooks`.
     """
 
     R: float
@@ -80,6 +90,12 @@ class PlantCoefficients:
     thermal_ks: float = 0.0
     gap: float = 0.0
     load_share: float = 0.0
+    drag: float = 0.0
+    sag_R: float = 0.0
+    sag_V: float = 0.0
+    eta: float = 1.0
+    user_torque: tuple = ()
+    user_voltage: tuple = ()
 
     @classmethod
     def from_params(cls, p: MotorParams) -> "PlantCoefficients":
@@ -92,7 +108,7 @@ class PlantCoefficients:
         """The kernel's coefficient vector for internal step ``dt`` [s]."""
         for f in fields(self):
             v = getattr(self, f.name)
-            if math.isnan(v):
+            if isinstance(v, float) and math.isnan(v):
                 raise ParameterError(f"plant coefficient {f.name} is NaN; an effect set an invalid value.")
         c = np.empty(kernel.N_COEF)
         c[kernel.R] = self.R
@@ -125,7 +141,28 @@ class PlantCoefficients:
         c[kernel.THERMAL_KS] = self.thermal_ks
         c[kernel.GAP] = self.gap
         c[kernel.LOAD_SHARE] = self.load_share
+        c[kernel.DRAG] = self.drag
+        c[kernel.SAG_R] = self.sag_R
+        c[kernel.SAG_V] = self.sag_V if self.sag_V > 0 else self.v_supply
+        c[kernel.ETA] = self.eta
+        c[kernel.TORQUE_PARAMS:] = 0.0
+        for slot, hooked in ((kernel.TORQUE_PARAMS, self.user_torque), (kernel.VOLTAGE_PARAMS, self.user_voltage)):
+            values = [v for _cls, vals in hooked for v in vals]
+            if len(values) > kernel.N_HOOK_PARAMS:
+                names = [cls.name for cls, _ in hooked]
+                raise ParameterError(f"the user effects {names!r} have {len(values)} parameters together; one model "
+                                     f"takes at most {kernel.N_HOOK_PARAMS} of each kind (torque, voltage).")
+            c[slot:slot + len(values)] = values
         return c
+
+    def hooks(self):
+        """``None`` without user effects, else the compiled ``(torque_hook, voltage_hook)`` for
+        :func:`labkit.motor.kernel.run_hooked` (:mod:`labkit.motor.effects.user`)."""
+        if not self.user_torque and not self.user_voltage:
+            return None
+        from labkit.motor.effects.user import compiled_hooks
+
+        return compiled_hooks(tuple(cls for cls, _ in self.user_torque), tuple(cls for cls, _ in self.user_voltage))
 
 
 @dataclass(frozen=True)

@@ -191,15 +191,22 @@ def simulate_arrays(model, u, t=None, *, duration=None, sample_time=None, dt=1e-
         idx = np.searchsorted(t_samples, tau + 1e-9 * dt, side="right") - 1
         v_cmd = u_arr[np.clip(idx, 0, u_arr.size - 1)]
 
-    coef = model.coefficients().to_array(dt)
+    pc = model.coefficients()
+    coef = pc.to_array(dt)
+    hooks = pc.hooks()
     state = _initial_state(x0)
+    state[kernel.S_TIME] = t0
     buf = kernel.delay_buffer(coef)
     grid_v = np.empty(n)
     grid_i = np.empty(n + 1)
     grid_w = np.empty(n + 1)
     grid_th = np.empty(n + 1)
     grid_i[0], grid_w[0], grid_th[0] = state[kernel.S_I], state[kernel.S_OMEGA], state[kernel.S_THETA]
-    kernel.run(coef, state, buf, v_cmd, dt, grid_v, grid_i[1:], grid_w[1:], grid_th[1:])
+    kernel.advance(coef, hooks, state, buf, v_cmd, dt, grid_v, grid_i[1:], grid_w[1:], grid_th[1:])
+    if hooks is not None:
+        from labkit.motor.effects.user import check_outputs
+
+        check_outputs(model, t0, dt, v_cmd, grid_w, grid_th, grid_i)
 
     cpr = model.params.counts_per_rev
     if t_out is None:
@@ -309,7 +316,9 @@ class Plant:
     def __init__(self, model=None, dt: float = 1e-3, x0: State | None = None) -> None:
         self.model: MotorModel = as_model(model)
         self.dt = _check_dt(dt)
-        self._coef = self.model.coefficients().to_array(self.dt)
+        pc = self.model.coefficients()
+        self._coef = pc.to_array(self.dt)
+        self._hooks = pc.hooks()
         self._state = _initial_state(x0)
         self._buf = kernel.delay_buffer(self._coef)
         self.t = 0.0
@@ -320,6 +329,17 @@ class Plant:
         """Add an external torque [N m] on the shaft from now on (a disturbance step)."""
         base = self.model.coefficients().T_ext
         self._coef[kernel.T_EXT] = base + float(torque)
+
+    def _check(self, before, v, ow, oth, oi) -> None:
+        """With user effects: one clear error when the run went non-finite (labkit.motor.effects.user)."""
+        if self._hooks is not None and v.size:
+            from labkit.motor.effects.user import check_outputs
+
+            def grid(k, out):
+                return np.concatenate([[before[k]], out])
+
+            check_outputs(self.model, before[kernel.S_TIME], self.dt, v, grid(kernel.S_OMEGA, ow),
+                          grid(kernel.S_THETA, oth), grid(kernel.S_I, oi))
 
     def _arrays(self, n: int):
         a = self._scratch.get(n)
@@ -337,7 +357,9 @@ class Plant:
             raise SignalError(f"voltage must be a finite number of volts, got {voltage!r}.")
         v = np.full(n, float(voltage))
         ov, oi, ow, oth = self._arrays(n)
-        kernel.run(self._coef, self._state, self._buf, v, self.dt, ov, oi, ow, oth)
+        before = self._state.copy() if self._hooks is not None else None
+        kernel.advance(self._coef, self._hooks, self._state, self._buf, v, self.dt, ov, oi, ow, oth)
+        self._check(before, v, ow, oth, oi)
         self.v_applied = float(ov[-1])
         self.t += n * self.dt
 
@@ -346,8 +368,10 @@ class Plant:
         v_cmd = np.ascontiguousarray(v_cmd, dtype=float)
         n = v_cmd.size
         ov, oi, ow, oth = (np.empty(n) for _ in range(4))
-        kernel.run(self._coef, self._state, self._buf, v_cmd, self.dt, ov, oi, ow, oth)
+        before = self._state.copy() if self._hooks is not None else None
+        kernel.advance(self._coef, self._hooks, self._state, self._buf, v_cmd, self.dt, ov, oi, ow, oth)
         t = self.t + self.dt * np.arange(1, n + 1)
+        self._check(before, v_cmd, ow, oth, oi)
         self.t += n * self.dt
         if n:
             self.v_applied = float(ov[-1])

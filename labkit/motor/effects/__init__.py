@@ -19,16 +19,24 @@ load_torque            constant external torque
 thermal_drift          resistance rising as the winding heats
 =====================  ======================================================
 
-Registered but not (yet) searched: ``backlash`` (dead angle between the motor-side encoder and the load).
+Registered but not (yet) searched: ``backlash`` (dead angle between the motor-side encoder and the load),
+``quadratic_drag`` (a fan), ``supply_sag`` (a source resistance behind the bridge), ``gear_efficiency``
+(``Kt = eta Ke``).
+
+Users write their own effects with :func:`torque_effect` and :func:`voltage_effect`
+(:mod:`labkit.motor.effects.user`): they are registered by name and fitted, searched and simulated like
+these.
 """
 
 from labkit.motor.effects.base import REGISTRY, Effect, Param, register
-from labkit.motor.effects.driver import CurrentLimit, Deadzone, Delay, VoltageSaturation
+from labkit.motor.effects.driver import CurrentLimit, Deadzone, Delay, SupplySag, VoltageSaturation
 from labkit.motor.effects.friction import AsymmetricFriction, Stiction
-from labkit.motor.effects.gearbox import Backlash
-from labkit.motor.effects.load import LoadTorque, PositionRipple
+from labkit.motor.effects.gearbox import Backlash, GearEfficiency
+from labkit.motor.effects.load import LoadTorque, PositionRipple, QuadraticDrag
 from labkit.motor.effects.sensor import EncoderQuantization
 from labkit.motor.effects.thermal import ThermalDrift
+# last: user effects may not take the built-in names above
+from labkit.motor.effects.user import UserEffect, load_effects, torque_effect, user_effects, voltage_effect
 from labkit.errors import ParameterError
 
 #: The effects the diagnosis tries, by CLI name.
@@ -61,5 +69,6 @@ __all__ = [
     "Effect", "Param", "REGISTRY", "register", "create", "CATALOGUE",
     "LoadTorque", "PositionRipple", "Stiction", "AsymmetricFriction", "Deadzone",
     "VoltageSaturation", "CurrentLimit", "Delay", "EncoderQuantization", "ThermalDrift",
-    "Backlash",
+    "Backlash", "QuadraticDrag", "SupplySag", "GearEfficiency",
+    "UserEffect", "torque_effect", "voltage_effect", "load_effects", "user_effects",
 ]

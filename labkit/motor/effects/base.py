@@ -124,6 +124,12 @@ class Effect:
         return max(lo, p.bounds[0]), min(hi, p.bounds[1])
 
     @classmethod
+    def identifiable(cls, data) -> str | None:
+        """``None`` when a run like ``data`` can tell this effect from the base model at all, else a
+        sentence saying why not (the search then does not try it and says so)."""
+        return None
+
+    @classmethod
     def fit_starts(cls, data, torque_residual) -> list[dict]:
         """Effect-specific starting values, tried before the generic grid (best first).
 

@@ -188,3 +188,77 @@ class Delay(Effect):
 
     def apply(self, coef) -> None:
         coef.delay += self.values["t_delay"]
+
+
+@register
+class SupplySag(Effect):
+    """A source resistance behind the bridge: the supply voltage sags with the current drawn.
+
+    Physics
+    -------
+    A battery pack (or a weak bench supply, or long thin leads) has an internal resistance
+    ``R_s``. The H-bridge switches the source onto the winding with duty ``d = u / V_s`` (the
+    firmware computes the duty from the command and the supply voltage ``V_s``), so while it
+    conducts the bridge passes on the source's terminal voltage, not ``V_s``::
+
+        U_a = d (V_s - R_s i_s),      i_s = sgn(d) i_a  (the current drawn from the source)
+
+    which is ``d (V_s - R_s |i_a|)`` while the motor draws current (``i_a`` of the duty's sign); while
+    it brakes or regenerates (``i_a`` against the duty) the source takes current back and its voltage
+    rises by ``R_s |i_a|``. In Eq. (1) this is a resistance ``|d| R_s`` in series with the winding,
+    ``U_a = d V_s - |d| R_s i_a``: the more duty, the more of the source's resistance the winding sees.
+    ``V_s`` is the file's ``# supply_voltage:`` line (else ``# v_supply:``), held, not fitted.
+
+    Parameters
+    ----------
+    R_s : float
+        Source resistance seen by the bridge  [ohm]. Typical 0.3-3 ohm: an alkaline AA cell has
+        0.15-0.3 ohm (Energizer E91 datasheet), so a pack of eight 1.2-2.4 ohm, more when worn or
+        cold; a lead-acid battery or a good bench supply has < 0.1 ohm (invisible).
+    supply_voltage : float
+        The source's voltage with no current  [V], from the file (``# supply_voltage: 12``).
+
+    Residual signature
+    ------------------
+    Where the motor draws much current at a large duty (starts and reversals at high voltage,
+    a stalled shaft) the measured speed lags the model; at steady speed the current is small
+    and the sag with it, so the steady speeds are nearly right. The residuals follow the
+    current times the duty (pattern ``current``), unlike a ``current_limit`` (a hard cap at one
+    current, a straight-line speed ramp) or ``voltage_saturation`` (a cap at one voltage, also
+    at steady speed).
+
+    Confirm on the bench
+    --------------------
+    Measure the bridge's supply terminals with a multimeter (or the MC33926's VIN on a scope)
+    during a 12 V start from rest: it dips by ``R_s i`` while the current is large. Or measure
+    the source's open-circuit voltage, then its voltage with a known resistor as load:
+    ``R_s = (V_open / V_load - 1) R_load``.
+    """
+
+    name = "supply_sag"
+    summary = "source resistance behind the bridge: the supply sags with the current"
+    parameters = (
+        Param("R_s", "ohm", 1.0, (0.0, 50.0), (0.3, 3.0), "source resistance behind the bridge"),
+        Param("supply_voltage", "V", 12.0, (0.5, 100.0), (12.0, 12.0),
+              "the source's voltage with no current (from the file)"),
+    )
+    #: read from the file, not fitted (see labkit.fitting.output_error)
+    fixed = ("supply_voltage",)
+
+    @classmethod
+    def fixed_from_data(cls, data) -> dict:
+        """``# supply_voltage:`` of the file (``Data.supply_voltage``), else its ``v_supply``."""
+        return {"supply_voltage": float(getattr(data, "supply_voltage", None) or data.v_supply)}
+
+    @classmethod
+    def start_range(cls, p, scales: dict) -> tuple[float, float]:
+        """``typical`` scaled by this motor's winding resistance over the EMG30's (a sag that matters
+        is a fraction of ``R_a``)."""
+        if p.name == "R_s":
+            f = scales.get("ohm", 1.0)
+            return max(p.bounds[0], p.typical[0] * f), min(p.bounds[1], p.typical[1] * f)
+        return super().start_range(p, scales)
+
+    def apply(self, coef) -> None:
+        coef.sag_R += self.values["R_s"]
+        coef.sag_V = self.values["supply_voltage"]

@@ -1,4 +1,4 @@
-"""The gearbox between the motor and the load: its dead angle (backlash)."""
+"""The gearbox between the motor and the load: its dead angle (backlash) and its efficiency."""
 
 from __future__ import annotations
 
@@ -79,3 +79,72 @@ class Backlash(Effect):
     def apply(self, coef) -> None:
         coef.gap = self.values["gap"]
         coef.load_share = self.values["load_share"]
+
+
+@register
+class GearEfficiency(Effect):
+    """A gearbox that passes only part of the motor's torque: ``K_t = eta K_e`` at the output shaft.
+
+    Physics
+    -------
+    Tooth friction that grows with the transmitted torque takes a fixed share of it: the output
+    shaft sees ``eta`` of the motor's torque, while the back-EMF (Eq. 4) is set by the speed alone.
+    Eqs. (3)-(5) become::
+
+        T_d = eta K_s i_a,     e = K_s omega,     J domega/dt = eta K_s i_a - T_c sgn(omega) - B omega
+
+    Divided by ``eta`` this is the paper's model with ``J``, ``B`` and ``T_c`` divided by ``eta``
+    (the kernel steps exactly that, :mod:`labkit.motor.kernel`). So **alone it is the base model with
+    J, B and Tc scaled by 1/eta**: from the voltage and the speed no run can tell it. Only the current
+    and a known inertia separate them: with ``i`` logged, ``K_s i`` is the motor's torque, and with
+    ``J`` held at its declared value (``# fixed: J``, lesson 02's computed inertia) the torque the
+    speed needs, ``J domega/dt``, is ``eta`` of it. :meth:`identifiable` says when that holds; the
+    search does not try the effect otherwise and says why.
+
+    Parameters
+    ----------
+    eta : float
+        Gear efficiency  [1]. Typical 0.6-0.9: spur gearheads lose a few percent per stage, and a
+        30:1 head has three or four stages (0.9^3 = 0.73).
+
+    Residual signature
+    ------------------
+    With the current logged and ``J`` held: the model's acceleration is too large for the current
+    it draws, everywhere the shaft accelerates or decelerates (pattern ``acceleration`` and
+    ``current``), by the factor ``1/eta``; the fitted ``T_c`` and ``B`` come out too large by the
+    same factor, and a free ``J`` would move to ``J / eta`` (a declared inertia the fit contradicts).
+    Without a held ``J`` there is no signature at all.
+
+    Confirm on the bench
+    --------------------
+    Measure the torque constant both ways: ``K_e`` from the no-load speed and voltage
+    (``(U - R_a i) / omega``), and ``K_t`` from a stall torque with a lever and a scale
+    (``T / i``) at the output shaft: ``eta = K_t / K_e``. Or hang a known mass on a pulley and
+    compare the current it needs with ``m g r / K_e``.
+    """
+
+    name = "gear_efficiency"
+    summary = "gearbox passing a share eta of the torque (Kt = eta Ke)"
+    parameters = (
+        Param("eta", "1", 0.8, (0.2, 1.0), (0.6, 0.9), "gear efficiency Kt / Ke"),
+    )
+
+    @classmethod
+    def identifiable(cls, data) -> str | None:
+        """``None`` when the run can tell ``eta`` (the current logged and ``J`` held), else why not."""
+        held = tuple(getattr(data, "fixed", ()) or ())
+        has_current = getattr(data, "i", None) is not None
+        if has_current and "J" in held:
+            return None
+        missing = []
+        if not has_current:
+            missing.append("the current i is not logged")
+        if "J" not in held:
+            declared = "J" in tuple(getattr(data, "motor_keys", ()) or ())
+            missing.append("the inertia is declared but not held (add '# fixed: J')" if declared
+                           else "the inertia J is not declared and held ('# J: ...' and '# fixed: J')")
+        return ("gear_efficiency (Kt = eta Ke) is the base model with J, B and Tc scaled by 1/eta unless the "
+                "current is logged and J is held: " + " and ".join(missing))
+
+    def apply(self, coef) -> None:
+        coef.eta *= self.values["eta"]

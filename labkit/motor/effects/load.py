@@ -1,4 +1,4 @@
-"""External torques on the output shaft."""
+"""External torques on the output shaft: a constant load, a torque that varies with the angle, a fan's drag."""
 
 from __future__ import annotations
 
@@ -129,3 +129,60 @@ class PositionRipple(Effect):
         coef.ripple_amp = math.hypot(a, b)
         coef.ripple_phase = math.atan2(b, a)
         coef.ripple_n = self.values["ripple_n"]
+
+
+@register
+class QuadraticDrag(Effect):
+    """Aerodynamic drag of a fan or propeller on the shaft: a torque that grows with the square of the speed.
+
+    Physics
+    -------
+    A fan (or propeller, or a paddle in water) absorbs a torque proportional to the square of its
+    speed (the dynamic pressure ``rho v^2 / 2`` on its blades at a fixed flow pattern, turbulent
+    regime), always against the motion. Eq. (5) of the paper becomes::
+
+        J domega/dt = K_s i - T_c sgn(omega) - B omega - c omega |omega|
+
+    (the viscous ``B omega`` of Eq. 2 is linear in the speed; this term is quadratic). The kernel
+    holds it over each step at the step's starting speed (:mod:`labkit.motor.kernel`).
+
+    Parameters
+    ----------
+    c_drag : float
+        Drag coefficient ``c``  [N m s^2/rad^2]. Typical 2e-5-3e-4 on the EMG30 bench: a hobby fan or
+        propeller absorbing 0.01-0.15 N m at the motor's 22 rad/s (1-18 % of its 0.86 N m stall torque).
+
+    Residual signature
+    ------------------
+    The base model fits a compromise friction: it is too fast at high speed and too slow at
+    medium speed, so the residuals (measured minus model speed) against speed form a parabola in
+    ``|omega|``, odd in the direction (negative at both ends, positive in the middle); the steady
+    speed against voltage bends over at high voltage (compare ``voltage_saturation``, which clips
+    at one voltage, and ``current_limit``, which acts during accelerations only). The pattern is
+    ``speed_squared``.
+
+    Confirm on the bench
+    --------------------
+    Run the paper's steady-state test (speed against voltage) with and without the fan: without
+    it the points lie on a straight line; with it the line bends, and the torque deficit
+    ``K_s (U - K_s omega) / R_a - T_c - B omega`` divided by ``omega^2`` is the same number ``c``
+    at every speed. Or let the shaft coast from full speed: the fan's deceleration falls with the
+    square of the speed.
+    """
+
+    name = "quadratic_drag"
+    summary = "a fan or propeller: drag torque c omega |omega|"
+    parameters = (
+        Param("c_drag", "N m s^2/rad^2", 1e-4, (0.0, 1e-2), (2e-5, 3e-4), "quadratic drag coefficient"),
+    )
+
+    @classmethod
+    def start_range(cls, p, scales: dict) -> tuple[float, float]:
+        """``typical`` for the EMG30 scaled by this motor's stall torque over its no-load speed squared
+        (the drag that absorbs the same share of the torque at the same share of the top speed)."""
+        f = scales.get("N m", 1.0) / scales.get("rad/s", 1.0) ** 2
+        lo, hi = p.typical[0] * f, p.typical[1] * f
+        return max(lo, p.bounds[0]), min(hi, p.bounds[1])
+
+    def apply(self, coef) -> None:
+        coef.drag += self.values["c_drag"]
