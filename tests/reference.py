@@ -62,12 +62,16 @@ def solve_reference(p, u_of_t, t_end: float, t_eval: np.ndarray, rtol: float = 1
 
 
 def solve_reference_gearmotor(p, u_of_t, t_end: float, t_eval: np.ndarray, *, drag: float = 0.0, eta: float = 1.0,
-                              Rs: float = 0.0, Vs: float = 12.0, torque=None, breaks=(), rtol: float = 1e-9):
+                              Rs: float = 0.0, Vs: float = 12.0, torque=None, stribeck=None, breaks=(),
+                              rtol: float = 1e-9):
     """Eqs. (1)-(5) with the gear-motor effects written from their physics, by solve_ivp with events:
 
     * the bridge passes ``d (Vs - Rs i_s)`` with duty ``d = u / Vs`` and ``i_s = sgn(d) i`` (supply sag);
     * the gearbox passes ``eta`` of the motor torque ``K i`` (``eta < 1``), the back-EMF is ``K omega``;
-    * a fan's drag ``-drag omega |omega|``, and ``torque(omega, t)`` [N m] if given, act on the shaft.
+    * a fan's drag ``-drag omega |omega|``, and ``torque(omega, t)`` [N m] if given, act on the shaft;
+    * ``stribeck = (Ts, ws)``: the sliding friction falls from the breakaway ``Ts`` at rest to ``Tc`` with speed,
+      ``Tc + (Ts - Tc) exp(-(omega / ws)^2)`` (the Gaussian Stribeck curve), and a resting shaft breaks away at
+      ``Ts``.
 
     Stick phases hold omega = 0 until ``|eta K i + T(0, t)|`` reaches ``Tc``. With ``breaks`` the input is
     taken as constant between them (its value at each piece's middle: no solver step ever straddles a
@@ -84,6 +88,14 @@ def solve_reference_gearmotor(p, u_of_t, t_end: float, t_eval: np.ndarray, *, dr
     def ext(w, t):
         return -drag * w * abs(w) + (torque(w, t) if torque is not None else 0.0)
 
+    def coulomb(w):
+        if stribeck is None:
+            return Tc
+        Ts, ws = stribeck
+        return Tc + (Ts - Tc) * np.exp(-(w / ws) ** 2)
+
+    T_break = Tc if stribeck is None else stribeck[0]
+
     t0, x = 0.0, np.array([0.0, 0.0])
     stuck = True
     omega = np.full(t_eval.shape, np.nan)
@@ -98,13 +110,13 @@ def solve_reference_gearmotor(p, u_of_t, t_end: float, t_eval: np.ndarray, *, dr
                 return [(volts(t, x[0]) - R * x[0]) / L, 0.0]
 
             def ev(t, x):
-                return abs(eta * K * x[0] + ext(0.0, t)) - Tc
+                return abs(eta * K * x[0] + ext(0.0, t)) - T_break
         else:
             sgn = np.sign(x[1])
 
             def f(t, x, sgn=sgn):
                 return [(volts(t, x[0]) - K * x[1] - R * x[0]) / L,
-                        (eta * K * x[0] - sgn * Tc - B * x[1] + ext(x[1], t)) / J]
+                        (eta * K * x[0] - sgn * coulomb(x[1]) - B * x[1] + ext(x[1], t)) / J]
 
             def ev(t, x):
                 return x[1]
@@ -127,7 +139,7 @@ def solve_reference_gearmotor(p, u_of_t, t_end: float, t_eval: np.ndarray, *, dr
                 x[1] = 1e-12 * np.sign(drive)
             else:
                 x[1] = 0.0
-                if abs(drive) > Tc:
+                if abs(drive) > T_break:
                     x[1] = 1e-12 * np.sign(drive)
                 else:
                     stuck = True

@@ -19,9 +19,10 @@ def run(effects, u, duration=None, t=None, dt=1e-3):
     return simulate_arrays(m, u, t, duration=duration, dt=dt)
 
 
-def test_catalogue_has_exactly_the_ten_names_the_cli_prints():
+def test_catalogue_has_exactly_the_fourteen_names_the_cli_prints():
     assert CATALOGUE == ("stiction", "deadzone", "voltage_saturation", "current_limit", "encoder_quantization",
-                         "delay", "position_ripple", "asymmetric_friction", "load_torque", "thermal_drift")
+                         "delay", "position_ripple", "asymmetric_friction", "load_torque", "thermal_drift",
+                         "backlash", "quadratic_drag", "supply_sag", "gear_efficiency")
     for name in CATALOGUE:
         assert REGISTRY[name].name == name
 

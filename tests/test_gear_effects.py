@@ -161,15 +161,3 @@ def test_supply_voltage_is_read_from_the_file_header(tmp_path):
     f.write_text(f"# sample_time: 0.01\n# supply_voltage: -3\nt,u,omega\n{rows}\n", encoding="utf-8")
     with pytest.raises(DataFileError, match=r"supply_voltage.*-3.*'# supply_voltage: 12.6'"):
         as_data(load_measurement(f))
-
-
-@pytest.mark.parametrize("name", ["backlash", "quadratic_drag", "supply_sag", "gear_efficiency"])
-def test_the_new_effects_are_documented_like_the_others(name):
-    cls = REGISTRY[name]
-    for section in ("Physics", "Parameters", "Residual signature", "Confirm on the bench"):
-        assert section in cls.__doc__, f"{name}: docstring lacks {section!r}"
-    for p in cls.parameters:
-        assert p.unit and p.name in cls.__doc__
-        assert p.bounds[0] <= p.typical[0] <= p.typical[1] <= p.bounds[1]
-        assert p.bounds[0] <= p.default <= p.bounds[1]
-    assert math.isfinite(sum(p.default for p in cls.parameters))

@@ -38,7 +38,8 @@ def test_excitation_and_motor_do_not_depend_on_the_hidden_effect():
 @pytest.mark.parametrize("name", CATALOGUE)
 def test_hidden_parameters_are_within_their_realistic_range(name):
     for seed in range(4):
-        _, key = make_mystery(name, seed, n_samples=300)
+        # gear_efficiency shows only with the current logged (and J held): make_mystery refuses it without
+        _, key = make_mystery(name, seed, n_samples=300, with_current=name == "gear_efficiency")
         assert key["effect"] == name
         for p in REGISTRY[name].parameters:
             v = key["params"][p.name]
@@ -111,6 +112,22 @@ def test_written_file_hides_the_effect_and_the_key_records_its_hash(tmp_path):
     assert df.attrs["sample_time"] == key["sample_time"] and df.attrs["counts_per_rev"] == 360
 
 
+def test_gear_efficiency_is_hidden_only_with_the_current_and_a_declared_held_inertia():
+    from labkit.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="only with the current logged"):
+        make_mystery("gear_efficiency", 1, n_samples=300)
+    df, key = make_mystery("gear_efficiency", 1, n_samples=300, with_current=True)
+    assert "i" in df and df.attrs["fixed"] == "J" and df.attrs["J"] == pytest.approx(key["motor"]["J"], rel=1e-3)
+
+
+def test_random_draws_from_the_first_ten_effects_so_old_seeds_keep_their_files():
+    from labkit.discovery.mystery import RANDOM_EFFECTS
+
+    assert RANDOM_EFFECTS == CATALOGUE[:10] and "backlash" not in RANDOM_EFFECTS
+    assert {make_mystery("random", s, n_samples=200)[1]["effect"] for s in range(30)} <= set(RANDOM_EFFECTS)
+
+
 def test_current_can_be_recorded_like_the_driver_current_sense():
     df, _ = make_mystery("none", 1, n_samples=500, with_current=True)
     lsb = 5.0 / 1024 / 0.525
@@ -129,7 +146,13 @@ def test_shipped_mystery_sets_are_documented_and_their_keys_kept_apart():
         key = json.loads((keys / (f.stem + ".key.json")).read_text())
         assert key["sha256"] == sha256_of(f), f"{f.name} changed since its key was written"
         assert f.name in readme
-        regenerated, _ = make_mystery(key["effect"], key["seed"], n_samples=key["n_samples"],
-                                      sample_time=key["sample_time"])
+        if key.get("outside"):      # physics outside the catalogue (labkit mystery --outside)
+            from labkit.discovery.outside import make_outside_mystery
+
+            regenerated, _ = make_outside_mystery(key["outside"]["kind"], key["seed"], n_samples=key["n_samples"],
+                                                  sample_time=key["sample_time"])
+        else:
+            regenerated, _ = make_mystery(key["effect"], key["seed"], n_samples=key["n_samples"],
+                                          sample_time=key["sample_time"])
         shipped = load_measurement(f)
         np.testing.assert_allclose(shipped.omega, regenerated.omega, rtol=1e-5, atol=1e-5)

@@ -16,7 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "diagnose",
         help="fit the motor model to a measurement and find the missing physical effects",
         description="Fit the paper's motor model (Eqs. 1-5) to a measurement CSV and search sets of effects "
-                    "of the catalogue (a beam search, width 3, up to 4 effects): each effect is added, "
+                    "of the catalogue (a beam search, width 3, up to 4 effects; your own with --effects): each effect is added, "
                     "everything refitted, and the addition kept only when an information criterion that "
                     "charges for extra parameters falls by more than 10 and the RMSE by at least 5 %. "
                     "The verdict is the first effect of the best chain, or none.",

@@ -131,6 +131,8 @@ class Diagnosis:
     residual: ResidualCheck | None = field(default=None, repr=False)
     #: declared motor values the final fit moves beyond their uncertainty (labkit.discovery.declared)
     contradicts: dict[str, dict] = field(default_factory=dict)
+    #: effects not tried because a run like this cannot tell them from the base model -> why
+    not_tried: dict[str, str] = field(default_factory=dict)
 
     @property
     def unexplained(self) -> ResidualCheck | None:
@@ -169,6 +171,7 @@ class Diagnosis:
             "unexplained": self.unexplained.to_json() if self.unexplained is not None else None,
             "residual": self.residual.summary() if self.residual is not None else None,
             "contradicts": {k: _clean_entry(v) for k, v in self.contradicts.items()},
+            "not_tried": dict(self.not_tried),
         }
 
     def table(self):

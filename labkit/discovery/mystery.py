@@ -47,6 +47,11 @@ from labkit.motor.params import EMG30, MotorParams
 from labkit.motor.sim import simulate_arrays
 
 KEY_SCHEMA = "labkit-mystery-key/1"
+#: What ``effect="random"`` draws from: the first ten effects of the catalogue, so that a seed handed out
+#: before the gear-motor effects joined it still gives the same file. The four later ones are named:
+#: ``backlash``, ``quadratic_drag``, ``supply_sag``, and ``gear_efficiency`` (only with the current, and
+#: the inertia declared and held: ``# J:``, ``# fixed: J``).
+RANDOM_EFFECTS = CATALOGUE[:10]
 #: internal step of the simulated truth [s]
 TRUTH_DT = 5e-4
 #: MC33926 current sense: 525 mV/A into a 10-bit, 5 V ADC (REFERENCE.md)
@@ -229,13 +234,17 @@ def make_mystery(effect: str = "random", seed: int = 0, *, n_samples: int = 3000
     rng_pick, rng_motor, rng_effect, rng_exc, rng_noise = (np.random.default_rng(s) for s in streams)
     names = [effect] if isinstance(effect, str) else list(effect)
     names = [n.strip() for part in names for n in str(part).split(",") if n.strip()]
-    names = [str(CATALOGUE[int(rng_pick.integers(len(CATALOGUE)))]) if n == "random" else n for n in names]
+    names = [str(RANDOM_EFFECTS[int(rng_pick.integers(len(RANDOM_EFFECTS)))]) if n == "random" else n
+             for n in names]
     for n in names:
         if n != "none" and n not in CATALOGUE:
             raise ParameterError(f"unknown effect {n!r}; use one of {list(CATALOGUE)!r}, 'none' or 'random'.")
     names = [n for n in names if n != "none"]
     if len(set(names)) != len(names):
         raise ParameterError(f"effect names repeat in {names!r}; hide each effect once.")
+    if "gear_efficiency" in names and not with_current:
+        raise ParameterError("gear_efficiency (Kt = eta Ke) shows only with the current logged and the inertia held: "
+                             "add with_current=True (labkit mystery --current).")
     effect = ",".join(names) if names else "none"
     drawn_ts = float(rng_exc.choice([0.01, 0.02]))   # drawn always, so a given sample_time changes nothing else
     if sample_time is None:
@@ -279,6 +288,10 @@ def make_mystery(effect: str = "random", seed: int = 0, *, n_samples: int = 3000
         "source": "labkit mystery (simulated measurement; the hidden effect is in the instructor's key)",
         "speed_sensor": "firmware speed estimate",
     }
+    if "gear_efficiency" in names:
+        # the inertia declared as lesson 02 computes it, and held in the fits: only then can eta be seen
+        meta["J"] = float(f"{motor.J:.4g}")
+        meta["fixed"] = "J"
     df.attrs.update(meta)
     key = {
         "schema": KEY_SCHEMA,

@@ -70,6 +70,7 @@ import numpy as np
 
 from labkit.errors import ParameterError
 from labkit.measurement.data import Data, as_data
+from labkit.motor.effects import REGISTRY
 from labkit.motor.model import MotorModel
 from labkit.fitting.output_error import FitResult, fit_model
 from labkit.fitting.simulator import Simulator
@@ -187,6 +188,10 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
     else:
         present = tuple(e.name for e in model.effects) if model is not None else ()
     names = candidate_effects(data, candidates, present)
+    # an effect the run cannot tell from the base model (gear_efficiency without the current and a held J)
+    # is not tried, and the text says why
+    not_tried = {n: why for n in names if (why := REGISTRY[n].identifiable(data))}
+    names = [n for n in names if n not in not_tried]
     floor = data.sensor_floor() if hasattr(data, "sensor_floor") else 0.0
     # a coarser encoder than declared is read from the data's lattice, not from a residual
     coarse = _lattice_evidence(data)
@@ -281,9 +286,10 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
         explanation += (f" (RMSE changes are counted above the speed sensor's own rounding, {floor:.3g} {fitter.unit} "
                         "RMS, which no model can explain: the speed is whole counts per sample.)")
     explanation += contradiction_words(contradicted)
+    explanation += "".join(f" Not tried: {why}." for why in not_tried.values())
     return Diagnosis(baseline, cands, verdict, explanation, time.perf_counter() - t0, data=data, chain=chain,
                      equivalents=equivalents, tried=tried, alternatives=alternatives, noise=noise, fits=bar.done,
-                     unit=fitter.unit, residual=residual, contradicts=contradicted)
+                     unit=fitter.unit, residual=residual, contradicts=contradicted, not_tried=not_tried)
 
 
 #: the effect the data's lattice can show by itself (a counter coarser than the declared encoder)

@@ -34,6 +34,7 @@ def effect_starts(name: str, base: FitResult, data: Data, sim: Simulator, n_grid
     residual. The best points come first.
     """
     cls = REGISTRY[name]
+    budget = max(budget, getattr(cls, "start_budget", 0))
     fixed = cls.fixed_from_data(data)
     scales = motor_scales(base.model.params, data)
     if n_grid is None:

@@ -1,8 +1,8 @@
 """Catalogue of optional physical effects (see :mod:`labkit.motor.effects.base`).
 
 ``labkit.motor.effects.REGISTRY`` maps each CLI name to its class; ``create(name, **values)``
-builds one; :data:`CATALOGUE` lists the effects the diagnosis tries, in the
-order of the signal path (driver, mechanics, sensor).
+builds one; :data:`CATALOGUE` lists the fourteen effects the diagnosis tries: the ten of the first
+catalogue, then the four a gear-motor bench adds.
 
 =====================  ======================================================
 name                   what is missing from the paper's Eqs. (1)-(5)
@@ -17,11 +17,12 @@ position_ripple        torque that varies with shaft angle
 asymmetric_friction    friction that differs with the direction of motion
 load_torque            constant external torque
 thermal_drift          resistance rising as the winding heats
+backlash               dead angle between the motor-side encoder and the load
+quadratic_drag         a fan or propeller: drag torque ``c omega |omega|``
+supply_sag             source resistance behind the bridge (the supply sags)
+gear_efficiency        gearbox passing a share eta of the torque (``Kt = eta Ke``);
+                       tried only with the current logged and ``J`` held
 =====================  ======================================================
-
-Registered but not (yet) searched: ``backlash`` (dead angle between the motor-side encoder and the load),
-``quadratic_drag`` (a fan), ``supply_sag`` (a source resistance behind the bridge), ``gear_efficiency``
-(``Kt = eta Ke``).
 
 Users write their own effects with :func:`torque_effect` and :func:`voltage_effect`
 (:mod:`labkit.motor.effects.user`): they are registered by name and fitted, searched and simulated like
@@ -51,6 +52,10 @@ CATALOGUE = (
     "asymmetric_friction",
     "load_torque",
     "thermal_drift",
+    "backlash",
+    "quadratic_drag",
+    "supply_sag",
+    "gear_efficiency",
 )
 
 
