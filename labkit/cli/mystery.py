@@ -30,6 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sample-time", type=float, default=None,
                    help="sample time [s] (default: drawn from 0.01 and 0.02)")
     p.add_argument("--current", action="store_true", help="also record the armature current i [A]")
+    p.add_argument("--outside", nargs="?", const="random", default=None, metavar="KIND",
+                   help="hide physics that is NOT in the catalogue (labkit.discovery.outside): magnet_brake (an "
+                        "eddy-current brake for part of the run), torsion_spring or cold_grease (a drag that fades "
+                        "as the gearbox warms); default random. Instead of --effect")
     add_force(p, "measurement and key (a handed-out file must keep matching its key)")
     p.set_defaults(func=run)
 
@@ -39,6 +43,8 @@ def run(args: argparse.Namespace) -> int:
     from labkit.errors import ParameterError
     from labkit.discovery.mystery import write_mystery
 
+    if args.outside is not None:
+        return _run_outside(args)
     for name in args.effect.split(","):
         if name.strip() not in (*CATALOGUE, "none", "random"):
             raise ParameterError(f"--effect {name.strip()!r} is not known; use one of {list(CATALOGUE)!r}, "
@@ -58,4 +64,32 @@ def run(args: argparse.Namespace) -> int:
                              n_samples=args.samples, sample_time=args.sample_time, with_current=args.current,
                              force=args.force)
     print(f"wrote {out} ({args.samples} samples) and its answer key {key} (keep the key from students)")
+    return 0
+
+
+def _run_outside(args: argparse.Namespace) -> int:
+    """``--outside [KIND]``: a run whose hidden physics is outside the catalogue, and its key."""
+    from labkit.errors import ParameterError
+    from labkit.discovery.outside import OUTSIDE_KINDS, write_outside_mystery
+
+    if args.outside not in (*OUTSIDE_KINDS, "random"):
+        raise ParameterError(f"--outside {args.outside!r} is not known; use one of {list(OUTSIDE_KINDS)!r} or 'random'.")
+    if args.effect != "random":
+        raise ParameterError("--outside hides physics outside the catalogue; leave out --effect.")
+    checks.count("--seed", args.seed, 0, 2**32 - 1)
+    checks.count("--samples", args.samples, 200, MAX_MYSTERY_SAMPLES)
+    if args.sample_time is not None:
+        checks.number("--sample-time", args.sample_time, "s", 0.002, 0.1)
+    cmd = ["labkit", "mystery", "--outside", args.outside, "--seed", str(args.seed), "--out", args.out]
+    if args.samples != 3000:
+        cmd += ["--samples", str(args.samples)]
+    if args.sample_time is not None:
+        cmd += ["--sample-time", str(args.sample_time)]
+    if args.current:
+        cmd.append("--current")
+    out, key = write_outside_mystery(args.out, args.outside, args.seed, key_out=args.key_out,
+                                     command=shlex.join(cmd), n_samples=args.samples,
+                                     sample_time=args.sample_time, with_current=args.current, force=args.force)
+    print(f"wrote {out} ({args.samples} samples; physics outside the catalogue) and its answer key {key} "
+          "(keep the key from students)")
     return 0

@@ -69,6 +69,9 @@ class UserEffect(Effect):
     compiled: ClassVar[Callable] = None
     #: where it was defined: ``"my_effects.py, line 4"``
     where: ClassVar[str] = ""
+    #: starting points tried (one simulation each) before the fit (labkit.fitting.add_effect): the whole grid of
+    #: three parameters (27), as a user's parameters may be edges or switching times whose cost has flat parts
+    start_budget: ClassVar[int] = 27
 
     def apply(self, coef) -> None:
         entry = (type(self), tuple(self.values[p.name] for p in self.parameters))
@@ -107,8 +110,12 @@ def _where(fn) -> str:
     return f"{Path(code.co_filename).name}, line {code.co_firstlineno}"
 
 
-def make_effect(kind: str, name: str, fn: Callable, params=(), *, summary: str = "", doc: str | None = None):
+def make_effect(kind: str, name: str, fn: Callable, params=(), *, summary: str = "", doc: str | None = None,
+                register_it: bool = True):
     """The effect class for the user's function ``fn`` (what the decorators return); see the module docstring.
+
+    ``register_it`` False keeps it out of :data:`~labkit.motor.effects.base.REGISTRY` (so no search tries it):
+    physics labkit simulates but does not offer (``labkit mystery --outside``, :mod:`labkit.discovery.outside`).
 
     Raises
     ------
@@ -123,7 +130,7 @@ def make_effect(kind: str, name: str, fn: Callable, params=(), *, summary: str =
     if not isinstance(name, str) or not name.isidentifier():
         raise EffectError(f"effect name {name!r} ({where}) must be a word such as 'fan' or 'brake' "
                           "(letters, digits, underscores).")
-    if name in _BUILTIN:
+    if name in _BUILTIN and register_it:
         raise EffectError(f"{label}: {name!r} is a built-in effect of labkit; give yours another name.")
     if not callable(fn) or not hasattr(fn, "__code__"):
         raise EffectError(f"{label}: decorate a plain function (def ...), got {fn!r:.60}.")
@@ -139,9 +146,10 @@ def make_effect(kind: str, name: str, fn: Callable, params=(), *, summary: str =
         "__module__": getattr(fn, "__module__", __name__),
     }
     cls = type(f"UserEffect_{name}", (UserEffect,), body)
-    _replace_user(name, params, label)
-    register(cls)
-    _LOADED.append(name)
+    if register_it:
+        _replace_user(name, params, label)
+        register(cls)
+        _LOADED.append(name)
     return cls
 
 
