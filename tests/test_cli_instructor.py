@@ -75,7 +75,8 @@ def test_grade_writes_the_table_and_the_summary_chart(small_class, tmp_path, cap
     assert code == 0, err
     rows = list(csv.DictReader(out.open(encoding="utf-8")))
     assert [r["folder"] for r in rows] == ["s01", "s02", "s03"]
-    n = len(rows[0]) - 4
+    # the item columns, less the optional exercise the simulated class leaves out (skipped, not graded)
+    n = len(rows[0]) - 4 - sum(v.startswith("skip: not attempted") for v in rows[0].values())
     assert rows[0]["score"] == f"{n}/{n}"
     assert rows[1]["03-step-test.K"].startswith("fail: K 99 (rad/s)/V but")
     assert "not valid JSON" in rows[2]["problems"]

@@ -496,6 +496,19 @@ def hand_mean_last(path, column, seconds):
     \"""Mean of a column over the last seconds of a recording.\"""
     d = hand_csv(path)
     return d[column][d["t"] >= d["t"][-1] - seconds].mean()
+
+
+def hand_fading_drag():
+    \"""Lesson 07's last exercise: the torque a student writes after reading that the error sits in the first
+    seconds of the run (a drag that fades as the run goes on), with labkit's @torque_effect as the lesson shows.\"""
+    import math
+    from labkit.motor.effects import Param, torque_effect
+
+    @torque_effect("fading_drag", params=[Param("c_fade", "N m s/rad", 0.005, (0.0, 0.1), (0.0, 0.02), "drag"),
+                                          Param("tau_fade", "s", 10.0, (0.5, 200.0), (3.0, 30.0), "fading time")])
+    def fading_drag(omega, theta, i, u, t, c_fade, tau_fade):
+        return -c_fade * math.exp(-t / tau_fade) * omega
+    return fading_drag
 """
 
 #: What a student types for each exercise placeholder (``NAME = ...``), per notebook. Every
@@ -546,6 +559,8 @@ SOLUTIONS = {
         # read off the printed staircase (the report's text), not the chain list the check compares with
         "MY_CHAIN": '[ln.split()[1] for ln in d2.report().split("chain (RMSE staircase):")[1].splitlines()'
                     ' if ln.strip().startswith("+")]',
+        # the last exercise: the student's own torque, written from the diagnosis's 'where'
+        "MY_EFFECT": "hand_fading_drag()",
     },
 }
 _PLACEHOLDER = r"^(\s*)({name})\s*=\s*(\.\.\.|None)(?=\s|$)"
@@ -637,11 +652,12 @@ def test_submission_from_executed_lesson_notebooks_grades_all_pass(executed_note
     doc = results.load(sub / "results.json")
     assert doc["student_id"] == "nb-student"
     assert set(SOLUTIONS) <= set(doc["lessons"])
-    g = grading.Grader(grading.AnswerKeys.load(ROOT / "data" / "mystery-keys"), lessons=list(SOLUTIONS)).grade_folder(sub)
+    graded = list(SOLUTIONS) + ["07-outside-physics"]          # lesson 07 exports its last exercise apart
+    g = grading.Grader(grading.AnswerKeys.load(ROOT / "data" / "mystery-keys"), lessons=graded).grade_folder(sub)
     assert g.problems == []
     failing = {k: o.reason for k, o in g.outcomes.items() if not o.passed}
     assert failing == {}
-    assert g.passed == len(g.outcomes) == sum(len(grading.LESSONS[n].items) for n in SOLUTIONS)
+    assert g.passed == len(g.outcomes) == sum(len(grading.LESSONS[n].items) for n in graded)
 
 
 def test_fast_reader_gives_exactly_what_the_lessons_loader_gives(tmp_path):

@@ -391,6 +391,9 @@ class Grader:
             return {n: Outcome(FAIL, reason) for n in names}
 
         if les.name not in doc["lessons"]:
+            if les.optional:     # an exercise a class may leave out: not attempted is not a failure
+                return {n: Outcome(SKIP, f"not attempted: {les.name} is an optional exercise, not exported")
+                        for n in names}
             return all_fail(f"missing: lesson {les.name} not exported (run its export cell)")
         try:
             entry = results.lesson_entry(doc, les.name)

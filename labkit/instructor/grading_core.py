@@ -162,5 +162,7 @@ class Lesson:
     items: tuple[str, ...]
     grade: Callable[[LessonContext], dict[str, Outcome]]
     doc: str = ""
+    #: an exercise a class may leave out: not exported is skipped, not failed (exported, it is graded)
+    optional: bool = False
 
 

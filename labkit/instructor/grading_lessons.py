@@ -500,9 +500,68 @@ def grade_model_vs_measurement(ctx: LessonContext) -> dict[str, Outcome]:
     return out
 
 
+# --- lesson 07, last exercise: physics outside the catalogue ----------------------------------
+TOLERANCES.update({
+    "07-outside-physics.rmse_before": Tolerance(0.02, why="RMSE [rad/s] of the student's fitted base model "
+                                                          "simulated on their --outside mystery file"),
+})
+#: The fall is judged as the student's RMSE over the noise floor the grader reads from the file itself: at most
+#: 1.2x (issue 17: "the error falls to the noise"), and not below 0.5x (a model simulated from the input cannot
+#: beat the sensor's own noise; the floor, estimated from the speed's sample-to-sample roughness, runs high
+#: on a 20 ms run whose speed curves within a few samples: right answers measured down to 0.66x).
+FALL_RANGE = (0.5, 1.2)
+
+
+def grade_outside_physics(ctx: LessonContext) -> dict[str, Outcome]:
+    """The base model's RMSE recomputed from the exported parameters on the student's ``--outside`` file; the
+    fall: the student's own model's RMSE within 0.5-1.2x the noise floor the grader reads from that file, and
+    below the base model's. The student's effect is physics they wrote: the grader never runs or imports it
+    (its source is kept in results.json as text), it judges the numbers against the file."""
+    import numpy as np
+
+    from labkit.discovery.unexplained import speed_floor
+    from labkit.fitting.output_error import evaluate
+    from labkit.measurement.data import as_data
+
+    key, path, rel = _key_for(ctx)
+    out: dict[str, Outcome] = {}
+    data = as_data(read_table(path, ("t", "u", "omega")))
+    try:
+        base = evaluate(data, model_from_params(ctx.values.get("params_before"), None))["rmse"]
+    except ItemError as exc:
+        out["rmse_before"] = out["fall"] = Outcome(FAIL, f"params_before: {exc}")
+        return out
+    out["rmse_before"] = ctx.compare("rmse_before", base, unit="rad/s", source=f"{rel} with the exported params_before")
+    if ctx.grader.keys is not None and key is None:
+        out["fall"] = Outcome(FAIL, f"{rel} matches none of the answer keys: not a mystery file handed out (or it "
+                                    "was edited)")
+        return out
+    if key is not None and key.get("effect") != "outside":
+        out["fall"] = Outcome(FAIL, f"{rel} is a mystery with effect {key.get('effect')!r}, not one with physics "
+                                    "outside the catalogue (labkit mystery --outside)")
+        return out
+    try:
+        after = ctx.number("rmse_after", positive=True)
+    except ItemError as exc:
+        out["fall"] = Outcome(FAIL, str(exc))
+        return out
+    floor = float(np.sqrt(np.mean(speed_floor(data, data.omega) ** 2)))
+    ratio = after / floor
+    lo, hi = FALL_RANGE
+    said = f"rmse_after {fmt(after)} rad/s is {ratio:.3g}x the noise floor {fmt(floor)} rad/s of {rel}"
+    if not lo <= ratio <= hi:
+        why = "not down to the noise" if ratio > hi else "below the noise, which no model simulated from the input reaches"
+        out["fall"] = Outcome(FAIL, f"{said}: {why} ({lo}-{hi}x expected)")
+    elif after >= base:
+        out["fall"] = Outcome(FAIL, f"{said}, but not below the base model's {fmt(base)} rad/s")
+    else:
+        out["fall"] = Outcome(PASS, f"{said} (base model {fmt(base)} rad/s): the error fell to the noise")
+    return out
+
+
 # --- the registry ---------------------------------------------------------------------------
-def _lesson(name: str, items: tuple[str, ...], fn) -> Lesson:
-    return Lesson(name, tuple(items), fn, (fn.__doc__ or "").strip())
+def _lesson(name: str, items: tuple[str, ...], fn, optional: bool = False) -> Lesson:
+    return Lesson(name, tuple(items), fn, (fn.__doc__ or "").strip(), optional)
 
 
 #: Every graded lesson, in course order: name -> :class:`Lesson` (its items and grading function).
@@ -513,6 +572,8 @@ LESSONS: dict[str, Lesson] = {les.name: les for les in (
     _lesson("05-windup", ("overshoot_none", "settling_none", "overshoot_conditional", "settling_conditional"), grade_windup),
     _lesson("06-hardware-run", ("K", "tau", "Kc", "Ti", "rmse_vs_simulation"), grade_hardware_run),
     _lesson("07-model-vs-measurement", ("effect", "effect_params", "rmse_before", "rmse_after"), grade_model_vs_measurement),
+    # lesson 07's last exercise (physics outside the catalogue): optional, so a class that skips it fails nothing
+    _lesson("07-outside-physics", ("rmse_before", "fall"), grade_outside_physics, optional=True),
 )}
 #: Course notebooks that may export practice values but are not graded (not reported as unknown).
 UNGRADED_LESSONS = {"00-getting-started": "practice export", "01-modelling": "no export",
