@@ -14,6 +14,7 @@ Usage::
     python scripts/mutate.py                    # all areas
     python scripts/mutate.py controller kernel  # some
     python scripts/mutate.py --list             # the areas, their modules and tests
+    python scripts/mutate.py kernel --since main  # only mutants on the lines changed since a git ref
 
 Each survivor is printed with its verdict: ``equivalent: <why>`` when it is in
 :data:`EQUIVALENT` / :data:`EQUIVALENT_RULES` (checked by hand: no input the code can get tells
@@ -64,9 +65,11 @@ AREAS = {
                "tests": ["tests/test_grading_checks.py", "tests/test_grading.py", "-k",
                          "not executed_lesson and not parallel"],
                "sample": 40},     # ~15 s per mutant (the graded class is simulated first)
-    "kernel": {"module": "labkit/motor/kernel.py", "functions": ["discretize", "_from_rest", "run", "delay_buffer"],
+    "kernel": {"module": "labkit/motor/kernel.py",
+               "functions": ["discretize", "_from_rest", "_advance", "_discretize_pair", "_scaled_by_efficiency",
+                             "run", "run_hooked", "advance", "delay_buffer"],
                "tests": ["tests/test_kernel_edges.py", "tests/test_effects_mechanism.py", "tests/test_effects.py",
-                         "tests/test_sim.py"],
+                         "tests/test_gear_effects.py", "tests/test_backlash.py", "tests/test_sim.py"],
                "env": {"NUMBA_DISABLE_JIT": "1"},   # the same function, uncompiled: no compile per mutant
                "sample": 100},    # of ~1440; ~5-20 s per mutant
 }
@@ -221,16 +224,30 @@ def _config(area: dict, dest: Path) -> Path:
     return cfg
 
 
-def _select(db: Path, functions, sample: int | None = None) -> tuple[int, int]:
-    """Keep the mutants of the chosen functions and operators (a seeded random ``sample`` of them
-    if given); returns (kept, dropped)."""
+def changed_lines(module: str, since: str) -> set[int]:
+    """Line numbers of ``module`` (as it is now) added or changed since the git ref ``since``."""
+    diff = subprocess.run(["git", "diff", "-U0", since, "--", module], cwd=ROOT, capture_output=True, text=True,
+                          check=True).stdout
+    rows: set[int] = set()
+    for m in re.finditer(r"^@@ -\S+ \+(\d+)(?:,(\d+))? @@", diff, flags=re.M):
+        start, count = int(m.group(1)), int(m.group(2) or 1)
+        rows.update(range(start, start + count))
+    return rows
+
+
+def _select(db: Path, functions, sample: int | None = None, lines: set[int] | None = None) -> tuple[int, int]:
+    """Keep the mutants of the chosen functions and operators (and, with ``lines``, on those line numbers,
+    counted from 1 as cosmic-ray's ``start_pos_row``), a seeded random ``sample`` of them if given; returns
+    (kept, dropped)."""
     con = sqlite3.connect(db)
     # ordered by place and operator (job ids are random), so the seeded sample is the same every run
-    rows = con.execute("SELECT job_id, operator_name, definition_name FROM mutation_specs ORDER BY "
+    rows = con.execute("SELECT job_id, operator_name, definition_name, start_pos_row FROM mutation_specs ORDER BY "
                        "start_pos_row, start_pos_col, operator_name, occurrence").fetchall()
     drop = []
-    for job, op, name in rows:
+    for job, op, name, row in rows:
         if any(re.search(p, op) for p in EXCLUDED_OPERATORS):
+            drop.append(job)
+        elif lines is not None and row not in lines:
             drop.append(job)
         elif functions is not None:
             keep = (re.search(functions, name or "") is not None) if isinstance(functions, str) else name in functions
@@ -238,7 +255,7 @@ def _select(db: Path, functions, sample: int | None = None) -> tuple[int, int]:
                 drop.append(job)
     if sample is not None:
         gone = set(drop)
-        left = [j for j, _, _ in rows if j not in gone]
+        left = [j for j, _, _, _ in rows if j not in gone]
         if len(left) > sample:
             keep = set(random.Random(12).sample(left, sample))
             drop += [j for j in left if j not in keep]
@@ -270,7 +287,7 @@ def _report(db: Path) -> dict:
     return out
 
 
-def run_area(name: str, area: dict, full: bool = False) -> dict:
+def run_area(name: str, area: dict, full: bool = False, since: str | None = None) -> dict:
     dest = BUILD / name
     _copy_tree(dest)
     cfg = _config(area, dest)
@@ -279,7 +296,8 @@ def run_area(name: str, area: dict, full: bool = False) -> dict:
     env.pop("PYTEST_ADDOPTS", None)
     cr = Path(sys.executable).with_name("cosmic-ray")
     subprocess.run([str(cr), "init", str(cfg), str(db)], cwd=dest, env=env, check=True)
-    kept, dropped = _select(db, area["functions"], None if full else area.get("sample"))
+    lines = changed_lines(area["module"], since) if since else None
+    kept, dropped = _select(db, area["functions"], None if full else area.get("sample"), lines)
     print(f"[{name}] {area['module']}: {kept} mutants ({dropped} left out), tests: {' '.join(area['tests'])}",
           flush=True)
     t0 = time.monotonic()
@@ -296,6 +314,8 @@ def main(argv=None) -> int:
     ap.add_argument("--list", action="store_true", help="list the areas and exit")
     ap.add_argument("--report", action="store_true", help="only report the sessions of the last run")
     ap.add_argument("--full", action="store_true", help="every mutant, not the seeded sample of the large areas")
+    ap.add_argument("--since", metavar="REF", default=None,
+                    help="only the mutants on lines changed since the git ref REF (e.g. main): new code")
     args = ap.parse_args(argv)
     if args.list:
         for n, a in AREAS.items():
@@ -311,7 +331,7 @@ def main(argv=None) -> int:
             rep = _report(BUILD / name / "session.sqlite")
             rep["total"], rep["minutes"] = rep["killed"] + rep["timeout"] + rep["survived"] + rep["incompetent"], 0.0
         else:
-            rep = run_area(name, AREAS[name], full=args.full)
+            rep = run_area(name, AREAS[name], full=args.full, since=args.since)
         results[name] = rep
         rep["equivalent"] = 0
         for row, fn, op, diff in rep["survivors"]:

@@ -76,9 +76,28 @@ class Backlash(Effect):
         Param("load_share", "1", 0.9, (0.0, 0.99), (0.6, 0.95), "share of the inertia beyond the gap (the load's)"),
     )
 
+    #: the fine grid of :meth:`fit_starts`: the gap in steps of this many degrees [deg], three load shares
+    START_STEP_DEG = 0.1
+    START_SHARES = (0.6, 0.75, 0.9)
+
+    @classmethod
+    def fit_starts(cls, data, torque_residual) -> list[dict]:
+        """A fine grid over the typical gap (0.1 degree steps) at three load shares, each tried by one
+        simulation (labkit.fitting.add_effect): the speed's error is a rugged function of the gap (an impact
+        moves from one sample to the next as the gap changes), so a coarse grid lands in the wrong valley and
+        the fit cannot climb out of it."""
+        lo, hi = (math.degrees(x) for x in cls.parameters[0].typical)
+        gaps = [math.radians(g) for g in _frange(lo, hi, cls.START_STEP_DEG)]
+        return [{"gap": g, "load_share": s} for g in gaps for s in cls.START_SHARES]
+
     def apply(self, coef) -> None:
         coef.gap = self.values["gap"]
         coef.load_share = self.values["load_share"]
+
+
+def _frange(lo: float, hi: float, step: float) -> list[float]:
+    n = int(round((hi - lo) / step))
+    return [lo + k * step for k in range(n + 1)]
 
 
 @register
