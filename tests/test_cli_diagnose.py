@@ -44,11 +44,14 @@ def test_diagnose_json_is_one_object_of_the_documented_shape(mystery_file, capsy
     out = capsys.readouterr().out
     assert out.count("\n") == 1
     j = json.loads(out)
-    assert set(j) == {"baseline", "candidates", "verdict", "chain", "equivalents"}
+    assert set(j) == {"baseline", "candidates", "verdict", "chain", "equivalents", "unexplained", "residual",
+                      "contradicts", "not_tried"}
     assert set(j["baseline"]) == {"rmse", "fit_percent", "params"}
     assert set(j["baseline"]["params"]) == {"Ks", "J", "B", "Tc"}
-    assert len(j["candidates"]) == 10
-    assert sorted(c["effect"] for c in j["candidates"]) == sorted(CATALOGUE)
+    # every effect of the catalogue but gear_efficiency, which a run without the current cannot tell (not_tried)
+    assert list(j["not_tried"]) == ["gear_efficiency"]
+    assert len(j["candidates"]) == len(CATALOGUE) - 1
+    assert sorted(c["effect"] for c in j["candidates"]) == sorted(set(CATALOGUE) - {"gear_efficiency"})
     for c in j["candidates"]:
         assert set(c) == {"effect", "rmse", "fit_percent", "delta_bic", "params"}
     rmses = [c["rmse"] for c in j["candidates"]]

@@ -151,6 +151,9 @@ class QuadraticDrag(Effect):
     c_drag : float
         Drag coefficient ``c``  [N m s^2/rad^2]. Typical 2e-5-3e-4 on the EMG30 bench: a hobby fan or
         propeller absorbing 0.01-0.15 N m at the motor's 22 rad/s (1-18 % of its 0.86 N m stall torque).
+        On a gearbox that passes a share ``eta`` of the motor's torque (without ``gear_efficiency`` in the
+        model) the fit gives ``c / eta``, as it gives ``J, B, T_c`` divided by ``eta``: measured on the
+        reference corpus's 100:1 motor (eta 0.62), the fitted ``c`` was 1.62-1.68 times the true one.
 
     Residual signature
     ------------------
