@@ -129,6 +129,16 @@ EQUIVALENT: dict[str, dict[tuple[str, str], str]] = {
             "differs only when the free part of the step ends at exactly zero speed (a float equality, never met "
             "on a path): the mutant then takes that part to rest, the original the whole step under the held "
             "current",
+        # issue 17's hooks (checked by reading kernel.run):
+        **{("if rs > 0.0:", f"if rs {v}:"): "R_s >= 0 (supply_sag's bounds): with R_s = 0 the guarded line adds "
+           "0 * |v| / V_s = 0 to the resistance (V_s > 0: the sag's supply or v_supply) or subtracts 0 from the "
+           "reported voltage: the same numbers" for v in (">= 0.0", "> -1.0", "!= 0.0", "is not 0.0")},
+        ("if -hg <= dnew <= hg:", "if -hg <= dnew < hg:"):
+            "differs only when the free step ends exactly on the gap's edge (a float equality): the mutant takes "
+            "the impact at the end of this step (f = 1, a zero-length rest), the original at the start of the "
+            "next (f = 0): the same instant and the same momentum exchange",
+        ("if -hg <= dnew <= hg:", "if -hg < dnew <= hg:"):
+            "the same float equality at the other edge of the gap (see the line above)",
         ("if abs(i) < imax:", "if abs(i) is not imax:"):
             "i is clamped to +/-i_max at the end of every step, so |i| <= i_max here; at |i| = i_max the mutant "
             "computes f = 0: a step of 0 s (w1 = w, no angle added, hh = h), the same as skipping it",

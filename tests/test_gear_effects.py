@@ -161,3 +161,32 @@ def test_supply_voltage_is_read_from_the_file_header(tmp_path):
     f.write_text(f"# sample_time: 0.01\n# supply_voltage: -3\nt,u,omega\n{rows}\n", encoding="utf-8")
     with pytest.raises(DataFileError, match=r"supply_voltage.*-3.*'# supply_voltage: 12.6'"):
         as_data(load_measurement(f))
+
+
+def test_every_parameter_slot_of_the_user_hooks_reaches_its_function():
+    """A user torque and a user voltage effect with eight parameters each, weighted 2^k: the kernel passes
+    slot k of the coefficient vector as parameter k (a torque of sum 2^k p_k is the constant load it equals,
+    a voltage gain of sum 2^k q_k the voltage it gives), so a swapped or repeated slot changes the run."""
+    from labkit.motor.effects import REGISTRY, Param, torque_effect, voltage_effect
+
+    names = [f"p{k}_slots" for k in range(8)]
+    gains = [f"q{k}_slots" for k in range(8)]
+    src = ("def f(omega, theta, i, u, t, {a}):\n    return {s}\n")
+    ns: dict = {}
+    exec(src.format(a=", ".join(names), s=" + ".join(f"{2 ** k} * {n}" for k, n in enumerate(names))), ns)
+    torque = torque_effect("slots_torque", params=[Param(n, "N m", 0.0, (-1.0, 1.0), (-0.01, 0.01)) for n in names])(
+        ns["f"])
+    exec(src.format(a=", ".join(gains), s="u * (" + " + ".join(f"{2 ** k} * {n}" for k, n in enumerate(gains)) + ")"),
+         ns)
+    volts = voltage_effect("slots_voltage", params=[Param(n, "1", 0.0, (0.0, 1.0), (0.0, 0.01)) for n in gains])(ns["f"])
+    try:
+        p = {n: -(k + 1) * 1e-5 for k, n in enumerate(names)}          # sum 2^k p_k = -0.01793 N m
+        q = {n: (k + 1) * 2e-4 for k, n in enumerate(gains)}            # sum 2^k q_k = 0.3586
+        t = np.arange(0, 1.5, 0.01)
+        out = simulate_arrays(MotorModel(P, (torque(**p), volts(**q))), 10.0, t)
+        ref = simulate_arrays(MotorModel(P, (create("load_torque", T_load=-0.01793),)), 10.0 * 0.3586, t)
+        np.testing.assert_allclose(out["omega"], ref["omega"], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(out["v"], 3.586, rtol=1e-12)
+    finally:
+        for n in ("slots_torque", "slots_voltage"):
+            REGISTRY.pop(n, None)
