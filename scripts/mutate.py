@@ -133,6 +133,13 @@ EQUIVALENT: dict[str, dict[tuple[str, str], str]] = {
         **{("if rs > 0.0:", f"if rs {v}:"): "R_s >= 0 (supply_sag's bounds): with R_s = 0 the guarded line adds "
            "0 * |v| / V_s = 0 to the resistance (V_s > 0: the sag's supply or v_supply) or subtracts 0 from the "
            "reported voltage: the same numbers" for v in (">= 0.0", "> -1.0", "!= 0.0", "is not 0.0")},
+        ("if w_new * sgn <= 0.0:", "if w_new * sgn < 0.0:"):
+            "differs only when the step ends at exactly zero speed (a float equality, never met on a path): the "
+            "mutant then carries a shaft at omega = 0.0 as moving into the next step instead of testing it for "
+            "sticking",
+        **{("if gap > 0.0:", f"if gap {v}:"): "re-discretises the motor side's own pair without backlash too: it "
+           "is never read then (the gap's branch is not taken), so only the run time grows"
+           for v in (">= 0.0", "> -1.0", "!= 0.0", "is not 0.0")},
         ("if -hg <= dnew <= hg:", "if -hg <= dnew < hg:"):
             "differs only when the free step ends exactly on the gap's edge (a float equality): the mutant takes "
             "the impact at the end of this step (f = 1, a zero-length rest), the original at the start of the "

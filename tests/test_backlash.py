@@ -53,6 +53,21 @@ def test_backlash_matches_an_independent_two_inertia_solution_through_reversals_
     assert np.all(np.abs(ref["theta"] - ref["theta_load"]) <= GAP / 2 + 1e-9)
 
 
+@pytest.mark.parametrize("other", [{"supply_sag": {"R_s": 2.0, "supply_voltage": 12.0}},
+                                   {"thermal_drift": {"thermal_gain": 2.0, "thermal_tau": 0.5}}])
+def test_a_massless_load_changes_nothing_also_when_the_resistance_moves(other):
+    """With a massless load the motor side alone is the whole inertia, so backlash changes nothing, also when
+    the winding's resistance moves every step (the supply's sag with the duty, the heating): the motor side's
+    own steps are re-discretised with the resistance as the pair's are."""
+    (name, values), = other.items()
+    t = np.arange(0, 1.2, 0.001)
+    u = np.where(t < 0.4, 6.0, np.where(t < 0.8, -6.0, 0.0))
+    alone = simulate_arrays(MotorModel(P, (create(name, **values),)), u, t)
+    both = simulate_arrays(MotorModel(P, (create("backlash", gap=GAP, load_share=0.0), create(name, **values))), u, t)
+    assert np.max(np.abs(alone["omega"] - simulate_arrays(MotorModel(P), u, t)["omega"])) > 0.1
+    np.testing.assert_allclose(both["omega"], alone["omega"], rtol=0, atol=1e-9)
+
+
 @pytest.mark.parametrize("gap, share", [(GAP * 1.1, 0.9), (GAP, 0.85), (GAP * 0.9, 0.9)])
 def test_the_reference_comparison_sees_a_ten_percent_error_in_the_gap_or_the_inertia_split(gap, share):
     ref = _reference(GAP, 0.9)
