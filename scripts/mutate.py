@@ -14,6 +14,7 @@ Usage::
     python scripts/mutate.py                    # all areas
     python scripts/mutate.py controller kernel  # some
     python scripts/mutate.py --list             # the areas, their modules and tests
+    python scripts/mutate.py kernel --since main  # only mutants on the lines changed since a git ref
 
 Each survivor is printed with its verdict: ``equivalent: <why>`` when it is in
 :data:`EQUIVALENT` / :data:`EQUIVALENT_RULES` (checked by hand: no input the code can get tells
@@ -64,9 +65,11 @@ AREAS = {
                "tests": ["tests/test_grading_checks.py", "tests/test_grading.py", "-k",
                          "not executed_lesson and not parallel"],
                "sample": 40},     # ~15 s per mutant (the graded class is simulated first)
-    "kernel": {"module": "labkit/motor/kernel.py", "functions": ["discretize", "_from_rest", "run", "delay_buffer"],
+    "kernel": {"module": "labkit/motor/kernel.py",
+               "functions": ["discretize", "_from_rest", "_advance", "_discretize_pair", "_scaled_by_efficiency",
+                             "run", "run_hooked", "advance", "delay_buffer"],
                "tests": ["tests/test_kernel_edges.py", "tests/test_effects_mechanism.py", "tests/test_effects.py",
-                         "tests/test_sim.py"],
+                         "tests/test_gear_effects.py", "tests/test_backlash.py", "tests/test_sim.py"],
                "env": {"NUMBA_DISABLE_JIT": "1"},   # the same function, uncompiled: no compile per mutant
                "sample": 100},    # of ~1440; ~5-20 s per mutant
 }
@@ -126,6 +129,23 @@ EQUIVALENT: dict[str, dict[tuple[str, str], str]] = {
             "differs only when the free part of the step ends at exactly zero speed (a float equality, never met "
             "on a path): the mutant then takes that part to rest, the original the whole step under the held "
             "current",
+        # issue 17's hooks (checked by reading kernel.run):
+        **{("if rs > 0.0:", f"if rs {v}:"): "R_s >= 0 (supply_sag's bounds): with R_s = 0 the guarded line adds "
+           "0 * |v| / V_s = 0 to the resistance (V_s > 0: the sag's supply or v_supply) or subtracts 0 from the "
+           "reported voltage: the same numbers" for v in (">= 0.0", "> -1.0", "!= 0.0", "is not 0.0")},
+        ("if w_new * sgn <= 0.0:", "if w_new * sgn < 0.0:"):
+            "differs only when the step ends at exactly zero speed (a float equality, never met on a path): the "
+            "mutant then carries a shaft at omega = 0.0 as moving into the next step instead of testing it for "
+            "sticking",
+        **{("if gap > 0.0:", f"if gap {v}:"): "re-discretises the motor side's own pair without backlash too: it "
+           "is never read then (the gap's branch is not taken), so only the run time grows"
+           for v in (">= 0.0", "> -1.0", "!= 0.0", "is not 0.0")},
+        ("if -hg <= dnew <= hg:", "if -hg <= dnew < hg:"):
+            "differs only when the free step ends exactly on the gap's edge (a float equality): the mutant takes "
+            "the impact at the end of this step (f = 1, a zero-length rest), the original at the start of the "
+            "next (f = 0): the same instant and the same momentum exchange",
+        ("if -hg <= dnew <= hg:", "if -hg < dnew <= hg:"):
+            "the same float equality at the other edge of the gap (see the line above)",
         ("if abs(i) < imax:", "if abs(i) is not imax:"):
             "i is clamped to +/-i_max at the end of every step, so |i| <= i_max here; at |i| = i_max the mutant "
             "computes f = 0: a step of 0 s (w1 = w, no angle added, hh = h), the same as skipping it",
@@ -221,16 +241,30 @@ def _config(area: dict, dest: Path) -> Path:
     return cfg
 
 
-def _select(db: Path, functions, sample: int | None = None) -> tuple[int, int]:
-    """Keep the mutants of the chosen functions and operators (a seeded random ``sample`` of them
-    if given); returns (kept, dropped)."""
+def changed_lines(module: str, since: str) -> set[int]:
+    """Line numbers of ``module`` (as it is now) added or changed since the git ref ``since``."""
+    diff = subprocess.run(["git", "diff", "-U0", since, "--", module], cwd=ROOT, capture_output=True, text=True,
+                          check=True).stdout
+    rows: set[int] = set()
+    for m in re.finditer(r"^@@ -\S+ \+(\d+)(?:,(\d+))? @@", diff, flags=re.M):
+        start, count = int(m.group(1)), int(m.group(2) or 1)
+        rows.update(range(start, start + count))
+    return rows
+
+
+def _select(db: Path, functions, sample: int | None = None, lines: set[int] | None = None) -> tuple[int, int]:
+    """Keep the mutants of the chosen functions and operators (and, with ``lines``, on those line numbers,
+    counted from 1 as cosmic-ray's ``start_pos_row``), a seeded random ``sample`` of them if given; returns
+    (kept, dropped)."""
     con = sqlite3.connect(db)
     # ordered by place and operator (job ids are random), so the seeded sample is the same every run
-    rows = con.execute("SELECT job_id, operator_name, definition_name FROM mutation_specs ORDER BY "
+    rows = con.execute("SELECT job_id, operator_name, definition_name, start_pos_row FROM mutation_specs ORDER BY "
                        "start_pos_row, start_pos_col, operator_name, occurrence").fetchall()
     drop = []
-    for job, op, name in rows:
+    for job, op, name, row in rows:
         if any(re.search(p, op) for p in EXCLUDED_OPERATORS):
+            drop.append(job)
+        elif lines is not None and row not in lines:
             drop.append(job)
         elif functions is not None:
             keep = (re.search(functions, name or "") is not None) if isinstance(functions, str) else name in functions
@@ -238,7 +272,7 @@ def _select(db: Path, functions, sample: int | None = None) -> tuple[int, int]:
                 drop.append(job)
     if sample is not None:
         gone = set(drop)
-        left = [j for j, _, _ in rows if j not in gone]
+        left = [j for j, _, _, _ in rows if j not in gone]
         if len(left) > sample:
             keep = set(random.Random(12).sample(left, sample))
             drop += [j for j in left if j not in keep]
@@ -270,7 +304,7 @@ def _report(db: Path) -> dict:
     return out
 
 
-def run_area(name: str, area: dict, full: bool = False) -> dict:
+def run_area(name: str, area: dict, full: bool = False, since: str | None = None) -> dict:
     dest = BUILD / name
     _copy_tree(dest)
     cfg = _config(area, dest)
@@ -279,7 +313,8 @@ def run_area(name: str, area: dict, full: bool = False) -> dict:
     env.pop("PYTEST_ADDOPTS", None)
     cr = Path(sys.executable).with_name("cosmic-ray")
     subprocess.run([str(cr), "init", str(cfg), str(db)], cwd=dest, env=env, check=True)
-    kept, dropped = _select(db, area["functions"], None if full else area.get("sample"))
+    lines = changed_lines(area["module"], since) if since else None
+    kept, dropped = _select(db, area["functions"], None if full else area.get("sample"), lines)
     print(f"[{name}] {area['module']}: {kept} mutants ({dropped} left out), tests: {' '.join(area['tests'])}",
           flush=True)
     t0 = time.monotonic()
@@ -296,6 +331,8 @@ def main(argv=None) -> int:
     ap.add_argument("--list", action="store_true", help="list the areas and exit")
     ap.add_argument("--report", action="store_true", help="only report the sessions of the last run")
     ap.add_argument("--full", action="store_true", help="every mutant, not the seeded sample of the large areas")
+    ap.add_argument("--since", metavar="REF", default=None,
+                    help="only the mutants on lines changed since the git ref REF (e.g. main): new code")
     args = ap.parse_args(argv)
     if args.list:
         for n, a in AREAS.items():
@@ -311,7 +348,7 @@ def main(argv=None) -> int:
             rep = _report(BUILD / name / "session.sqlite")
             rep["total"], rep["minutes"] = rep["killed"] + rep["timeout"] + rep["survived"] + rep["incompetent"], 0.0
         else:
-            rep = run_area(name, AREAS[name], full=args.full)
+            rep = run_area(name, AREAS[name], full=args.full, since=args.since)
         results[name] = rep
         rep["equivalent"] = 0
         for row, fn, op, diff in rep["survivors"]:

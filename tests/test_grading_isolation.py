@@ -16,7 +16,9 @@ from labkit.instructor import classroom, grading, grading_lessons
 
 HERE = Path(__file__).resolve().parent.parent / "labkit" / "instructor"
 #: items graded without answer keys: all but lesson 07's two effect items (skipped)
-N_NO_KEYS = len(grading.all_items()) - 2
+#: graded without keys: every item but the two effect items of 07 (skipped without keys) and those of the
+#: optional exercises the simulated class does not do (skipped as not attempted)
+N_NO_KEYS = len(grading.all_items()) - 2 - sum(len(les.items) for les in grading.LESSONS.values() if les.optional)
 
 
 @pytest.fixture(scope="module")
