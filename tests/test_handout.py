@@ -75,9 +75,12 @@ def test_handout_does_not_follow_a_students_link(tmp_path):
     victim = tmp_path / "victim"
     victim.mkdir()
     (out / "s01" / "work" / "mystery").symlink_to(victim)
-    with pytest.raises(DataFileError, match="not followed"):
-        handout(class_csv(tmp_path / "c.csv", ["s01"]), out, tmp_path / "keys", class_seed=1, **SMALL)
+    rep = handout(class_csv(tmp_path / "c.csv", ["s01", "s02"]), out, tmp_path / "keys", class_seed=1, **SMALL)
     assert not list(victim.iterdir())
+    # the bad folder is s01's line in the report; the rest of the class is handed out
+    assert list(rep.failed) == ["s01"] and "not followed" in rep.failed["s01"] and list(rep.written) == ["s02"]
+    assert not (tmp_path / "keys" / "s01.key.json").exists()
+    assert json.loads((tmp_path / "keys" / "handout.json").read_text())["status"] == "incomplete"
 
 
 def do_lesson_03(folder: Path, sid: str, seed: int) -> None:
@@ -118,7 +121,9 @@ def test_collect_copies_exactly_the_named_files_and_grade_reads_them(tmp_path):
     subs = tmp_path / "submissions"
     rep = collect(src, subs, class_csv=class_csv(tmp_path / "c.csv", ids), max_file=200_000)
     assert sorted(p.relative_to(subs).as_posix() for p in subs.rglob("*") if p.is_file()) == [
-        "s01/results.json", "s01/runs/step-03.csv", "s02/results.json", "s02/runs/step-03.csv"]
+        ".labkit-status", "s01/results.json", "s01/runs/step-03.csv", "s02/results.json", "s02/runs/step-03.csv"]
+    assert (subs / ".labkit-status").read_text().startswith("# status: complete")
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []   # no temporary folder left
     notes = {s.student_id: " | ".join(s.notes) for s in rep.students}
     for rel, why in (("runs/link.csv", "symbolic link"), ("../../../secret.txt", "leaves the submission folder"),
                      (str(secret), "leaves the submission folder"), ("runs/fifo", "not a regular file"),
@@ -282,7 +287,13 @@ def test_a_student_running_the_instructor_commands_gets_nothing(two_students):
     assert os.access(labkit, os.X_OK), "the hub's venv is missing: run `make hub-deps`"
     csv_path = class_csv(base / "class.csv", [a, b])
     os.chmod(csv_path, 0o644)
-    out = homes / a / "stolen"
+    out = homes / a / "stolen"         # into a's own space: refused (a could change the class's submissions)
+    r = as_user(a, labkit, "class", "collect", "--from", str(homes), "--out", str(out), "--class", str(csv_path))
+    assert r.returncode == 2 and "inside the space of student" in r.stderr and not out.exists(), r.stderr
+    area = base / "a-area"             # a folder of a's own outside every student's space
+    area.mkdir()
+    os.chown(area, pwd.getpwnam(a).pw_uid, pwd.getpwnam(a).pw_gid)
+    out = area / "stolen"
     r = as_user(a, labkit, "class", "collect", "--from", str(homes), "--out", str(out), "--class", str(csv_path))
     assert r.returncode == 0, r.stderr
     assert f"{b}: cannot read their files (Permission denied)" in r.stdout

@@ -45,14 +45,24 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_handout(args: argparse.Namespace) -> int:
+    from labkit.errors import ParameterError
     from labkit.instructor.handout import handout
 
-    print(handout(args.class_csv, args.out, args.keys, class_seed=args.seed, effect=args.effect).message())
+    args.on_interrupt = (f"the students handed out so far have their files; {args.keys}/handout.json says "
+                         "'incomplete': run the same command again to finish")
+    report = handout(args.class_csv, args.out, args.keys, class_seed=args.seed, effect=args.effect)
+    print(report.message())
+    if report.failed:
+        sid, why = next(iter(report.failed.items()))
+        n = len(report.failed)
+        raise ParameterError(f"{n} student(s) not handed out (the others were), first {sid!r}: {why}; "
+                             "fix that and run the same command again (nothing handed out is replaced).")
     return 0
 
 
 def run_collect(args: argparse.Namespace) -> int:
     from labkit.instructor.handout import collect
 
+    args.on_interrupt = f"{args.out} was not created (nothing half-collected is left under that name)"
     print(collect(args.src, args.out, class_csv=args.class_csv, work=args.work, assignment=args.assignment).message())
     return 0

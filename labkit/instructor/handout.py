@@ -17,9 +17,7 @@ reads. It also reads nbgrader's ``submitted/<student>/<assignment>/`` layout.
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import json
 import os
 import re
 import secrets
@@ -27,9 +25,10 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from labkit.errors import DataFileError, ParameterError
+from labkit import safefiles
+from labkit.errors import DataFileError, LabkitError, ParameterError
 from labkit.instructor import results
-from labkit.instructor.safefs import UnsafePath, open_dir, open_path, read_regular, relative_parts, write_new
+from labkit.safefiles import UnsafePath, open_dir, open_path, read_at, relative_parts, write_new
 
 WORK = "work"
 MYSTERY_DIR = "mystery"
@@ -40,40 +39,56 @@ ID_RE = re.compile(r"^[a-z_][a-z0-9_-]{0,31}$")
 MAX_RESULTS = 1 << 20
 MAX_FILE = 20 << 20
 MAX_TOTAL = 100 << 20
+#: Most students in one class list, and its largest size [bytes]: one hub holds about 67 students
+#: per 24 GB (README, "A whole class on one server"); 5,000 is far above any course, and keeps a
+#: handout or collect of a wrong file (a 10^6-line export) from running for hours.
+MAX_STUDENTS = 5000
+MAX_CLASS_BYTES = 1 * safefiles.MB
+#: The handout's record in the key folder (class seed, each student's seed, file and key).
+ROSTER = "handout.json"
+ROSTER_SCHEMA = {"class_seed": int, "status?": str,
+                 "students": {...: {"seed": int, "file": str, "key": str}}}
 
 
 def read_class_list(path: str | os.PathLike) -> list[str]:
     """The student ids of a class list CSV (a header row with a ``student_id`` column).
 
+    At most :data:`MAX_STUDENTS` students and :data:`MAX_CLASS_BYTES` (a regular file, read
+    through :mod:`labkit.safefiles`: a FIFO or device is refused without waiting on it).
+
     Raises
     ------
     DataFileError
-        The file is missing, has no id column, an id is not a valid user name, or repeats.
+        The file is missing, not a regular file, too big, has no id column, an id is not a
+        valid user name or repeats, or it lists more than :data:`MAX_STUDENTS`.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise DataFileError(f"class list {str(p)!r} does not exist; give a CSV with a 'student_id' column.") from None
-    except UnicodeDecodeError:
-        raise DataFileError(f"class list {str(p)!r} is not UTF-8 text; save it as CSV (UTF-8).") from None
-    rows = list(csv.reader(text.splitlines()))
-    header = [h.strip().lower() for h in rows[0]] if rows else []
+    if not os.path.lexists(p):
+        raise DataFileError(f"class list {str(p)!r} does not exist; give a CSV with a 'student_id' column.")
+    text = safefiles.read_text(p, max_bytes=MAX_CLASS_BYTES, what="class list")
+    rows = safefiles.csv_rows(text, str(p), what="class list", max_rows=2 * MAX_STUDENTS, max_cols=100)
+    _, first = next(rows, (1, []))
+    header = [h.strip().lower() for h in first]
     col = next((header.index(c) for c in ID_COLUMNS if c in header), None)
     if col is None:
-        raise DataFileError(f"class list {str(p)!r} has no 'student_id' column (header {header!r}); the first "
-                            "row must name the columns, e.g. 'student_id'.")
+        raise DataFileError(f"class list {str(p)!r} has no 'student_id' column (header {header!r:.120}); the "
+                            "first row must name the columns, e.g. 'student_id'.")
     ids: list[str] = []
-    for line, row in enumerate(rows[1:], start=2):
+    seen: set[str] = set()
+    for line, row in rows:
         if not any(c.strip() for c in row):
             continue
         sid = row[col].strip() if col < len(row) else ""
         if not ID_RE.match(sid):
-            raise DataFileError(f"class list {str(p)!r} line {line}: student id {sid!r} is not a valid user name; "
-                                "use 1-32 lowercase letters, digits, '-' or '_', starting with a letter.")
-        if sid in ids:
+            raise DataFileError(f"class list {str(p)!r} line {line}: student id {sid!r:.80} is not a valid user "
+                                "name; use 1-32 lowercase letters, digits, '-' or '_', starting with a letter.")
+        if sid in seen:
             raise DataFileError(f"class list {str(p)!r} line {line}: student id {sid!r} appears twice.")
         ids.append(sid)
+        seen.add(sid)
+        if len(ids) > MAX_STUDENTS:
+            raise DataFileError(f"class list {str(p)!r} lists more than {MAX_STUDENTS:,} students (the limit); "
+                                "is this the right file? Split the class into several lists.")
     if not ids:
         raise DataFileError(f"class list {str(p)!r} lists no students.")
     return ids
@@ -108,12 +123,45 @@ class HandoutReport:
     keys_dir: Path
     written: dict[str, str] = field(default_factory=dict)
     kept: dict[str, str] = field(default_factory=dict)
+    #: students whose file could not be handed out, and why (the others were handed out)
+    failed: dict[str, str] = field(default_factory=dict)
 
     def message(self) -> str:
         lines = [f"handed out {len(self.written)} mystery file(s); answer keys in {str(self.keys_dir)!r} "
                  "(readable by you only)"]
         lines += [f"  {sid}: kept, {why}" for sid, why in self.kept.items()]
+        lines += [f"  {sid}: NOT handed out: {why}" for sid, why in self.failed.items()]
         return "\n".join(lines)
+
+
+def _read_roster(path: Path) -> dict:
+    """The key folder's ``handout.json``, checked like any input (it decides every student's seed)."""
+    if not os.path.lexists(path):
+        return {"students": {}}
+    return safefiles.load_json(path, max_bytes=safefiles.STATE_MAX_BYTES, what="handout record", schema=ROSTER_SCHEMA,
+                               hint="it holds the class seed: restore it from a backup, or hand out with a new "
+                                    "--keys folder")
+
+
+def _write_roster(path: Path, roster: dict) -> None:
+    import json
+
+    with safefiles.atomic_write(path, force=True, what="handout record", named=False) as f:
+        f.write(json.dumps(roster, indent=1) + "\n")
+    os.chmod(path, 0o600)
+
+
+def check_apart(out: Path, keys: Path, ids) -> None:
+    """The answer keys stay out of the students' spaces: ``keys`` may not be ``out``, inside it, or
+    inside a listed student's space (also through a link)."""
+    k, o = Path(os.path.realpath(keys)), Path(os.path.realpath(out))
+    for sid in ids:
+        if k.is_relative_to(Path(os.path.realpath(out / sid))):
+            raise ParameterError(f"key folder {str(keys)!r} is inside student {sid!r}'s space; keep the keys "
+                                 "in the instructor's own folder.")
+    if k == o or k.is_relative_to(o):
+        raise ParameterError(f"--keys {str(keys)!r} is {'--out' if k == o else 'inside --out'} {str(out)!r}, the "
+                             "students' spaces; keep the keys in the instructor's own folder, outside --out.")
 
 
 def handout(class_csv, out_dir, keys_dir, *, class_seed: int | None = None, effect: str = "random",
@@ -128,14 +176,19 @@ def handout(class_csv, out_dir, keys_dir, *, class_seed: int | None = None, effe
         Folder holding the students' spaces: ``/home`` on a hub (each home owned by its
         student: the files are made theirs) or any folder (``DIR/<id>`` created).
     keys_dir : path
-        The instructor's answer-key folder (created, mode 0700); must not be inside a student's space.
+        The instructor's answer-key folder (created, mode 0700); must not be ``out_dir``, inside
+        it, or inside a student's space.
     class_seed : int, optional
         Seed of the whole class (default: drawn at random and saved in ``keys_dir/handout.json``);
         each student's seed is :func:`student_seed` of it.
     effect : str
         Passed to :func:`labkit.discovery.mystery.write_mystery`.
 
-    A student who already has a mystery file keeps it (nothing is overwritten).
+    A student who already has a mystery file keeps it (nothing is overwritten). A problem with
+    one student's space is that student's line in the report (:attr:`HandoutReport.failed`);
+    the others are handed out. ``handout.json`` says ``"status": "incomplete"`` until every
+    student was done, so an interrupted handout is seen as such (``labkit grade`` refuses its keys
+    unless told); running it again completes it.
     """
     from labkit.discovery.mystery import write_mystery
 
@@ -144,34 +197,35 @@ def handout(class_csv, out_dir, keys_dir, *, class_seed: int | None = None, effe
     if not out.is_dir():
         raise ParameterError(f"--out {str(out)!r} is not a folder; give the folder holding the students' "
                              "spaces (e.g. /home on the class hub).")
-    for sid in ids:
-        if keys.resolve().is_relative_to((out / sid).resolve()):
-            raise ParameterError(f"key folder {str(keys)!r} is inside student {sid!r}'s space; keep the keys "
-                                 "in the instructor's own folder.")
-    if class_seed is None:
-        class_seed = secrets.randbelow(2**31)
+    check_apart(out, keys, ids)
     keys.mkdir(parents=True, exist_ok=True)
     os.chmod(keys, 0o700)
-    tmp = keys / ".handout-tmp"
-    tmp.mkdir(mode=0o700, exist_ok=True)
-    report = HandoutReport(keys)
-    roster_path = keys / "handout.json"
-    roster = json.loads(roster_path.read_text(encoding="utf-8")) if roster_path.exists() else {"students": {}}
+    roster_path = keys / ROSTER
+    roster = _read_roster(roster_path)
+    if class_seed is None:
+        class_seed = roster.get("class_seed", secrets.randbelow(2**31))
     roster["class_seed"] = roster.get("class_seed", class_seed)
+    roster["status"] = "incomplete"
+    _write_roster(roster_path, roster)
+    tmp = keys / f".handout-tmp-{secrets.token_hex(4)}"
+    tmp.mkdir(mode=0o700)
+    report = HandoutReport(keys)
     out_fd = open_dir(None, str(out))
     try:
         for sid in ids:
             try:
-                _handout_one(out_fd, sid, keys, tmp, roster, int(class_seed), effect, report, write_mystery,
+                _handout_one(out_fd, sid, keys, tmp, roster, int(roster["class_seed"]), effect, report, write_mystery,
                              mystery_kwargs)
             except PermissionError as exc:
-                raise ParameterError(f"cannot write into student {sid!r}'s space {str(out / sid)!r} ({exc.strerror}); "
-                                     "run the handout as the hub's administrator (root).") from None
+                report.failed[sid] = (f"cannot write into {str(out / sid)!r} ({exc.strerror}); run the handout as "
+                                      "the hub's administrator (root)")
+            except (LabkitError, OSError) as exc:
+                report.failed[sid] = " ".join(str(exc).split()) or type(exc).__name__
     finally:
         os.close(out_fd)
         shutil.rmtree(tmp, ignore_errors=True)
-    roster_path.write_text(json.dumps(roster, indent=1) + "\n", encoding="utf-8")
-    os.chmod(roster_path, 0o600)
+        roster["status"] = "incomplete" if report.failed else "complete"
+        _write_roster(roster_path, roster)
     return report
 
 
@@ -183,25 +237,40 @@ def _handout_one(out_fd, sid, keys, tmp, roster, class_seed, effect, report, wri
         fds.append(open_dir(space, WORK, create=True, owner=owner))
         fds.append(open_dir(fds[-1], MYSTERY_DIR, create=True, owner=owner))
         name = f"{sid}.csv"
-        try:
-            os.stat(name, dir_fd=fds[-1], follow_symlinks=False)
-            report.kept[sid] = f"{WORK}/{MYSTERY_DIR}/{name} already exists (delete it to hand out a new one)"
+        where = f"{WORK}/{MYSTERY_DIR}/{name}"
+        if _exists_at(fds[-1], name):
+            report.kept[sid] = f"{where} already exists (delete it to hand out a new one)"
             return
-        except FileNotFoundError:
-            pass
+        key_file = keys / f"{sid}.key.json"
+        if os.path.lexists(key_file):
+            raise ParameterError(f"their answer key {str(key_file)!r} exists but {where} does not (deleted?); "
+                                 "to hand out a new file, delete that key first (it belongs to the old file)")
         seed = student_seed(class_seed, sid)
-        csv_path, key_path = write_mystery(tmp / name, effect, seed, key_out=keys / f"{sid}.key.json",
+        csv_path, key_path = write_mystery(tmp / name, effect, seed, key_out=key_file,
                                            command=f"labkit class handout (student {sid}, seed {seed})",
                                            **kwargs)
         os.chmod(key_path, 0o600)
-        write_new(fds[-1], name, csv_path.read_bytes(), mode=0o600, owner=owner)
-        csv_path.unlink()
-        roster["students"][sid] = {"seed": seed, "file": f"{WORK}/{MYSTERY_DIR}/{name}",
-                                   "key": key_path.name}
-        report.written[sid] = f"{WORK}/{MYSTERY_DIR}/{name}"
+        try:
+            data = safefiles.read_regular(csv_path, max_bytes=safefiles.DATA_MAX_BYTES, what="mystery file")
+            write_new(fds[-1], name, data, mode=0o600, owner=owner)
+        except BaseException:
+            key_path.unlink(missing_ok=True)       # no key without the file it belongs to
+            raise
+        finally:
+            csv_path.unlink(missing_ok=True)
+        roster["students"][sid] = {"seed": seed, "file": where, "key": key_path.name}
+        report.written[sid] = where
     finally:
         for fd in reversed(fds):
             os.close(fd)
+
+
+def _exists_at(dir_fd: int, name: str) -> bool:
+    try:
+        os.stat(name, dir_fd=dir_fd, follow_symlinks=False)
+        return True
+    except FileNotFoundError:
+        return False
 
 
 # ------------------------------------------------------------------------------------ collect
@@ -243,6 +312,20 @@ def _nbgrader_assignment(sub: Path, assignment: str | None) -> str:
     return assignment
 
 
+def _student_spaces(base: Path, ids, inner: list[str]) -> list[Path]:
+    """Where the students' files are: each listed student's folder, and every folder of ``base`` that
+    holds a results file (with or without a class list, a student's space is theirs)."""
+    spaces = [base / sid for sid in ids]
+    try:
+        entries = list(os.scandir(base))
+    except OSError:
+        entries = []
+    for e in entries[:100_000]:
+        if e.name not in ids and ID_RE.match(e.name) and os.path.lexists(Path(e.path).joinpath(*inner)):
+            spaces.append(Path(e.path))
+    return spaces
+
+
 def collect(from_dir, out_dir, *, class_csv=None, work: str = WORK, assignment: str | None = None,
             max_file: int = MAX_FILE, max_total: int = MAX_TOTAL) -> CollectReport:
     """Copy each student's ``results.json`` and the data files it names into ``out_dir/<id>/``.
@@ -253,7 +336,11 @@ def collect(from_dir, out_dir, *, class_csv=None, work: str = WORK, assignment: 
         The students' spaces (``/home`` on the hub; ``DIR`` with ``DIR/<id>/work/results.json``),
         or an nbgrader course folder holding ``submitted/<id>/<assignment>/``.
     out_dir : path
-        New (or empty) folder to write; ``labkit grade OUT_DIR`` grades it.
+        New (or empty) folder to write, not inside any student's space; ``labkit grade OUT_DIR``
+        grades it. It is built whole: under a hidden temporary name beside it, marked
+        ``# status: incomplete`` (:data:`labkit.safefiles.STATUS_FILE`), and renamed to
+        ``out_dir`` only when every student is done, so an interrupted collect leaves no
+        ``out_dir`` (a killed one leaves the hidden, marked folder, which ``labkit grade`` refuses).
     class_csv : path, optional
         Class list: every listed student gets a folder (empty if nothing was found, so the grades
         table lists them). Default: every folder of ``from_dir`` with a results file.
@@ -270,7 +357,7 @@ def collect(from_dir, out_dir, *, class_csv=None, work: str = WORK, assignment: 
     src, out = Path(from_dir), Path(out_dir)
     if not src.is_dir():
         raise ParameterError(f"--from {str(src)!r} is not a folder.")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+    if os.path.lexists(out) and (not out.is_dir() or out.is_symlink() or any(out.iterdir())):
         raise ParameterError(f"--out {str(out)!r} exists and is not empty; collect into a new folder "
                              "(e.g. submissions-DATE) so no earlier collection is mixed in.")
     if (src / "submitted").is_dir():
@@ -284,30 +371,50 @@ def collect(from_dir, out_dir, *, class_csv=None, work: str = WORK, assignment: 
     else:
         ids = sorted(p.name for p in base.iterdir() if ID_RE.match(p.name) and p.is_dir() and not p.is_symlink()
                      and (p.joinpath(*inner) / results.DEFAULT_PATH).is_file())
-    out.mkdir(parents=True, exist_ok=True)
+        if len(ids) > MAX_STUDENTS:
+            raise ParameterError(f"--from {str(src)!r} holds {len(ids):,} student folders, over the limit of "
+                                 f"{MAX_STUDENTS:,}; collect with --class CLASS.csv.")
+    real_out = Path(os.path.realpath(out))
+    for space in _student_spaces(base, ids, inner):
+        if real_out.is_relative_to(Path(os.path.realpath(space))):
+            raise ParameterError(f"--out {str(out)!r} is inside the space of student {space.name!r} "
+                                 f"({str(space)!r}): they could read and change the class's submissions; collect "
+                                 "into the instructor's own folder.")
     report = CollectReport(out, layout)
-    base_fd = open_dir(None, str(base))
-    try:
-        for sid in ids:
-            try:
-                report.students.append(_collect_one(base_fd, sid, inner, out, max_file, max_total))
-            except PermissionError as exc:   # not the hub's administrator: say so in the report
-                report.students.append(Collected(sid, notes=[f"cannot read their files ({exc.strerror}); "
-                                                             "collect as the hub's administrator (root)"]))
-    finally:
-        os.close(base_fd)
+    with safefiles.atomic_folder(out, what="--out folder") as tmp:
+        base_fd = open_dir(None, str(base))
+        try:
+            for sid in ids:
+                try:
+                    report.students.append(_collect_one(base_fd, sid, inner, tmp, max_file, max_total))
+                except PermissionError as exc:   # not the hub's administrator: say so in the report
+                    report.students.append(Collected(sid, notes=[f"cannot read their files ({exc.strerror}); "
+                                                                 "collect as the hub's administrator (root)"]))
+                except (LabkitError, OSError) as exc:
+                    report.students.append(Collected(sid, notes=[f"could not collect: {exc}"]))
+        finally:
+            os.close(base_fd)
     return report
 
 
 def _collect_one(base_fd: int, sid: str, inner: list[str], out: Path, max_file: int, max_total: int) -> Collected:
     got = Collected(sid)
-    dest = out / sid
-    dest.mkdir(mode=0o700)
+    os.mkdir(out / sid, 0o700)
+    dest = os.open(out / sid, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW)
+    try:
+        _collect_into(dest, got, base_fd, sid, inner, max_file, max_total)
+    finally:
+        os.close(dest)
+    return got
+
+
+def _collect_into(dest: int, got: Collected, base_fd: int, sid: str, inner: list[str], max_file: int,
+                  max_total: int) -> None:
     try:
         space = open_dir(base_fd, sid)
     except (FileNotFoundError, UnsafePath) as exc:
         got.notes.append(f"no space to collect from ({exc if isinstance(exc, UnsafePath) else 'missing'})")
-        return got
+        return
     uid = os.fstat(space).st_uid
     owner_uid = uid if uid != os.geteuid() else None
     try:
@@ -316,49 +423,53 @@ def _collect_one(base_fd: int, sid: str, inner: list[str], out: Path, max_file: 
         got.notes.append(f"{'/'.join(inner)} refused: {exc}" if isinstance(exc, UnsafePath)
                          else f"no {'/'.join(inner)} folder")
         os.close(space)
-        return got
+        return
     os.close(space)
     try:
         try:
-            raw = read_regular(wfd, results.DEFAULT_PATH, MAX_RESULTS, owner_uid=owner_uid)
+            raw = read_at(wfd, results.DEFAULT_PATH, MAX_RESULTS, owner_uid=owner_uid)
         except FileNotFoundError:
             got.notes.append("no results.json (no lesson exported)")
-            return got
+            return
         except UnsafePath as exc:
             got.notes.append(f"results.json refused: {exc}")
-            return got
-        (dest / results.DEFAULT_PATH).write_bytes(raw)
+            return
+        write_new(dest, results.DEFAULT_PATH, raw, mode=0o600)
         got.files.append(results.DEFAULT_PATH)
         try:
             doc = results.parse(raw.decode("utf-8"), source=f"{sid}/results.json")
         except (DataFileError, UnicodeDecodeError) as exc:
             got.notes.append(f"results.json unusable, copied as it is for the grader: {exc}")
-            return got
+            return
         if doc.get("student_id") not in (None, sid):
-            got.notes.append(f"results.json says student_id {doc.get('student_id')!r}")
+            got.notes.append(f"results.json says student_id {doc.get('student_id')!r:.80}")
         total = len(raw)
         for rel in _named_files(doc):
             try:
                 parts = relative_parts(rel)
                 dfd = open_path(wfd, parts[:-1])
                 try:
-                    data = read_regular(dfd, parts[-1], min(max_file, max_total - total), owner_uid=owner_uid)
+                    data = read_at(dfd, parts[-1], min(max_file, max_total - total), owner_uid=owner_uid,
+                                   what="data file")
                 finally:
                     os.close(dfd)
             except FileNotFoundError:
-                got.notes.append(f"data file {rel!r} is missing")
+                got.notes.append(f"data file {rel!r:.80} is missing")
                 continue
             except UnsafePath as exc:
-                got.notes.append(f"data file {rel!r} refused: {exc}")
+                got.notes.append(f"data file {rel!r:.80} refused: {exc}")
                 continue
             total += len(data)
-            target = dest.joinpath(*parts)
-            target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_bytes(data)
+            tfd = open_path(dest, parts[:-1], create=True)
+            try:
+                write_new(tfd, parts[-1], data, mode=0o600)
+            except FileExistsError:
+                pass           # named twice (two spellings of one path)
+            finally:
+                os.close(tfd)
             got.files.append("/".join(parts))
     finally:
         os.close(wfd)
-    return got
 
 
 def _named_files(doc: dict) -> list[str]:
