@@ -31,6 +31,7 @@ import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from labkit import safefiles
 from labkit.errors import DataFileError, ParameterError
 
 MANIFEST = ".labkit-lessons.json"
@@ -38,14 +39,19 @@ MANIFEST_SCHEMA = "labkit-workcopy/1"
 NOTES = "LESSON-UPDATES.txt"
 #: names in the course folder that are never handed out (outputs of running the lessons in place)
 SKIP_NAMES = {"results.json", "runs", ".ipynb_checkpoints", "__pycache__", MANIFEST, NOTES}
+#: Largest lesson file handed out or compared [bytes] (a lesson without outputs is well under 1 MB;
+#: the data files beside them are a few MB).
+MAX_LESSON_BYTES = safefiles.DATA_MAX_BYTES
+#: What the manifest must hold (it is read back like any input: a student can edit it).
+MANIFEST_TYPES = {"schema": str, "files": {...: {"sha256": str, "offered?": {"sha256": str, "path": str}}}}
+
+
+def _read(path: Path, what: str = "lesson file") -> bytes:
+    return safefiles.read_regular(path, max_bytes=MAX_LESSON_BYTES, what=what)
 
 
 def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 16), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    return hashlib.sha256(_read(path)).hexdigest()
 
 
 def course_files(course_dir: Path) -> list[str]:
@@ -107,30 +113,62 @@ class SyncReport:
 
 def _load_manifest(work: Path) -> dict:
     p = work / MANIFEST
-    if not p.exists():
+    hint = ("delete it and run the update again (changed lessons then arrive as new copies, nothing is lost)")
+    st = _entry(work, MANIFEST)
+    if st is None:
         return {"schema": MANIFEST_SCHEMA, "files": {}}
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise DataFileError(f"the working-copy manifest {str(p)!r} is damaged ({exc}); delete it and run "
-                            "the update again (changed lessons then arrive as new copies, nothing is lost).") from None
-    if not isinstance(doc, dict) or doc.get("schema") != MANIFEST_SCHEMA or not isinstance(doc.get("files"), dict):
-        raise DataFileError(f"{str(p)!r} is not a labkit working-copy manifest ({MANIFEST_SCHEMA!r}); delete it "
-                            "and run the update again.")
+    if st == "link" or not stat.S_ISREG(st.st_mode):
+        raise DataFileError(f"the working-copy manifest {str(p)!r} is not a regular file (a link, folder or FIFO?); "
+                            f"{hint}.")
+    doc = safefiles.load_json(p, max_bytes=safefiles.STATE_MAX_BYTES, what="the working-copy manifest",
+                              schema=MANIFEST_TYPES, hint=f"the manifest is damaged: {hint}")
+    if doc.get("schema") != MANIFEST_SCHEMA:
+        raise DataFileError(f"{str(p)!r} is not a labkit working-copy manifest ({MANIFEST_SCHEMA!r}); {hint}.")
+    for rel, entry in doc["files"].items():
+        offered = entry.get("offered")
+        try:
+            safefiles.relative_parts(rel, "the working copy")
+            if offered:
+                safefiles.relative_parts(offered["path"], "the working copy")
+        except safefiles.UnsafePath as exc:
+            raise DataFileError(f"the working-copy manifest {str(p)!r} names {exc}; {hint}.") from None
     return doc
 
 
-def _write_atomic(src: Path, dst: Path) -> None:
-    """Copy ``src``'s bytes to ``dst`` (a new file, the student's umask): never writes through a link."""
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(f".{dst.name}.labkit-tmp")
-    with open(src, "rb") as fi, open(tmp, "wb") as fo:
-        for chunk in iter(lambda: fi.read(1 << 16), b""):
-            fo.write(chunk)
-    os.replace(tmp, dst)
+def _entry(work: Path, rel: str):
+    """``lstat`` of ``work/rel`` found without following a link on the way; ``"link"`` when a folder on
+    the way is a link (or not a folder), ``None`` when it does not exist."""
+    parts = safefiles.relative_parts(rel, "the working copy")
+    try:
+        root = os.open(work, os.O_RDONLY | os.O_DIRECTORY)
+    except FileNotFoundError:
+        return None
+    try:
+        fd = safefiles.open_path(root, parts[:-1])
+    except FileNotFoundError:
+        return None
+    except safefiles.UnsafePath:
+        return "link"
+    finally:
+        os.close(root)
+    try:
+        return os.stat(parts[-1], dir_fd=fd, follow_symlinks=False)
+    except FileNotFoundError:
+        return None
+    finally:
+        os.close(fd)
 
 
-def _is_plain_file(p: Path) -> bool:
+def _write_atomic(src: Path, dst: Path, work: Path) -> None:
+    """Copy ``src``'s bytes to ``dst`` inside ``work``: a new file renamed into place, never written through a
+    link (at ``dst`` or at a folder on the way)."""
+    safefiles.write_bytes(dst, _read(src), force=True, what="lesson file", named=False, root=work)
+
+
+def _is_plain_file(p: Path, work: Path | None = None) -> bool:
+    if work is not None:
+        st = _entry(work, p.relative_to(work).as_posix())
+        return st is not None and st != "link" and stat.S_ISREG(st.st_mode)
     try:
         return stat.S_ISREG(os.lstat(p).st_mode)
     except FileNotFoundError:
@@ -190,8 +228,7 @@ def sync(course_dir: str | os.PathLike, work_dir: str | os.PathLike, *,
         raise ParameterError(f"course folder {str(course)!r} holds no lesson files.")
     today = today or _dt.date.today()
     report = SyncReport(work)
-    report.created = not (work / MANIFEST).exists() and not any(
-        _is_plain_file(work / n) for n in names)
+    report.created = _entry(work, MANIFEST) is None and not any(_is_plain_file(work / n, work) for n in names)
     work.mkdir(parents=True, exist_ok=True)
     manifest = _load_manifest(work)
     files: dict = manifest["files"]
@@ -199,13 +236,14 @@ def sync(course_dir: str | os.PathLike, work_dir: str | os.PathLike, *,
         src, dst = course / rel, work / rel
         new = _sha256(src)
         entry = files.get(rel)
-        if not os.path.lexists(dst):
-            _write_atomic(src, dst)
+        found = _entry(work, rel)
+        if found is None:
+            _write_atomic(src, dst, work)
             (report.restored if entry else report.added).append(rel)
             files[rel] = {"sha256": new}
             continue
-        if not _is_plain_file(dst):
-            continue          # the student put a folder or a link there: theirs, left alone
+        if found == "link" or not stat.S_ISREG(found.st_mode):
+            continue          # the student put a folder or a link there (or on the way): theirs, left alone
         cur = _sha256(dst)
         handed = entry["sha256"] if entry else None
         if cur == new:
@@ -213,22 +251,28 @@ def sync(course_dir: str | os.PathLike, work_dir: str | os.PathLike, *,
         elif new == handed:
             continue                                  # course unchanged; the student's edits stand
         elif cur == handed:
-            _write_atomic(src, dst)                   # never modified: updated silently
+            _write_atomic(src, dst, work)             # never modified: updated silently
             report.updated.append(rel)
             files[rel] = {"sha256": new}
         else:
             offered = entry.get("offered") if entry else None
-            if offered and offered.get("sha256") == new and _is_plain_file(work / offered["path"]):
+            if offered and offered.get("sha256") == new and _is_plain_file(work / offered["path"], work):
                 report.pending.append((rel, offered["path"]))
                 continue
-            copy = _updated_name(rel, today, lambda r: os.path.lexists(work / r))
-            _write_atomic(src, work / copy)
+            copy = _updated_name(rel, today, lambda r: _entry(work, r) is not None)
+            _write_atomic(src, work / copy, work)
             report.arrived.append((rel, copy))
             files[rel] = {"sha256": handed or "", "offered": {"sha256": new, "path": copy}}
-    tmp = work / f".{MANIFEST}.tmp"
-    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n", encoding="utf-8")
-    os.replace(tmp, work / MANIFEST)
+    text = json.dumps(manifest, indent=1, sort_keys=True) + "\n"
+    safefiles.write_bytes(work / MANIFEST, text.encode(), force=True, what="working-copy manifest", named=False,
+                          root=work)
     if report.arrived:
-        with open(work / NOTES, "a", encoding="utf-8") as f:
-            f.write(f"--- {today.isoformat()}\n{report.message()}\n")
+        notes = work / NOTES
+        st = _entry(work, NOTES)
+        regular = st is not None and st != "link" and stat.S_ISREG(st.st_mode)
+        if st is None or regular:   # a link or FIFO planted there is left alone (the message is printed anyway)
+            old = _read(notes, "lesson-update notes") if regular else b""
+            text = f"--- {today.isoformat()}\n{report.message()}\n"
+            safefiles.write_bytes(notes, old + text.encode(), force=True, what="lesson-update notes", named=False,
+                                  root=work)
     return report
