@@ -101,11 +101,31 @@ def test_linked_student_folder_outside_the_class_is_refused(subs, tmp_path):
     g = grading.Grader().grade_class(subs)
     b = g.students[1]
     assert b.passed == 0 and "leads outside the submissions folder" in b.problems[0]
-    # the same folder linked from inside the class is fine
+    # linked to another student's folder inside the class: that work would be graded twice, once under
+    # the wrong name; the link is its own row, not graded, and the real folder is graded (issue 20)
     (subs / "b").unlink()
     shutil.move(outside, subs / "real-b")
     (subs / "b").symlink_to(subs / "real-b", target_is_directory=True)
-    assert all(s.passed == 18 for s in grading.Grader().grade_class(subs).students)
+    rows = {s.folder: s for s in grading.Grader().grade_class(subs).students}
+    assert sorted(rows) == ["a", "b", "real-b"]
+    assert rows["a"].passed == 18 and rows["real-b"].passed == 18 and rows["b"].passed == 0
+    assert "is a link to student 'real-b''s folder" in rows["b"].problems[0]
+
+
+def test_a_data_file_hard_linked_to_a_file_outside_is_not_graded(subs, tmp_path):
+    """Its bytes are someone else's (another student's run, a key): the lesson fails in b's row, saying so."""
+    import json
+
+    doc = json.loads((subs / "b" / "results.json").read_text())
+    rel = doc["lessons"]["03-step-test"]["data_files"][0]["path"]
+    theirs = tmp_path / "theirs.csv"
+    os.link(subs / "b" / rel, theirs)            # the same inode now has a name outside b's folder
+    rows = {s.folder: s for s in grading.Grader().grade_class(subs).students}
+    cells = [o.reason for k, o in rows["b"].outcomes.items() if k.startswith("03-step-test")]
+    assert cells and all("is a hard link" in c for c in cells), cells
+    assert rows["a"].passed == 18
+    theirs.unlink()                               # the only name left is b's own: graded again
+    assert grading.Grader().grade_class(subs).students[1].passed == 18
 
 
 def test_fifo_results_does_not_hang(subs):

@@ -40,6 +40,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--time-limit", type=float, default=None, metavar="S",
                    help="seconds one submission may take before its row says so (default 30)")
     p.add_argument("--quiet", action="store_true", help="no progress counter on stderr")
+    p.add_argument("--allow-incomplete", action="store_true",
+                   help="grade a submissions folder (or use answer keys) marked '# status: incomplete' by an "
+                        "interrupted `labkit class collect` / `handout` (default: refuse)")
     add_force(p, "grades table and chart")
     p.set_defaults(func=run, on_interrupt="grades.csv was not written (an existing one is unchanged)")
 
@@ -82,19 +85,52 @@ def run(args: argparse.Namespace) -> int:
     if out.resolve() == png.resolve():
         raise ParameterError(f"--summary {str(png)!r} is the same file as --out; choose another name.")
     created = [str(p.parent) for p in (out, png) if not p.parent.exists()]
-    for p, what in ((out, "grades table"), (png, "summary chart")):
+    named_png = args.summary is not None     # a name the user gave, not one derived from --out
+    for p, what, named in ((out, "grades table", True), (png, "summary chart", named_png)):
         if p.parent.exists():
-            safefiles.check_output(p, force=args.force, what=what)
-    lessons = [x.strip() for x in args.lessons.split(",") if x.strip()] if args.lessons else None
+            safefiles.check_output(p, force=args.force, what=what, named=named)
+    lessons = None
+    if args.lessons is not None:
+        lessons = [x.strip() for x in args.lessons.split(",") if x.strip()]
+        if not lessons:
+            raise ParameterError(f"--lessons {args.lessons!r} names no lesson; give lesson names separated by "
+                                 "commas (e.g. 02-inertia,03-step-test), or leave --lessons out to grade all.")
+    _check_complete(subs, args.key, args.allow_incomplete)
     progress = None if args.quiet else _progress(sys.stderr)
     grades = grade(subs, args.key, lessons, jobs=jobs, progress=progress, time_limit=limit)
     for folder in dict.fromkeys(created):
         os.makedirs(folder, exist_ok=True)
         print(f"created the folder {folder!r}", file=sys.stderr)
-    grades.to_csv(out, force=args.force)
     fig = grades.plot_summary()
-    with safefiles.atomic_path(png, force=args.force, what="summary chart") as tmp:
+    # both are written to temporary files first and renamed at the end: both or neither
+    with safefiles.atomic_path(png, force=args.force, what="summary chart", named=named_png) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
+        grades.to_csv(out, force=args.force)
     print(grades.summary())
     print(f"grades saved to {str(out)!r}, summary chart to {str(png)!r}")
     return 0
+
+
+def _check_complete(subs: Path, keys, allow: bool) -> None:
+    """Refuse a submissions folder, or an answer-key folder, that an interrupted `labkit class collect` /
+    `handout` marked incomplete (unless ``allow``)."""
+    import json
+
+    from labkit import safefiles
+    from labkit.errors import LabkitError, ParameterError
+
+    if safefiles.folder_status(subs) == "incomplete" and not allow:
+        raise ParameterError(f"submissions folder {str(subs)!r} is marked '# status: incomplete': the `labkit class "
+                             "collect` that wrote it did not finish, so students may be missing. Collect again into "
+                             "a new folder, or pass --allow-incomplete to grade it as it is.")
+    roster = Path(keys) / "handout.json" if keys else None
+    if roster is not None and os.path.isfile(roster) and not os.path.islink(roster):
+        try:
+            status = json.loads(safefiles.read_text(roster, max_bytes=safefiles.STATE_MAX_BYTES,
+                                                    what="handout record")).get("status")
+        except (LabkitError, ValueError, AttributeError):
+            status = None
+        if status == "incomplete" and not allow:
+            raise ParameterError(f"the answer keys in {str(keys)!r} are from a `labkit class handout` that did not "
+                                 "finish (handout.json says 'incomplete'): run the handout again to finish it, or "
+                                 "pass --allow-incomplete to grade with the keys there are.")

@@ -31,7 +31,9 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import itertools
 import os
+import re
 import signal
 import threading
 import time
@@ -58,6 +60,13 @@ __all__ = [
 #: Seconds one submission may take to grade (a correct one takes ~0.1 s); past it the student's
 #: row says so and grading goes on. ``None`` or 0: no limit.
 DEFAULT_TIME_LIMIT = 30.0
+#: Most submission folders and answer keys one grading reads (a class is tens to hundreds; the
+#: limit keeps a wrong folder, such as a whole file system, from running for hours).
+MAX_SUBMISSIONS = 5000
+MAX_KEYS = 20000
+#: What an answer key must hold (``labkit mystery`` writes it; read back like any input).
+KEY_TYPES = {"schema": str, "sha256": str, "effect": str, "params?": {...: (int, float)},
+             "effects?": [str]}
 
 
 def all_items() -> list[str]:
@@ -225,6 +234,9 @@ class AnswerKeys:
         for dirpath, dirnames, filenames in os.walk(root, followlinks=False):
             dirnames.sort()
             found += [Path(dirpath) / n for n in sorted(filenames) if n.lower().endswith(".json")]
+        if len(found) > MAX_KEYS:
+            raise DataFileError(f"answer-key folder {str(root)!r} holds {len(found):,} JSON files, over the limit of "
+                                f"{MAX_KEYS:,}; is this the right folder?")
         for p in found:
             doc = safefiles.load_json(p, max_bytes=safefiles.KEY_MAX_BYTES, what="answer key", root=real_root,
                                       shown=str(p))
@@ -234,6 +246,10 @@ class AnswerKeys:
             if not isinstance(sha, str) or not isinstance(doc.get("effect"), str):
                 raise DataFileError(f"answer key {str(p)!r} has no 'sha256' or 'effect'; regenerate it "
                                     "with `labkit mystery`.")
+            safefiles.check_schema(doc, KEY_TYPES, str(p), hint="regenerate it with `labkit mystery`")
+            if not re.fullmatch(r"[0-9a-fA-F]{64}", sha):
+                raise DataFileError(f"answer key {str(p)!r} has sha256 {sha!r:.80}, not 64 hex digits; regenerate "
+                                    "it with `labkit mystery`.")
             keys[sha.lower()] = dict(doc, key_file=p.name)
         if not keys:
             raise DataFileError(f"no answer keys ({cls.KEY_PREFIX}* JSON) in {str(root)!r}; pass the folder "
@@ -370,6 +386,7 @@ class Grader:
         res = folder / results.DEFAULT_PATH
         try:
             doc = results.load(res, root=base)
+            _refuse_hard_link(res, folder, results.DEFAULT_PATH)
         except DataFileError as exc:
             why = str(exc).replace(str(res), f"{folder.name}/{results.DEFAULT_PATH}").replace(base, folder.name)
             return StudentGrade(folder.name, "", {it: Outcome(FAIL, "no usable results file (see problems)")
@@ -395,6 +412,8 @@ class Grader:
         try:
             entry = results.lesson_entry(doc, les.name)
             files = results.verify_data_files(entry, folder, digests=self._digests)
+            for fp, f in zip(files, entry.get("data_files", [])):
+                _refuse_hard_link(fp, folder, f"data file {f['path']!r:.80}")
         except DataFileError as exc:
             return all_fail(str(exc))
         ctx = LessonContext(les.name, entry["values"], files, [f["path"] for f in entry.get("data_files", [])],
@@ -424,6 +443,8 @@ class Grader:
             raise ParameterError(f"jobs must be a whole number >= 1 (worker processes), got {jobs!r}.")
         real_root = os.path.realpath(root)
         students: list[StudentGrade] = []
+        linked = _linked_folders(folders, real_root)
+        folders = [f for f in folders if f.name not in linked]
         if jobs > 1 and len(folders) > 1:
             from concurrent.futures import ProcessPoolExecutor
 
@@ -440,12 +461,46 @@ class Grader:
                 students.append(self.grade_folder(f, real_root))
                 if progress is not None:
                     progress(len(students), len(folders), f.name)
+        if linked:
+            for name, why in linked.items():
+                students.append(self._broken(name, why))
+            students.sort(key=lambda s: s.folder)
         ids = Counter(s.student_id for s in students if s.student_id)
         for s in students:
             if s.student_id and ids[s.student_id] > 1:
                 others = [o.folder for o in students if o.student_id == s.student_id and o is not s]
                 s.problems.append(f"student_id {s.student_id!r:.80} also in {others!r:.200}")
         return ClassGrades(students, self.items, time.perf_counter() - t0)
+
+
+def _refuse_hard_link(path: Path, folder: Path, shown: str) -> None:
+    """A file whose inode has a name outside the student's folder (a hard link to another student's file,
+    or to the answer key) is not graded: its bytes are not the student's."""
+    try:
+        outside = safefiles.hard_linked_outside(path, folder)
+    except OSError:
+        return
+    if outside:
+        raise DataFileError(f"{shown} is a hard link: the same file also has a name outside this submission "
+                            "(another student's file?); it is not graded")
+
+
+def _linked_folders(folders: list[Path], real_root: str) -> dict[str, str]:
+    """Student folders that are links (inside the submissions folder: one leading outside is refused when
+    graded), with the reason: a link to another student's folder would grade that student's work twice,
+    once under the wrong name."""
+    real = {f.name: os.path.realpath(f) for f in folders}
+    out = {}
+    for f in folders:
+        if not f.is_symlink() or not Path(real[f.name]).is_relative_to(real_root):
+            continue
+        target = real[f.name]
+        others = [o for o, r in real.items() if o != f.name and not os.path.islink(os.path.join(real_root, o))
+                  and (Path(target).is_relative_to(r) or Path(r).is_relative_to(target))]
+        whose = f"student {others[0]!r}'s folder" if others else repr(os.path.relpath(target, real_root))
+        out[f.name] = (f"the folder {f.name!r} is a link to {whose}; a linked folder is not graded (each student "
+                       "is graded on their own folder only)")
+    return out
 
 
 _WORKER: Grader | None = None
@@ -475,9 +530,13 @@ def submission_folders(root: Path) -> list[Path]:
             "student (e.g. put this submission in a subfolder)."
         )
     try:
-        entries = sorted(os.scandir(root), key=lambda e: e.name)
+        with os.scandir(root) as it:
+            entries = sorted(itertools.islice(it, MAX_SUBMISSIONS + 101), key=lambda e: e.name)
     except OSError as exc:
         raise DataFileError(f"submissions folder {str(root)!r} cannot be listed ({exc.strerror or exc}).") from None
+    if len(entries) > MAX_SUBMISSIONS + 100:
+        raise DataFileError(f"submissions folder {str(root)!r} holds more than {MAX_SUBMISSIONS + 100:,} entries, "
+                            f"over the limit of {MAX_SUBMISSIONS:,} submissions; is this the right folder?")
     folders = []
     for e in entries:
         if e.name.startswith((".", "__")):
