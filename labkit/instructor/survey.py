@@ -168,11 +168,17 @@ def parse_survey(text: str, source: str = "<text>") -> SurveyData:
             f"survey {source!r} has no header row; the first line must hold the question texts, "
             "one per column, then one row per respondent."
         )
+    from labkit.safefiles import csv_rows
+
     header_line = lines[skip]
     delim = ";" if ("," not in header_line and ";" in header_line) else ","
-    reader = csv.reader(io.StringIO("".join(lines[skip:])), delimiter=delim)
-    header = next(reader)
+    reader = csv_rows("".join(lines[skip:]), source, what="survey", delimiter=delim, first_line=skip + 1,
+                      max_rows=MAX_RESPONDENTS + 1, max_cols=MAX_QUESTIONS + 50)
+    _, header = next(reader)
     questions = [h.strip() for h in header]
+    if len(questions) > MAX_QUESTIONS:
+        raise DataFileError(f"survey {source!r} has {len(questions):,} questions, over the limit of {MAX_QUESTIONS}; "
+                            "is this the right file (one column per question, one row per respondent)?")
     for k, q in enumerate(questions):
         if not q:
             raise DataFileError(
@@ -191,8 +197,7 @@ def parse_survey(text: str, source: str = "<text>") -> SurveyData:
     answers: list[list[float]] = []
     rows: list[int] = []
     problems: list[Problem] = []
-    for cells in reader:
-        row = skip + reader.line_num
+    for row, cells in reader:
         if not any(c.strip() for c in cells):
             continue
         vals = [math.nan] * nq
@@ -212,16 +217,26 @@ def parse_survey(text: str, source: str = "<text>") -> SurveyData:
     return SurveyData(questions=questions, answers=arr, rows=rows, problems=problems, source=source)
 
 
+#: Up-front limits on a survey file (a course survey: tens to hundreds of respondents, a few questions;
+#: the paper's has 67 and 7): its size [bytes], its questions and its respondents. A wrong file (a
+#: 45 MB export, 20,000 columns) is refused at once, naming the limit, instead of running for minutes.
+MAX_SURVEY_BYTES = 10 * 1024 * 1024
+MAX_QUESTIONS = 200
+MAX_RESPONDENTS = 100_000
+
+
 def read_survey(path: str | os.PathLike) -> SurveyData:
-    """Read a survey CSV file (see the module docstring for the format)."""
-    from labkit.safefiles import DATA_MAX_BYTES, read_regular
+    """Read a survey CSV file (see the module docstring for the format); at most :data:`MAX_SURVEY_BYTES`,
+    :data:`MAX_QUESTIONS` questions and :data:`MAX_RESPONDENTS` respondents, every cell at most
+    :data:`labkit.safefiles.CSV_FIELD_MAX` characters."""
+    from labkit.safefiles import read_regular
 
     p = Path(path)
     if not os.path.lexists(p):
         raise DataFileError(f"no survey file at {str(p)!r}; check the path.")
     if p.is_dir():
         raise DataFileError(f"{str(p)!r} is a folder; give the survey's CSV file.")
-    data = read_regular(p, max_bytes=DATA_MAX_BYTES, what="survey")  # regular files only, size-limited
+    data = read_regular(p, max_bytes=MAX_SURVEY_BYTES, what="survey")  # regular files only, size-limited
     try:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
@@ -361,13 +376,13 @@ def analyse(path: str | os.PathLike, out_dir: str | os.PathLike | None = None, *
 
     chart = Path(out_dir) / f"{Path(path).stem}-distribution.png" if out_dir is not None else None
     if chart is not None and chart.parent.is_dir():
-        check_output(chart, force=force, what="survey chart")
+        check_output(chart, force=force, what="survey chart", named=False)
     data = read_survey(path)
     report = SurveyReport(data, summarize(data))
     if chart is not None:
         chart.parent.mkdir(parents=True, exist_ok=True)
         fig = plot_diverging(data)
-        with atomic_path(chart, force=force, what="survey chart") as tmp:
+        with atomic_path(chart, force=force, what="survey chart", named=False) as tmp:
             fig.savefig(tmp, dpi=120, format="png")
         report.figure_path = chart
     return report
