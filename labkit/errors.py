@@ -52,3 +52,8 @@ class DeadlineMissed(LabkitError, RuntimeError):
 
 class SimulatorError(DeviceError):
     """The simulated Arduino (simavr harness) is not built, did not start, or stopped unexpectedly."""
+
+
+class ImplausibleSample(DeviceError):
+    """The board sent a sample no motor can produce (a voltage beyond the supply, a speed far beyond the
+    motor's, a time that goes backwards): the run is stopped at 0 V and the sample named."""

@@ -40,6 +40,7 @@ import weakref
 import serial
 
 from labkit.hardware.base import MotorBase
+from labkit.hardware.bounds import SampleBounds
 from labkit.hardware.interface import DEFAULT_SAMPLE_TIME, FAULTS, Sample, omega_from_counts
 from labkit.hardware.validate import check_number, check_pi, check_sample_time
 from labkit.errors import (
@@ -48,6 +49,7 @@ from labkit.errors import (
     DeviceReset,
     DeviceTimeout,
     FirmwareVersionError,
+    ImplausibleSample,
     LabkitError,
     ParameterError,
     PortLost,
@@ -139,12 +141,20 @@ class SerialMotor(MotorBase):
     max_backlog : int
         Unread samples kept in memory (default 100000, > 1 h at 50 ms); the
         recording always gets every sample.
+    motor : MotorParams, optional
+        The motor on the board (default the EMG30), for the physical bounds every sample is
+        checked against (:mod:`labkit.hardware.bounds`): a sample outside them stops the run
+        at 0 V with :class:`~labkit.errors.ImplausibleSample` naming it.
     """
 
     def __init__(self, port: str, *, sample_time: float = DEFAULT_SAMPLE_TIME, watchdog: float = 0.5,
                  keepalive: float | None = None, reply_timeout: float = 1.0, connect_timeout: float = 5.0,
-                 read_timeout: float | None = None, serial_port=None, max_backlog: int = 100_000) -> None:
+                 read_timeout: float | None = None, serial_port=None, max_backlog: int = 100_000,
+                 motor=None) -> None:
         super().__init__()
+        self.motor = motor
+        self._bounds: SampleBounds | None = None
+        self._bad_sample: ImplausibleSample | None = None
         self.port = str(port)
         self.sample_time = check_sample_time(sample_time)
         watchdog = check_number("watchdog", watchdog, "s", positive=True)
@@ -331,6 +341,7 @@ class SerialMotor(MotorBase):
             self._samples.clear()
             self._prev = None
             self._last_sample = None
+            self._bounds = None        # the board's cpr and supply (ID) may have changed
             self._accept_samples = True
         self._command("STREAM 1")
 
@@ -429,6 +440,10 @@ class SerialMotor(MotorBase):
                 return
             self.received += 1
             prev = self._prev
+            bad = self._implausible(prev, seq, t_ms, counts, u_mv, i_ma, sp, fault)
+            if bad is not None:
+                self._reject(text, bad)
+                return
             self._prev = (seq, t_ms, counts)
             if prev is None:
                 self._t0_ms = t_ms        # the first line only primes the speed estimate
@@ -466,6 +481,38 @@ class SerialMotor(MotorBase):
                 self._cond.notify_all()
         if error is not None:
             self._fail(error)
+
+    def _implausible(self, prev, seq: int, t_ms: int, counts: int, u_mv: int, i_ma: int, sp: int,
+                     fault: int) -> str | None:
+        """Why a sample line is physically impossible (:mod:`labkit.hardware.bounds`), or None."""
+        if self._bounds is None:
+            from labkit.motor.params import EMG30
+
+            self._bounds = SampleBounds(self.sample_time, self.counts_per_rev, self.v_supply, self.motor or EMG30)
+        why = self._bounds.check_values(u_mv / 1000.0, i_ma / 1000.0, sp / 1000.0, fault)
+        if why is None and prev is not None:
+            gap = (seq - prev[0] - 1) % _U32
+            if gap < _U32 // 2:       # (a restarted numbering is a reset, reported as such)
+                dcounts = ((counts - prev[2] + (1 << 31)) % _U32) - (1 << 31)
+                why = self._bounds.check_step((t_ms - prev[1]) % _U32, gap + 1, dcounts)
+        return why
+
+    def _reject(self, text: str, why: str) -> None:
+        """A sample outside the bounds: no more samples are taken, the motor is commanded to 0 V at once
+        (and again, confirmed, when the motor is closed), and :meth:`read` raises after the good samples."""
+        self._accept_samples = False
+        rec = self._recorder
+        kept = f"; the {rec.rows} samples before it are in {str(rec.path)!r}" if rec is not None else ""
+        self._bad_sample = ImplausibleSample(
+            f"the board on {self.port} sent an impossible sample {text[:80]!r} ({why}); the run was stopped and "
+            f"the motor commanded to 0 V{kept}. A faulty or wrong firmware, a loose encoder or power wire, or "
+            f"not the motor board: check it with `labkit ports` and, if it persists, {FLASH_HINT}.")
+        self._cond.notify_all()
+        try:
+            with self._wlock:
+                self._ser.write(b"STOP\n")       # at once, from this thread; confirmed again by close()
+        except (serial.SerialException, OSError):
+            pass
 
     def _fail(self, error: DeviceError) -> None:
         with self._cond:
@@ -508,6 +555,8 @@ class SerialMotor(MotorBase):
         """Send one command line and return its ``OK`` reply (raises on ``ERR`` or timeout)."""
         timeout = self.reply_timeout if timeout is None else timeout
         word = line.split()[0]
+        if self._bad_sample is not None and word not in ("STOP", "STREAM"):
+            raise self._bad_sample     # after an impossible sample only stopping is sent
         with self._cmd_lock:
             self._raise_if_failed()
             self._drain_replies()      # a late reply to an earlier, timed-out command
@@ -688,6 +737,8 @@ class SerialMotor(MotorBase):
                 while not self._samples:
                     if self._error is not None:
                         raise self._error
+                    if self._bad_sample is not None:
+                        raise self._bad_sample
                     left = deadline - time.monotonic()
                     if left <= 0:
                         raise DeviceTimeout(
@@ -715,7 +766,8 @@ class SerialMotor(MotorBase):
 
         self._check_open()
         with self._cond:
-            if not self._samples and self._last_sample is not None and self._error is None:
+            if not self._samples and self._last_sample is not None and self._error is None \
+                    and self._bad_sample is None:
                 return self._last_sample
         return self._wait_sample(timeout, take)
 
