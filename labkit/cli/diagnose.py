@@ -150,6 +150,7 @@ def _run(args: argparse.Namespace, counter: Counter) -> int:
     df = load_measurement(args.file)
     fitter = fitter_for(df)             # voltage input: output error; torque input: inverse dynamics
     data = fitter.prepare(df)
+    del df                              # a long run's columns are not kept while it is fitted (issue 20)
     baseline = None
     sim = fitter.simulator(data)
     if with_effects:

@@ -45,7 +45,7 @@ import numpy as np
 import pandas as pd
 
 from labkit.errors import ParameterError, SignalError
-from labkit.motor.sim import finite_array
+from labkit.motor.signals import finite_array
 
 #: 1 - 1/e: the fraction of a first-order step covered after one time constant.
 F63 = 1.0 - math.exp(-1.0)
@@ -202,17 +202,54 @@ def find_step(t, u, omega, *, settle_fraction: float = 0.25, u_timing: str = "au
     return w
 
 
+#: Samples a starting grid is evaluated on (:func:`_grid_fit`): a longer record is thinned for the grid
+#: only (the first half of them kept as they are, from the step on, where the dead time and the time
+#: constant show; every m-th of the rest), and the least-squares refinement uses every sample.
+GRID_MAX_SAMPLES = 4000
+
+
+def _grid_samples(ts, ys, t_step):
+    n = ts.size
+    if n <= GRID_MAX_SAMPLES:
+        return ts, ys
+    head = GRID_MAX_SAMPLES // 2
+    first = max(0, int(np.searchsorted(ts, t_step)) - head // 8)
+    dense = np.arange(first, min(n, first + head))
+    rest = np.setdiff1d(np.linspace(0, n - 1, GRID_MAX_SAMPLES - head).round().astype(np.int64), dense)
+    idx = np.union1d(dense, rest)
+    return ts[idx], ys[idx]
+
+
+#: Samples a least-squares fit uses: a longer record (a 1 kHz run of more than 50 s) is thinned to every
+#: m-th sample for the fit (the estimate stays unbiased; its standard errors are those of the samples
+#: used), so that the fit's memory (about 150 bytes per sample in scipy's solver) stays bounded.
+FIT_MAX_SAMPLES = 50_000
+
+
+def _thin(ts, ys):
+    m = -(-ts.size // FIT_MAX_SAMPLES)
+    return (ts, ys) if m <= 1 else (ts[::m], ys[::m])
+
+
 def _grid_fit(ts, ys, t_step, du, tau_grid, td_grid):
-    """Least-squares ``y0, K`` for every ``(tau, td)`` of a grid; returns (sse, K, y0) arrays."""
-    x = np.maximum(ts[None, None, :] - t_step - td_grid[None, :, None], 0.0)
-    g = -np.expm1(-x / tau_grid[:, None, None]) * du            # shape (tau, td, samples)
-    gm = g.mean(axis=2, keepdims=True)
+    """Least-squares ``y0, K`` for every ``(tau, td)`` of a grid; returns (sse, K, y0) arrays.
+
+    One ``tau`` at a time (arrays of ``td x samples``, on at most :data:`GRID_MAX_SAMPLES` samples):
+    the memory does not grow with the record (all of it at once took 65 kB per sample, issue 20)."""
+    ts, ys = _grid_samples(np.asarray(ts, dtype=float), np.asarray(ys, dtype=float), t_step)
+    shape = (tau_grid.size, td_grid.size)
+    sse, Kg, y0g = np.empty(shape), np.empty(shape), np.empty(shape)
+    x = np.maximum(ts[None, :] - t_step - td_grid[:, None], 0.0)      # shape (td, samples)
     ym = ys.mean()
-    gc = g - gm
-    sgg = np.sum(gc * gc, axis=2)
-    Kg = np.where(sgg > 0, np.sum(gc * (ys - ym), axis=2) / np.where(sgg > 0, sgg, 1.0), 0.0)
-    y0g = ym - Kg * gm[..., 0]
-    sse = np.sum((y0g[..., None] + Kg[..., None] * g - ys) ** 2, axis=2)
+    for a, tau in enumerate(tau_grid):
+        g = -np.expm1(-x / tau) * du
+        gm = g.mean(axis=1, keepdims=True)
+        gc = g - gm
+        sgg = np.sum(gc * gc, axis=1)
+        K = np.where(sgg > 0, np.sum(gc * (ys - ym), axis=1) / np.where(sgg > 0, sgg, 1.0), 0.0)
+        y0 = ym - K * gm[:, 0]
+        sse[a] = np.sum((y0[:, None] + K[:, None] * g - ys) ** 2, axis=1)
+        Kg[a], y0g[a] = K, y0
     return sse, Kg, y0g
 
 
@@ -227,7 +264,7 @@ def _detect_timing(t, y, w: StepWindow) -> str:
 
     Ts = float(np.median(np.diff(t[w.i_start:w.i_end])))
     sl = _fit_slice(w)
-    ts, ys = t[sl], y[sl]
+    ts, ys = _thin(t[sl], y[sl])
     post = float(t[w.i_end - 1] - w.t_step)
     tau_grid = np.geomspace(max(Ts / 20, post / 400), post / 2, 40)
     td_grid = np.linspace(-1.25 * Ts, 1.25 * Ts, 26)
@@ -481,7 +518,7 @@ def fit_fopdt(t, u, omega, *, co_span=CO_SPAN, pv_span=PV_SPAN, fit_dead_time: b
     t, u, y, w, co_span, pv_span = _prepare(t, u, omega, co_span, pv_span, u_timing)
     tau0, _ = _two_point(t, y, w)
     sl = _fit_slice(w)
-    ts, ys = t[sl], y[sl]
+    ts, ys = _thin(t[sl], y[sl])
     post = float(t[w.i_end - 1] - w.t_step)
     du, t_step = w.du, w.t_step
 

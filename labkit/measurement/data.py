@@ -215,7 +215,7 @@ def decimate(data: Data, max_samples: int = MAX_SAMPLES, progress=None) -> Data:
                counts_per_rev_source=data.counts_per_rev_source, motor=data.motor,
                effective_counts_per_rev=data.effective_counts_per_rev,
                motor_source=data.motor_source, motor_keys=data.motor_keys, notes=list(data.notes) + [note],
-               input_t=data.input_t, input_u=data.input_u)
+               input_t=np.array(data.input_t), input_u=np.array(data.input_u))  # copies: not views of the file's frame
     if progress is not None:
         progress(1, 1, note)
     return out

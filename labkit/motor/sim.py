@@ -18,6 +18,7 @@ import pandas as pd
 from labkit.motor import kernel
 from labkit.errors import ParameterError, SignalError
 from labkit.motor.model import MotorModel, as_model
+from labkit.motor.signals import finite_array  # noqa: F401  (its home before; imported from here too)
 
 COLUMNS = ["t", "u", "omega", "theta", "i", "counts"]
 
@@ -58,23 +59,6 @@ def _as_time(t, name: str = "t") -> np.ndarray:
         raise SignalError(
             f"{name} must increase strictly, but {name}[{k}] = {float(arr[k])!r} s is followed by "
             f"{name}[{k + 1}] = {float(arr[k + 1])!r} s. Sort the samples by time and drop duplicates."
-        )
-    return arr
-
-
-def finite_array(name: str, x, unit: str) -> np.ndarray:
-    """``x`` as a 1-D float array of finite values, or a :class:`SignalError` naming the first bad sample."""
-    try:
-        arr = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        raise SignalError(f"{name} must be numbers [{unit}], got {x!r:.80}.") from None
-    if arr.ndim != 1:
-        raise SignalError(f"{name} must be a 1-D array [{unit}], got shape {arr.shape!r}.")
-    bad = np.flatnonzero(~np.isfinite(arr))
-    if bad.size:
-        raise SignalError(
-            f"{name}[{bad[0]}] is {float(arr[bad[0]])!r}; every sample must be a finite number [{unit}]. "
-            "Fill or drop the missing samples."
         )
     return arr
 
