@@ -77,7 +77,12 @@ def test_json_motor_file(tmp_path):
     ("{not json", "is not valid JSON"),
     ("[1, 2]", "must hold one JSON object"),
     ('{"Rr": 3}', r"unknown key\(s\) \['Rr'\]"),
-    ('{"Ra": -1}', "Ra must be > 0"),
+    ('{"Ra": -1}', r"Ra = -1.0 ohm is not a value a bench gives; accepted: 0.001 to 1000 ohm"),
+    ('{"Ra": 1e300}', r"accepted: 0.001 to 1000 ohm"),
+    ('{"counts_per_rev": 1e12}', r"accepted: 1 to 1e\+07 counts/rev"),
+    ('{"Ra": "2.4"}', r"\['Ra'\] must be a number, got str"),
+    ('{"Ra": true}', r"must be a number, got true/false"),
+    ("[" * 100 + "]" * 100, "levels deep"),
 ])
 def test_bad_json_motor_gets_one_clear_message(tmp_path, content, message):
     p = tmp_path / "m.json"

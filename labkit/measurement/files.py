@@ -69,7 +69,7 @@ import numpy as np
 import pandas as pd
 
 from labkit.errors import DataFileError
-from labkit.safefiles import DATA_MAX_BYTES, read_text
+from labkit.safefiles import DATA_MAX_BYTES, decode_text, read_regular
 from labkit.measurement import sensors
 from labkit.measurement.sensors import _savgol_window, derive_speed  # noqa: F401  (derive_speed: public here too)
 
@@ -167,6 +167,9 @@ def _check_meta(meta: dict, source: str) -> None:
         if kind is int and float(v) != int(v):
             raise _fail(source, f"metadata 'counts_per_rev' must be a whole number of counts, got {v!r}.")
         meta[key] = kind(v)
+    from labkit.measurement.motorfile import check_bench_values
+
+    check_bench_values(meta, ("sample_time", "v_supply", "counts_per_rev"), source)
 
 
 def _parse_header(cells: list[str], source: str, lineno: int, linear: bool = False) -> tuple[list[str], dict]:
@@ -198,18 +201,92 @@ def _parse_header(cells: list[str], source: str, lineno: int, linear: bool = Fal
 
 
 def _read_text(path) -> tuple[str, str]:
+    data, source = _read_data(path)
+    return (data if isinstance(data, str) else decode_text(data, source, "measurement file")), source
+
+
+def _read_data(path) -> tuple[str | bytes, str]:
+    """The file's bytes (a large ASCII file stays bytes: it is parsed without a copy as text), or its text."""
     if isinstance(path, io.StringIO):
         return path.getvalue(), "<text>"
     p = Path(os.fspath(path))
     source = str(p)
-    if not p.exists():
+    if not os.path.lexists(p):
         raise DataFileError(f"measurement file {source!r} does not exist; check the path "
                             f"(current folder: {os.getcwd()!r}).")
     if p.is_dir():
         raise DataFileError(f"{source!r} is a folder, not a measurement file; pass the .csv file inside it.")
     # a regular file only, at most DATA_MAX_BYTES: a FIFO, a device or a link to one is refused unread
-    text = read_text(p, max_bytes=DATA_MAX_BYTES, what="measurement file", shown=source)
-    return text, source
+    data = read_regular(p, max_bytes=DATA_MAX_BYTES, what="measurement file", shown=source)
+    if len(data) > _LARGE_FILE and data.isascii():
+        return data, source
+    return decode_text(data, source, "measurement file"), source
+
+
+#: Files larger than this [bytes] are parsed from their bytes in one pass (pandas' C reader, no list of
+#: lines): memory then stays about the file plus its columns (issue 20: a 10^6-row run in < 300 MB).
+_LARGE_FILE = 2 * 1024 * 1024
+#: Characters read for the metadata and header lines of a large file.
+_HEAD_CHARS = 256 * 1024
+
+
+def _head_lines(data: bytes) -> list[str] | None:
+    """The complete lines at the start of a large file (metadata and header), or None when they do not fit."""
+    head = data[:_HEAD_CHARS].decode("ascii")
+    if "\r" in head and "\n" not in head:
+        return None                         # old Mac line ends: the general reader handles them
+    cut = head.rfind("\n")
+    return head[:cut].splitlines() if cut >= 0 else None
+
+
+def _last_line(text) -> str:
+    """The last non-blank line, stripped (of text or ASCII bytes), without splitting the whole file."""
+    ws, nl, cr = (b" \t\r\n\f\v", b"\n", b"\r") if isinstance(text, bytes) else (" \t\r\n\f\v", "\n", "\r")
+    end = len(text)
+    while end and text[end - 1] in ws:
+        end -= 1
+    line = text[max(text.rfind(nl, 0, end), text.rfind(cr, 0, end)) + 1:end]
+    return (line.decode("ascii") if isinstance(line, bytes) else line).strip()
+
+
+def _large_body(data: bytes, k: int, names: list[str]):
+    """(DataFrame, row line numbers) of a large file's rows after its header line ``k`` (0-based), parsed
+    from the bytes by pandas' C reader; None when a row is not clean numbers (the row-by-row reader then
+    names it)."""
+    try:
+        df = pd.read_csv(io.BytesIO(data), header=None, skiprows=k + 1, comment="#", skip_blank_lines=True,
+                         dtype=float, engine="c", on_bad_lines="error", index_col=False)
+    except (ValueError, pd.errors.ParserError):
+        return None
+    if len(df) < 10 or df.shape[1] != len(names) or not np.isfinite(df.to_numpy()).all():
+        return None
+    df.columns = names
+    body = memoryview(data)[_offset_after(data, k):]
+    if b"#" in body or b"\n\n" in body or b"\n\r\n" in body:   # comment or blank lines among the rows
+        row_lines = _row_line_numbers(data, k)
+        if row_lines.size != len(df):
+            return None
+    else:
+        row_lines = range(k + 2, k + 2 + len(df))
+    return df, row_lines
+
+
+def _offset_after(data: bytes, k: int) -> int:
+    pos = 0
+    for _ in range(k + 1):
+        pos = data.index(b"\n", pos) + 1
+    return pos
+
+
+def _row_line_numbers(data: bytes, k: int) -> np.ndarray:
+    """1-based line numbers of the data rows (not blank, not '#') after the header line ``k``."""
+    b = np.frombuffer(data, dtype=np.uint8)
+    starts = np.concatenate([[0], np.flatnonzero(b == 10) + 1])
+    starts = starts[starts < b.size]
+    first = b[starts]
+    nums = np.arange(1, starts.size + 1)
+    keep = (nums > k + 1) & (first != ord("#")) & (first != 10) & (first != 13)
+    return nums[keep]
 
 
 def read_metadata(lines: list[str]) -> tuple[dict, int]:
@@ -249,16 +326,26 @@ def load_measurement(path) -> pd.DataFrame:
         number), time not strictly increasing, or values whose size shows the
         wrong unit (milliseconds, rpm, PWM counts, mA, ...).
     """
-    text, source = _read_text(path)
-    lines = text.splitlines()
+    text, source = _read_data(path)
+    large = isinstance(text, bytes)
+    lines = (_head_lines(text) if large else None) or []
+    if large and not lines:          # no line end in the head: the general reader says what is wrong
+        text, large = decode_text(text, source, "measurement file"), False
+    if not large:
+        lines = text.splitlines()
     if not any(line.strip() for line in lines):
         raise DataFileError(f"{source}: the file is empty. Record a run (or export one) and try again.")
     meta, k = read_metadata(lines)
+    if large and k >= len(lines) - 1:    # the header is not among the head's lines: read it all
+        text, large = decode_text(text, source, "measurement file"), False
+        lines = text.splitlines()
+        meta, k = read_metadata(lines)
     if k >= len(lines):
         raise _fail(source, "the file has only comment lines and no header row; the first line after the "
                             "'#' lines must name the columns, e.g. 't,u,omega'.")
+    _ignore_own_keys(meta, source)
     _check_meta(meta, source)
-    if meta.get("status") == "running" and next((ln.strip() for ln in reversed(lines) if ln.strip()), "") \
+    if meta.get("status") == "running" and _last_line(text) \
             != "# status: complete":  # a recording (labkit.hardware.recorder) that did not end normally
         import warnings
 
@@ -274,6 +361,14 @@ def load_measurement(path) -> pd.DataFrame:
     names, _units = _parse_header(header_cells, source, k + 1, linear=linear)
     names = _rotary_names(names, meta)
     _check_columns(names, source)
+    _check_axis_columns(names, meta, source)
+    if large:
+        got = _large_body(text, k, names)
+        if got is not None:
+            text = None                      # the bytes are parsed: not kept while the columns are checked
+            return _finish(got[0], meta, source, got[1])
+        text = decode_text(text, source, "measurement file")   # a bad row: the row-by-row reader names it
+        lines = text.splitlines()
     body = lines[k + 1:]
     df = _fast_rows(body, names)
     if df is not None:
@@ -319,13 +414,14 @@ def _fast_rows(body: list[str], names: list[str]) -> pd.DataFrame | None:
     the row-by-row reader then finds the first bad cell and says where it is."""
     if len(body) < 2000:
         return None
-    try:
-        df = pd.read_csv(io.StringIO("\n".join(body)), header=None, names=names, comment="#",
+    try:   # no names: a row with one cell more than the header must not become an index column
+        df = pd.read_csv(io.StringIO("\n".join(body)), header=None, comment="#", index_col=False,
                          skip_blank_lines=True, dtype=float, engine="c", on_bad_lines="error")
     except (ValueError, pd.errors.ParserError):
         return None
     if len(df) < 10 or df.shape[1] != len(names) or not np.isfinite(df.to_numpy()).all():
         return None
+    df.columns = names
     return df
 
 
@@ -386,6 +482,54 @@ _DERIVED_KEYS = ("omega_source", "theta_source", "speed_sensor", "counts_per_rev
                  "effective_counts_note")
 
 
+def _ignore_own_keys(meta: dict, source: str) -> None:
+    """What labkit works out from the data itself (how the speed was sensed, the encoder's effective
+    resolution, ...) is never taken from a file's header: a file cannot tell labkit what labkit
+    inferred (``# effective_counts_per_rev: -3``, ``# omega_source: foo``). Such lines are dropped,
+    with a warning, and the values are worked out again."""
+    own = [k for k in _DERIVED_KEYS if k in meta]
+    if own:
+        import warnings
+
+        for k in own:
+            meta.pop(k)
+        warnings.warn(f"{source}: header line(s) {', '.join(f'# {k}:' for k in own)} are what labkit works out "
+                      "from the data itself; the file's values are ignored and worked out again.", stacklevel=3)
+
+
+def _check_axis_columns(names: list[str], meta: dict, source: str) -> None:
+    """``# axis: linear`` needs the linear axis's input, a force column (a linear axis is force driven)."""
+    if str(meta.get("axis", "rotary")).strip().lower() == "linear" and "torque" not in names:
+        raise _fail(source, "'# axis: linear' says this is a linear axis (force in, position out), but there is no "
+                            "'force' column [N] (the input is 'u' [V]); add the force column, or remove the "
+                            "'# axis: linear' line for a voltage-driven motor.")
+
+
+#: A step of the time column larger than this many median sample periods and than _TIME_JUMP_S [s] is
+#: not a gap in a recording (lost samples: a few periods) but a broken clock or two runs in one file.
+_TIME_JUMP_PERIODS = 1000
+_TIME_JUMP_S = 60.0
+#: Steps above this many periods are accepted with a warning (samples lost on the way).
+_TIME_GAP_PERIODS = 10
+
+
+def _check_time_jumps(steps: np.ndarray, dt: float, source: str, row_lines, row_word: str) -> None:
+    j = int(np.argmax(steps))
+    big = float(steps[j])
+    if big > _TIME_JUMP_PERIODS * dt and big > _TIME_JUMP_S:
+        raise _fail(source, f"t jumps by {big:.6g} s between {row_word}s {row_lines[j]} and {row_lines[j + 1]}, "
+                            f"{big / dt:.3g} times the median step {dt:.6g} s: the clock jumped or the file joins two "
+                            f"runs. A recording's gaps (lost samples) are accepted up to {_TIME_JUMP_PERIODS} sample "
+                            "times; split the file into its runs.")
+    n = int(np.count_nonzero(steps > _TIME_GAP_PERIODS * dt))
+    if n:
+        import warnings
+
+        warnings.warn(f"{source}: the time column has {n} gap(s) longer than {_TIME_GAP_PERIODS} sample times "
+                      f"(the largest {big:.4g} s, after {row_word} {row_lines[j]}): samples were lost there.",
+                      stacklevel=3)
+
+
 def _finish(df: pd.DataFrame, meta: dict, source: str, row_lines: np.ndarray, row_word: str = "line") -> pd.DataFrame:
     from labkit.measurement.motorfile import declared_motor
 
@@ -403,6 +547,7 @@ def _finish(df: pd.DataFrame, meta: dict, source: str, row_lines: np.ndarray, ro
     if dt >= 1.0 and span > 100.0:
         raise _fail(source, f"t advances by {dt:g} per sample over {span:g} in total: it looks like "
                             "milliseconds. labkit wants seconds: divide t by 1000.")
+    _check_time_jumps(steps, dt, source, row_lines, row_word)
     if "sample_time" in meta:
         ts = meta["sample_time"]
         if abs(dt - ts) > 0.05 * ts:
@@ -426,7 +571,7 @@ def _finish(df: pd.DataFrame, meta: dict, source: str, row_lines: np.ndarray, ro
     meta["input"] = "u" if "u" in df else "torque"
     meta["source"] = source
     cols = [c for c in ORDER if c in df] + [c for c in df.columns if c not in ORDER]
-    out = df[cols].copy()
+    out = df if list(df.columns) == cols else df[cols]   # (a copy only to reorder: a 10^6-row run is 8 MB a column)
     out.attrs.update(meta)
     return out
 

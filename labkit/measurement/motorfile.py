@@ -21,7 +21,6 @@ its source string, which the fit result carries as ``motor_source``.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path
@@ -33,6 +32,52 @@ from labkit.motor.params import EMG30, UNITS, MotorParams
 MOTOR_KEYS = ("Ra", "La", "Ks", "J", "B", "Tc", "gear_ratio")
 #: Source string when nothing is declared.
 DEFAULT_SOURCE = "EMG30 datasheet values (no motor declared: add '# Ra:' and '# La:' lines or pass --motor FILE.json)"
+
+
+#: The values a bench can give, per declared key: (lowest, highest) accepted [unit], and the narrower
+#: (lowest, highest) of small DC-motor benches like the EMG30's; outside the first a value is refused
+#: (naming the range), between the two it is accepted with a warning. The outer ranges are wide on
+#: purpose (from a 1 us logger to a 10 s one, a 1-count to a 10^7-count encoder, milliohm to kilohm
+#: windings, a linear axis of 100 kg such as the EMPS benchmark's 95 kg, REFERENCE.md); the inner ones
+#: span the EMG30 (7.1 ohm, 3.4 mH, 0.51 V s/rad, 12 V, 360 counts, 30:1; REFERENCE.md) by two or three
+#: orders of magnitude. Nothing a real bench records falls outside the outer range: 1e12 counts per
+#: revolution or 1e300 ohm is a typing or export mistake.
+BENCH_RANGES = {
+    "sample_time": ((1e-6, 10.0), (1e-4, 1.0), "s"),
+    "counts_per_rev": ((1, 1e7), (4, 1e6), "counts/rev"),
+    "v_supply": ((0.1, 100.0), (1.0, 48.0), "V"),
+    "Ra": ((1e-3, 1e3), (0.05, 200.0), "ohm"),
+    "La": ((1e-7, 1.0), (1e-5, 0.1), "H"),
+    "Ks": ((1e-4, 100.0), (1e-3, 20.0), "V s/rad"),
+    "J": ((1e-10, 1e3), (1e-7, 1.0), "kg m^2"),
+    "B": ((0.0, 1e3), (0.0, 1.0), "N m s/rad"),
+    "Tc": ((0.0, 1e3), (0.0, 10.0), "N m"),
+    "gear_ratio": ((1e-3, 1e5), (1.0, 1e4), "-"),
+}
+
+
+def check_bench_value(key: str, value: float, source: str) -> float:
+    """``value`` of the declared ``key`` if a bench can give it (:data:`BENCH_RANGES`): refused outside the
+    outer range with the range named, accepted with a warning outside the usual one."""
+    (lo, hi), (ulo, uhi), unit = BENCH_RANGES[key]
+    if not lo <= value <= hi:
+        raise DataFileError(f"{source}: {key} = {value!r} {unit} is not a value a bench gives; accepted: "
+                            f"{lo:g} to {hi:g} {unit} (the EMG30's is {getattr(EMG30, key, 0.01)!r}). Check the "
+                            "number and its unit.")
+    if not ulo <= value <= uhi:
+        import warnings
+
+        warnings.warn(f"{source}: {key} = {value:g} {unit} is unusual for a small DC-motor bench (usually "
+                      f"{ulo:g} to {uhi:g} {unit}); check it if the fit looks wrong.", stacklevel=3)
+    return value
+
+
+def check_bench_values(meta: dict, keys, source: str) -> None:
+    """:func:`check_bench_value` of each of ``keys`` present in ``meta`` (numbers already checked)."""
+    for key in keys:
+        v = _lookup(meta, key)
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            check_bench_value(key, float(v), source)
 
 
 def _lookup(meta: dict, key: str):
@@ -77,7 +122,7 @@ def declared_motor(meta: dict, base: MotorParams | None = None, source: str = "d
         if isinstance(v, str) or isinstance(v, bool) or not math.isfinite(float(v)):
             raise DataFileError(f"{source}: metadata {key!r} must be a number in [{UNITS[key]}], got {v!r}; "
                                 f"write e.g. '# {key}: {getattr(EMG30, key)!r}'.")
-        given[key] = float(v)
+        given[key] = check_bench_value(key, float(v), source)
     motor_keys = tuple(k for k in given if k in MOTOR_KEYS)
     all_keys = tuple(dict.fromkeys(motor_keys + (MOTOR_KEYS if isinstance(attached, MotorParams) else ())))
     try:
@@ -108,21 +153,25 @@ def motor_from_json(path) -> MotorParams:
     labkit.errors.DataFileError
         Missing file, not JSON, not an object, unknown key or impossible value.
     """
+    from labkit.safefiles import STATE_MAX_BYTES, check_schema, load_json
+
     p = Path(os.fspath(path))
-    if not p.is_file():
+    if not os.path.lexists(p):
         raise DataFileError(f"motor file {str(p)!r} does not exist; pass a JSON file such as "
                             "{\"Ra\": 2.4, \"La\": 0.0011, \"Ks\": 0.95}.")
-    try:
-        obj = json.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DataFileError(f"motor file {str(p)!r} is not valid JSON ({exc}); write one object such as "
-                            "{\"Ra\": 2.4, \"La\": 0.0011}.") from None
+    hint = 'write one object of MotorParams fields such as {"Ra": 2.4, "La": 0.0011}'
+    obj = load_json(p, max_bytes=STATE_MAX_BYTES, what="motor file", hint=hint)
     if not isinstance(obj, dict):
         raise DataFileError(f"motor file {str(p)!r} must hold one JSON object of MotorParams fields, "
                             f"got {type(obj).__name__}.")
     unknown = sorted(set(obj) - set(UNITS))
     if unknown:
-        raise DataFileError(f"motor file {str(p)!r}: unknown key(s) {unknown!r}; known: {sorted(UNITS)!r}.")
+        raise DataFileError(f"motor file {str(p)!r}: unknown key(s) {unknown!r:.200}; known: {sorted(UNITS)!r}.")
+    check_schema(obj, {...: (int, float)}, str(p), hint=hint)
+    for key, value in obj.items():
+        if not math.isfinite(value):
+            raise DataFileError(f"motor file {str(p)!r}: {key} = {value!r} is not a finite number.")
+        check_bench_value(key, float(value), f"motor file {str(p)!r}")
     if "counts_per_rev" in obj and isinstance(obj["counts_per_rev"], float) and obj["counts_per_rev"].is_integer():
         obj["counts_per_rev"] = int(obj["counts_per_rev"])
     try:
