@@ -181,6 +181,34 @@ def read_regular(path, *, max_bytes: int, what: str = "file", root=None, shown: 
         os.close(fd)
 
 
+def sha256_file(path, *, what: str = "file", max_bytes: int | None = None) -> str:
+    """SHA-256 hex digest of the regular file ``path``, read in chunks (a FIFO or device is refused without
+    blocking, as by :func:`read_regular`; ``max_bytes`` bounds the size when given)."""
+    import hashlib
+
+    name = str(path)
+    try:
+        fd = os.open(path, _READ_FLAGS)
+    except FileNotFoundError:
+        raise DataFileError(f"{what} {name!r} does not exist.") from None
+    except OSError as exc:
+        raise DataFileError(f"{what} {name!r} cannot be opened ({exc.strerror or exc}).") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise DataFileError(f"{what} {name!r} is {kind(st.st_mode)}, not a regular file; it is not read.")
+        if max_bytes is not None and st.st_size > max_bytes:
+            raise DataFileError(f"{what} {name!r} is {_mb(st.st_size)}, over the {_mb(max_bytes)} limit.")
+        h = hashlib.sha256()
+        while True:
+            chunk = os.read(fd, 1 << 20)
+            if not chunk:
+                return h.hexdigest()
+            h.update(chunk)
+    finally:
+        os.close(fd)
+
+
 def decode_text(data: bytes, name: str, what: str = "file") -> str:
     """UTF-8 text of ``data`` (a BOM dropped); binary data is a :class:`DataFileError` naming the byte."""
     try:
@@ -535,10 +563,10 @@ def check_output(path, *, force: bool = False, what: str = "output", named: bool
     return p
 
 
-def _new_temp(dir_fd: int, base: str, mode: int = 0o600) -> tuple[int, str]:
-    """A new file ``.<base>.<random>.tmp`` in ``dir_fd``, created with ``O_EXCL | O_NOFOLLOW``: (fd, name)."""
+def _new_temp(dir_fd: int, base: str, mode: int = 0o600, tag: str = "") -> tuple[int, str]:
+    """A new file ``.<base>.<tag><random>.tmp`` in ``dir_fd``, created with ``O_EXCL | O_NOFOLLOW``: (fd, name)."""
     for _ in range(100):
-        name = f".{base[:80]}.{secrets.token_hex(6)}.tmp"
+        name = f".{base[:80]}.{tag}{secrets.token_hex(6)}.tmp"
         try:
             return os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC, mode,
                            dir_fd=dir_fd), name
@@ -691,7 +719,7 @@ def open_recording(path, *, force: bool = False, what: str = "recording", named:
     target = _target(p, st, force=force, what=what, named=named)
     dir_fd, name = _open_parent(target, None)
     try:
-        fd, tmp = _new_temp(dir_fd, name)
+        fd, tmp = _new_temp(dir_fd, name, tag="recording-")
     finally:
         os.close(dir_fd)
     folder = target.parent if str(target.parent) else Path(".")

@@ -132,8 +132,8 @@ def test_separate_designs_a_run_and_writes_it_safely(mystery_file, tmp_path, cap
     r = subprocess.run(LABKIT + ["diagnose", str(mystery_file), "--separate", "deadzone,stiction", "--out",
                                  str(plan)], capture_output=True, text=True)
     assert r.returncode == 2 and plan.read_bytes() == before
-    assert r.stderr.strip() == (f"labkit diagnose: error: --out {str(plan)!r} already exists; choose another "
-                                "name or add --force to replace it.")
+    assert r.stderr.strip() == (f"labkit diagnose: error: --out {str(plan)!r} already exists; pass --force to "
+                                "replace it (or choose another name).")
     plan.write_text("old\n")
     assert main(["diagnose", str(mystery_file), "--separate", "deadzone,stiction", "--out", str(plan),
                  "--force"]) == 0

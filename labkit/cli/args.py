@@ -62,11 +62,40 @@ def step_time(option: str, value, run_length: float) -> float:
 
 
 def samples_bound(run_length: float, sample_time: float, option: str = "--sample-time") -> None:
-    """Refuse a sample time that would make more than :data:`MAX_SAMPLES` samples."""
+    """Refuse a sample time that would make more than :data:`MAX_SAMPLES` samples (the bound itself
+    is allowed: 600 s at 0.0003 s is 2 million samples, whatever the floating-point rounding)."""
     n = run_length / sample_time
-    if n > MAX_SAMPLES:
-        raise ParameterError(f"{option} {sample_time!r} s over {run_length:g} s makes {n:.3g} samples, over "
-                             f"the limit of {MAX_SAMPLES:,}; allowed: >= {run_length / MAX_SAMPLES:.3g} s.")
+    if n > MAX_SAMPLES * (1 + 1e-9):
+        raise ParameterError(f"{option} {sample_time!r} s over {run_length:g} s makes {n:,.0f} samples, over "
+                             f"the limit of {MAX_SAMPLES:,}; allowed: >= {run_length / MAX_SAMPLES:.6g} s.")
+
+
+def add_motor(p: argparse.ArgumentParser) -> None:
+    """``--motor FILE.json``: the motor as a JSON object of ``MotorParams`` fields."""
+    p.add_argument("--motor", metavar="FILE.json", default=None,
+                   help="the motor: one JSON object of MotorParams fields (Ra [ohm], La [H], Ks [V s/rad], "
+                        "J [kg m^2], B [N m s/rad], Tc [N m], gear_ratio, counts_per_rev, v_supply [V]); missing "
+                        "keys keep the EMG30's; each value checked against what a bench can give")
+
+
+def motor_arg(args: argparse.Namespace):
+    """The ``--motor`` file's :class:`~labkit.motor.params.MotorParams`, or ``None`` without one."""
+    if getattr(args, "motor", None) is None:
+        return None
+    from labkit.measurement.motorfile import motor_from_json
+    from labkit.safefiles import STATE_MAX_BYTES
+
+    return motor_from_json(input_file("--motor", args.motor, STATE_MAX_BYTES))
+
+
+def names_once(option: str, names: list[str]) -> list[str]:
+    """``names`` if none repeats, else a ParameterError naming the repeated one."""
+    seen = set()
+    for n in names:
+        if n in seen:
+            raise ParameterError(f"{option} names {n!r} twice; give each effect once.")
+        seen.add(n)
+    return names
 
 
 def input_file(option: str, path, max_bytes: int | None = None) -> str:
@@ -76,7 +105,7 @@ def input_file(option: str, path, max_bytes: int | None = None) -> str:
     import stat
 
     from labkit.errors import DataFileError
-    from labkit.safefiles import DATA_MAX_BYTES, MB
+    from labkit.safefiles import DATA_MAX_BYTES, MB, kind
 
     limit = DATA_MAX_BYTES if max_bytes is None else max_bytes
     try:
@@ -89,8 +118,8 @@ def input_file(option: str, path, max_bytes: int | None = None) -> str:
     if stat.S_ISDIR(st.st_mode):
         raise DataFileError(f"{option} {str(path)!r} is a folder; pass the .csv file inside it.")
     if not stat.S_ISREG(st.st_mode):
-        raise DataFileError(f"{option} {str(path)!r} is not a regular file (a FIFO or device?); it is not read.")
+        raise DataFileError(f"{option} {str(path)!r} is {kind(st.st_mode)}, not a regular file; it is not read.")
     if st.st_size > limit:
         raise DataFileError(f"{option} {str(path)!r} is {st.st_size / MB:.1f} MB, over the {limit / MB:g} MB "
-                            "limit for a measurement; cut it down (a lesson's runs are well under 1 MB).")
+                            "limit; is this the right file? (a lesson's runs are well under 1 MB)")
     return str(path)

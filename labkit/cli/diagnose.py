@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -36,6 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "prints the predicted difference (write it with --out)")
     p.add_argument("--out", default=None, metavar="PLAN.csv", help="with --separate: write the designed input")
     p.add_argument("--force", action="store_true", help="with --out: replace an existing file")
+    from labkit.cli.args import add_motor
+
+    add_motor(p)
     p.set_defaults(func=run)
 
 
@@ -43,14 +44,17 @@ def _names(text: str, option: str) -> list[str]:
     from labkit.errors import ParameterError
     from labkit.motor.effects import CATALOGUE
 
+    from labkit.cli.args import names_once
+
     names = [c.strip() for c in text.split(",") if c.strip()]
     bad = [c for c in names if c not in CATALOGUE]
     if bad or not names:
         raise ParameterError(f"{option} {text!r}: unknown effect(s) {bad or [text]!r}; use names from {list(CATALOGUE)!r}.")
-    return names
+    return names_once(option, names)
 
 
 def _check_out(args) -> Path | None:
+    from labkit import safefiles
     from labkit.errors import ParameterError
 
     if args.out is None:
@@ -59,30 +63,16 @@ def _check_out(args) -> Path | None:
         return None
     if args.separate is None:
         raise ParameterError(f"--out {args.out!r} writes the input designed by --separate A,B; add --separate.")
-    out = Path(args.out)
-    if not out.parent.is_dir():
-        raise ParameterError(f"--out {args.out!r}: folder {str(out.parent)!r} does not exist; create it first.")
-    if out.exists() and not args.force:
-        raise ParameterError(f"--out {args.out!r} already exists; choose another name or add --force to "
-                             "replace it.")
-    if out.exists() and not out.is_file():
-        raise ParameterError(f"--out {args.out!r} is not a regular file; choose a file name.")
-    return out
+    # an existing file only with --force; a link only to a regular file, a FIFO or device never
+    return safefiles.check_output(args.out, force=args.force, what="--out")
 
 
-def write_plan(frame, out: Path) -> None:
+def write_plan(frame, out: Path, force: bool = False) -> None:
     """Write the ``t, u`` table through a temporary file in the same folder, renamed into place."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            frame.to_csv(f, index=False, float_format="%.6g")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    from labkit import safefiles
+
+    with safefiles.atomic_write(out, force=force, what="--out") as f:
+        frame.to_csv(f, index=False, float_format="%.6g")
 
 
 class Counter:
@@ -136,18 +126,20 @@ def _run(args: argparse.Namespace, counter: Counter) -> int:
     from labkit.discovery.search import diagnose
     from labkit.discovery.fitters import fitter_for
     from labkit.discovery.separate import separating_input
+    from labkit.cli.args import motor_arg, names_once
     from labkit.measurement.files import load_measurement
 
-    with_effects = [n for text in args.with_effects for n in _names(text, "--with")]
+    with_effects = names_once("--with", [n for text in args.with_effects for n in _names(text, "--with")])
     candidates = _names(args.candidates, "--candidates") if args.candidates else None
     pair = _names(args.separate, "--separate") if args.separate else None
+    motor = motor_arg(args)
     if pair is not None and len(pair) != 2:
         raise ParameterError(f"--separate {args.separate!r}: give exactly two effects, e.g. "
                              "--separate load_torque,asymmetric_friction.")
     if not 1 <= args.max_effects <= 6:
         raise ParameterError(f"--max-effects {args.max_effects!r}: use 1 to 6.")
     out = _check_out(args)
-    df = load_measurement(args.file)
+    df = load_measurement(args.file, motor=motor, motor_file=f"--motor {args.motor}")
     fitter = fitter_for(df)             # voltage input: output error; torque input: inverse dynamics
     data = fitter.prepare(df)
     del df                              # a long run's columns are not kept while it is fitted (issue 20)
@@ -165,7 +157,7 @@ def _run(args: argparse.Namespace, counter: Counter) -> int:
         plan = separating_input(result, pair[0], pair[1])
         counter.close()
         if out is not None:
-            write_plan(plan.to_frame(), out)
+            write_plan(plan.to_frame(), out, force=args.force)
         print(plan.summary())
         if out is not None:
             print(f"wrote {out} ({plan.t.size} samples of t [s], u); record it and run labkit diagnose on it")

@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--driver", choices=("mc33926", "l6207"), default="mc33926",
                    help="motor-driver build to simulate (default mc33926, the Pololu shield)")
     p.add_argument("--fault-at", type=float, metavar="S", help="simulate a driver fault (nSF low) at S seconds")
-    add_force(p, "truth log")
+    add_force(p, "truth log and --link")
     p.set_defaults(func=run, on_interrupt="the simulated Arduino was stopped")
 
 
@@ -41,15 +41,13 @@ def run(args: argparse.Namespace) -> int:
     from labkit.motor.params import EMG30, lab_motor
 
     from labkit import safefiles
-    from labkit.errors import ParameterError
 
     if args.fault_at is not None:
         checks.number("--fault-at", args.fault_at, "s", 0.0, 1e6)
     if args.truth_log:
         safefiles.check_output(args.truth_log, force=args.force, what="--truth-log file")
-    if args.link and os.path.lexists(args.link) and not os.path.islink(args.link):
-        raise ParameterError(f"--link {args.link!r} exists and is not a link; choose a path that does not exist "
-                             "(e.g. /tmp/labkit-uno).")
+    if args.link:
+        _check_link(args.link, args.force)
     params = lab_motor() if args.motor == "lab" else EMG30
     sim = SimulatedArduino(
         params, realtime=args.realtime, truth_log=args.truth_log, link=args.link,
@@ -78,3 +76,21 @@ def run(args: argparse.Namespace) -> int:
         return 0
     finally:
         sim.close()
+
+
+def _check_link(link: str, force: bool) -> None:
+    """``--link`` makes a new symlink: its folder must exist, and nothing may be at its name (an old link
+    only with ``--force``; a file, folder or device never)."""
+    from labkit.errors import ParameterError
+
+    folder = os.path.dirname(link) or "."
+    if not os.path.isdir(folder):
+        raise ParameterError(f"--link {link!r}: the folder {folder!r} does not exist; create it first or choose "
+                             "another path (e.g. /tmp/labkit-uno).")
+    if os.path.lexists(link):
+        if not os.path.islink(link):
+            raise ParameterError(f"--link {link!r} exists and is not a link; choose a path that does not exist "
+                                 "(e.g. /tmp/labkit-uno).")
+        if not force:
+            raise ParameterError(f"--link {link!r} already exists (a link to {os.readlink(link)!r:.80}); pass --force "
+                                 "to replace it (an old simulated Arduino's?), or choose another path.")

@@ -6,7 +6,7 @@ import argparse
 import shlex
 
 from labkit.cli import args as checks
-from labkit.cli.args import add_force
+from labkit.cli.args import add_force, add_motor
 
 #: Most samples of a mystery run (its simulation at 0.2 ms steps takes ~1 s per 10,000 samples).
 MAX_MYSTERY_SAMPLES = 200_000
@@ -31,6 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="sample time [s] (default: drawn from 0.01 and 0.02)")
     p.add_argument("--current", action="store_true", help="also record the armature current i [A]")
     add_force(p, "measurement and key (a handed-out file must keep matching its key)")
+    add_motor(p)
     p.set_defaults(func=run)
 
 
@@ -54,8 +55,11 @@ def run(args: argparse.Namespace) -> int:
         cmd += ["--sample-time", str(args.sample_time)]
     if args.current:
         cmd.append("--current")
+    motor = checks.motor_arg(args)
+    if motor is not None:
+        cmd += ["--motor", args.motor]
     out, key = write_mystery(args.out, args.effect, args.seed, key_out=args.key_out, command=shlex.join(cmd),
                              n_samples=args.samples, sample_time=args.sample_time, with_current=args.current,
-                             force=args.force)
+                             force=args.force, motor=motor)
     print(f"wrote {out} ({args.samples} samples) and its answer key {key} (keep the key from students)")
     return 0

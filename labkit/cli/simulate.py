@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from labkit.cli import args as checks
-from labkit.cli.args import add_force
+from labkit.cli.args import add_force, add_motor
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,6 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="-", help="output CSV (default: stdout); an existing file is refused "
                                               "unless --force")
     add_force(p)
+    add_motor(p)
     p.set_defaults(func=run)
 
 
@@ -34,11 +35,18 @@ def run(args: argparse.Namespace) -> int:
     ts = checks.number("--sample-time", args.sample_time, "s", 1e-4, duration / 2)
     checks.samples_bound(duration, ts)
     at = checks.step_time("--at", args.at, duration)
-    v_from = checks.voltage("--from", args.v_from)
-    v_to = checks.voltage("--to", args.v_to)
+    motor = checks.motor_arg(args)
+    supply = motor.v_supply if motor is not None else checks.SUPPLY_V
+    v_from = checks.voltage("--from", args.v_from, supply)
+    v_to = checks.voltage("--to", args.v_to, supply)
     if args.out != "-":
         safefiles.check_output(args.out, force=args.force, what="--out file")
-    params = lab_motor() if args.lab_load else EMG30
+    if motor is not None:
+        from labkit.motor.inertia import paper_load
+
+        params = motor.replace(J=motor.J + paper_load().J) if args.lab_load else motor
+    else:
+        params = lab_motor() if args.lab_load else EMG30
     t = np.round(np.arange(0.0, duration + 1e-12, ts), 9)
     u = np.where(t < at, v_from, v_to)
     df = simulate(params, u, t)

@@ -34,13 +34,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "ending at its time (end, the board's open-loop samples) or decide from the data (auto)")
     p.add_argument("--json", action="store_true",
                    help='print one JSON object {"K", "K_percent", "tau", "td", "tau_cl", "Kc", "Ti"}')
+    from labkit.cli.args import add_motor
+
+    add_motor(p)
     p.set_defaults(func=run)
 
 
-def _load(path: str):
+def _load(path: str, motor=None):
     from labkit.measurement.files import load_measurement
 
-    df = load_measurement(path)
+    df = load_measurement(path, motor=motor, motor_file="the --motor file")
     if "u" not in df.columns:
         raise DataFileError(
             f"{path!r} has no voltage column 'u' [V] (columns: {list(df.columns)!r}); a step test for IMC "
@@ -58,10 +61,14 @@ def run(args: argparse.Namespace) -> int:
     if args.tau_cl is not None and not (math.isfinite(args.tau_cl) and 0 < args.tau_cl <= 100):
         raise ParameterError(f"--tau-cl must be a positive number of seconds, at most 100, got {args.tau_cl!r}; "
                              "e.g. --tau-cl 0.15.")
-    from labkit.cli.args import input_file
+    from labkit.cli.args import input_file, motor_arg
 
-    df = _load(input_file("STEP.csv", args.file))
-    ident = identify_step(df, u_timing=args.u_timing)
+    motor = motor_arg(args)
+    df = _load(input_file("STEP.csv", args.file), motor)
+    spans = {}
+    if motor is not None:   # the paper's spans (0 to the supply, 0 to the no-load speed there) of this motor
+        spans = {"co_span": (0.0, motor.v_supply), "pv_span": (0.0, motor.steady_speed(motor.v_supply))}
+    ident = identify_step(df, u_timing=args.u_timing, **spans)
     model = {m.method: m for m in ident.methods}[METHODS[args.method]]
     gains = imc_tuning(model, tau_cl=args.tau_cl)
     result = {
@@ -74,8 +81,10 @@ def run(args: argparse.Namespace) -> int:
     w = model.window
     print(f"step test {args.file}: CO {w.u0:g} -> {w.u1:g} V at t = {w.t_step:g} s "
           f"(u timing: {w.u_timing}); PV {w.y0:.3g} -> {w.y1:.3g} rad/s")
+    whose = (f"the no-load speed of {args.motor} at {motor.v_supply:g} V" if motor is not None
+             else "EMG30 no-load speed at 12 V")
     print(f"spans for K%: CO {model.co_span[0]:g}-{model.co_span[1]:g} V, "
-          f"PV {model.pv_span[0]:g}-{model.pv_span[1]:.4g} rad/s (EMG30 no-load speed at 12 V)")
+          f"PV {model.pv_span[0]:g}-{model.pv_span[1]:.4g} rad/s ({whose})")
     print()
     print(f"{'method':<15}{'K [(rad/s)/V]':>15}{'K [%/%]':>10}{'tau [s]':>10}{'td [s]':>9}{'fit [%]':>9}")
     for m in ident.methods:

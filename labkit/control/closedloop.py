@@ -424,8 +424,10 @@ def save_runs(path, runs: dict, **metadata) -> Path:
             raise ParameterError(f"run {name!r} has other sample times than the first; save runs of one scenario.")
         key = str(name).replace("-", "_")
         cols[f"y_{key}"], cols[f"omega_{key}"], cols[f"u_{key}"] = r.y, r.omega, r.u
+    from labkit.safefiles import atomic_write
+
     p = Path(path)
-    with p.open("w", encoding="utf-8", newline="") as fh:
+    with atomic_write(p, force=True, what="runs file") as fh:    # replaced whole, never written through
         fh.write(f"# sample_time: {first.sample_time!r}\n")
         for k, v in metadata.items():
             fh.write(f"# {k}: {v}\n")

@@ -30,7 +30,6 @@ What is realistic here
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -194,7 +193,8 @@ def excitation(rng: np.random.Generator, duration: float, sample_time: float,
 # ----------------------------------------------------------------------------- the mystery run
 
 def make_mystery(effect: str = "random", seed: int = 0, *, n_samples: int = 3000,
-                 sample_time: float | None = None, with_current: bool = False) -> tuple[pd.DataFrame, dict]:
+                 sample_time: float | None = None, with_current: bool = False,
+                 motor: MotorParams | None = None) -> tuple[pd.DataFrame, dict]:
     """A realistic measurement with one hidden effect, and its answer key.
 
     Parameters
@@ -211,6 +211,9 @@ def make_mystery(effect: str = "random", seed: int = 0, *, n_samples: int = 3000
         Sample time [s]; default drawn from 10 ms and 20 ms.
     with_current : bool
         Also record the armature current ``i`` [A] (driver current sense).
+    motor : MotorParams, optional
+        The motor and load to simulate (``--motor FILE.json``) instead of one drawn around the
+        EMG30's (the seed still draws everything else the same way).
 
     Returns
     -------
@@ -242,7 +245,8 @@ def make_mystery(effect: str = "random", seed: int = 0, *, n_samples: int = 3000
         sample_time = drawn_ts
     if not (isinstance(sample_time, (int, float)) and 0.002 <= sample_time <= 0.1):
         raise ParameterError(f"sample_time must be between 0.002 and 0.1 s, got {sample_time!r}.")
-    motor = draw_motor(rng_motor)
+    drawn_motor = draw_motor(rng_motor)        # drawn always: a given motor changes nothing else
+    motor = drawn_motor if motor is None else motor
     drawn = []
     for n in names:
         e, motor = draw_effect(n, rng_effect, motor)
@@ -301,11 +305,9 @@ def make_mystery(effect: str = "random", seed: int = 0, *, n_samples: int = 3000
 
 
 def sha256_of(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 16), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    from labkit.safefiles import sha256_file
+
+    return sha256_file(path, what="mystery file")
 
 
 def default_key_path(out) -> Path:
@@ -325,16 +327,17 @@ def write_mystery(out, effect: str = "random", seed: int = 0, *, key_out=None, c
     (the key first, then the CSV), so an interrupted run leaves the old pair or the new one.
     """
     from labkit.measurement.files import write_measurement
-    from labkit.safefiles import atomic_path, check_output
+    from labkit.safefiles import atomic_path, atomic_write, check_output
 
     out = Path(os.fspath(out))
     key_path = default_key_path(out) if key_out is None else Path(os.fspath(key_out))
+    named_key = key_out is not None          # a default key name is labkit's: never written through a link
     if key_path.resolve() == out.resolve():
         raise ParameterError("the answer key cannot be written over the measurement; pass a different --key-out.")
     check_output(out, force=force, what="mystery file")
     if not key_path.parent.exists() and out.parent.is_dir():
         key_path.parent.mkdir(parents=True)  # the keys' own folder, away from the handout
-    check_output(key_path, force=force, what="answer key")
+    check_output(key_path, force=force, what="answer key", named=named_key)
     df, key = make_mystery(effect, seed, **kwargs)
     with atomic_path(out, force=force, what="mystery file") as tmp_csv:
         write_measurement(df, tmp_csv, comment="labkit measurement: simulated EMG30 run (labkit mystery)",
@@ -343,6 +346,6 @@ def write_mystery(out, effect: str = "random", seed: int = 0, *, key_out=None, c
         key["sha256"] = sha256_of(tmp_csv)
         if command:
             key["command"] = command
-        with atomic_path(key_path, force=force, what="answer key") as tmp_key:
-            tmp_key.write_text(json.dumps(key, indent=2) + "\n", encoding="utf-8")
+        with atomic_write(key_path, force=force, what="answer key", named=named_key) as fh:
+            fh.write(json.dumps(key, indent=2) + "\n")
     return out, key_path

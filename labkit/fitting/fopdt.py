@@ -418,10 +418,16 @@ def _prepare(t, u, omega, co_span, pv_span, u_timing):
     co_span = _span("co_span", co_span, "V")
     pv_span = _span("pv_span", pv_span, "rad/s")
     w = find_step(t, u, y, u_timing=u_timing)
-    if abs(w.dy) < 1e-9 or (w.dy / w.du) <= 0:
+    if abs(w.dy) < 1e-9 * max(1.0, float(np.max(np.abs(y)))):
         raise SignalError(
-            f"the speed changed by {w.dy!r} rad/s for a CO step of {w.du!r} V: the motor did not respond "
+            f"the speed changed by {w.dy:.3g} rad/s for a CO step of {w.du:.3g} V: the motor did not respond "
             "(stuck below the friction threshold, or unplugged?). Use a step above the deadband, e.g. 2 V -> 10 V."
+        )
+    if w.dy / w.du < 0:
+        raise SignalError(
+            f"the speed changed by {w.dy:.3g} rad/s for a CO step of {w.du:+.3g} V: the opposite way. The motor's "
+            "or the encoder's wires are swapped (or u or omega has the wrong sign); swap them, or negate the "
+            "omega column, and tune again."
         )
     return t, u, y, w, co_span, pv_span
 

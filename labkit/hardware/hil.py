@@ -374,8 +374,16 @@ def read_truth_log(path: str | os.PathLike):
     """
     import pandas as pd
 
+    import io
+
+    from labkit import safefiles
+    from labkit.errors import DataFileError
+
     path = Path(path)
     if not path.is_file():
         raise SimulatorError(f"truth log {str(path)!r} does not exist (was the simulator started with it?).")
-    # the harness flushes every 50 ms of simulated time and at exit
-    return pd.read_csv(path, comment="#")
+    try:   # the harness flushes every 50 ms of simulated time and at exit
+        data = safefiles.read_regular(path, max_bytes=1 << 30, what="truth log")
+    except DataFileError as exc:
+        raise SimulatorError(str(exc)) from None
+    return pd.read_csv(io.BytesIO(data), comment="#")

@@ -34,20 +34,14 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import threading
 from pathlib import Path
 
+from labkit import safefiles
 from labkit.errors import DataFileError, ParameterError
 
 #: Column order of a recorded run (the measurement format).
 COLUMNS = ("t", "u", "omega", "counts", "i", "setpoint")
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
 
 
 def _meta_value(v) -> str:
@@ -82,21 +76,18 @@ class Recorder:
         self.complete = False
         self._fsync = fsync
         self._lock = threading.Lock()
-        self._tmp: Path | None = None
+        self._pending = None     # (temporary file, the file it replaces at close) when replacing
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            if self.path.is_dir():
+            if self.path.is_dir() and not self.path.is_symlink():
                 raise IsADirectoryError(21, "it is a folder")
-            if os.path.lexists(self.path):
-                if not replace:
-                    raise DataFileError(f"the recording {str(self.path)!r} already exists; pass --force "
-                                        "(replace=True) to replace it, or choose another name.")
-                fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.recording-", suffix=".tmp",
-                                           dir=self.path.parent)
-                self._tmp = Path(tmp)
-            else:
-                fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-            self._file = os.fdopen(fd, "w", encoding="utf-8", newline="")
+            if os.path.lexists(self.path) and not replace:
+                raise DataFileError(f"the recording {str(self.path)!r} already exists; pass --force "
+                                    "(replace=True) to replace it, or choose another name.")
+            try:   # a new file created exclusively, or a temporary one beside the (regular) file it replaces
+                self._file, self._pending = safefiles.open_recording(self.path, force=replace, what="recording")
+            except ParameterError as exc:
+                raise DataFileError(str(exc)) from None
         except OSError as exc:
             raise DataFileError(
                 f"cannot write the recording {str(self.path)!r}: {exc.strerror or exc}. "
@@ -159,14 +150,8 @@ class Recorder:
             if self._file.closed:
                 return
             self._file.close()
-            if self._tmp is not None:
-                try:
-                    os.chmod(self._tmp, 0o666 & ~_umask())
-                    os.replace(self._tmp, self.path)
-                except OSError as exc:
-                    raise DataFileError(f"the recording could not replace {str(self.path)!r} "
-                                        f"({exc.strerror or exc}); the samples are in {str(self._tmp)!r}.") from None
-                self._tmp = None
+            pending, self._pending = self._pending, None
+            safefiles.finish_recording(pending)
 
     def __enter__(self):
         return self

@@ -40,8 +40,8 @@ def _fast_measurement(path: Path):
     from labkit.measurement.files import check_measurement, read_metadata
 
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError):
+        text = _read(path)
+    except DataFileError:
         return None
     lines = text.splitlines()
     meta, k = read_metadata(lines)
@@ -57,6 +57,13 @@ def _fast_measurement(path: Path):
     if list(df.columns) != names or any(df[c].dtype.kind not in "iuf" for c in names) or df.isna().to_numpy().any():
         return None
     return check_measurement(df, meta, str(path))
+
+
+def _read(path: Path) -> str:
+    """A verified data file's text, read through :mod:`labkit.safefiles` (a regular file, size-limited)."""
+    from labkit.safefiles import DATA_MAX_BYTES, read_text
+
+    return read_text(path, max_bytes=DATA_MAX_BYTES, what="data file", shown=path.name)
 
 
 def read_table(path: Path, required=("t", "u", "omega")):
@@ -94,7 +101,7 @@ def grade_inertia(ctx: LessonContext) -> dict[str, Outcome]:
 
     load_path, load_rel = ctx.data_file((".json",))
     try:
-        load = Load.from_dict(parse_json(load_path.read_text(encoding="utf-8"), load_rel))
+        load = Load.from_dict(parse_json(_read(load_path), load_rel))
     except ParameterError as exc:
         raise DataFileError(f"{load_rel!r}: {exc}") from None
     out = {"J_load": ctx.compare("J_load", load.J, unit="kg m^2", source=load_rel)}
@@ -210,7 +217,7 @@ def read_runs(path: Path):
 
     import pandas as pd
 
-    text = path.read_text(encoding="utf-8")
+    text = _read(path)
     meta = {}
     body = []
     for line in text.splitlines(keepends=True):

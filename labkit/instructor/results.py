@@ -45,12 +45,10 @@ STUDENT_ENV = "LABKIT_STUDENT_ID"
 
 
 def sha256_file(path: str | os.PathLike) -> str:
-    """SHA-256 hex digest of a file's bytes."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 16), b""):
-            h.update(chunk)
-    return h.hexdigest()
+    """SHA-256 hex digest of a (regular) file's bytes (:func:`labkit.safefiles.sha256_file`)."""
+    from labkit.safefiles import sha256_file as digest
+
+    return digest(path, what="data file")
 
 
 def _json_value(name: str, v, missing: list | None = None):
@@ -265,9 +263,10 @@ def export(lesson: str, values: dict, data_files=(), *, path: str | os.PathLike 
         "values": _json_value(lesson, values, missing),
         "data_files": files,
     }
-    tmp = p.with_suffix(p.suffix + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=2, sort_keys=False) + "\n", encoding="utf-8")
-    os.replace(tmp, p)
+    from labkit.safefiles import atomic_write
+
+    with atomic_write(p, force=True, what="results file") as fh:   # a new file renamed into place
+        fh.write(json.dumps(doc, indent=2, sort_keys=False) + "\n")
     if verbose:
         print(f"saved {lesson} results to {str(p)!r} ({len(files)} data file(s))")
     for name in missing:

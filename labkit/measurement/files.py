@@ -302,13 +302,17 @@ def read_metadata(lines: list[str]) -> tuple[dict, int]:
     return meta, k
 
 
-def load_measurement(path) -> pd.DataFrame:
+def load_measurement(path, *, motor=None, motor_file: str = "--motor file") -> pd.DataFrame:
     """Read and check a measurement CSV file (format in the module docstring).
 
     Parameters
     ----------
     path : str or os.PathLike (or io.StringIO with the file's text)
         The CSV file.
+    motor : MotorParams, optional
+        The motor the run was made on (``--motor FILE.json``): the values the file's own header
+        does not declare, and what its magnitudes are judged against (:func:`attach_motor`'s
+        ``df.attrs['motor']``); ``motor_file`` names it in ``motor_source``.
 
     Returns
     -------
@@ -344,6 +348,8 @@ def load_measurement(path) -> pd.DataFrame:
         raise _fail(source, "the file has only comment lines and no header row; the first line after the "
                             "'#' lines must name the columns, e.g. 't,u,omega'.")
     _ignore_own_keys(meta, source)
+    if motor is not None:
+        meta["motor"], meta["motor_file"] = motor, motor_file
     _check_meta(meta, source)
     if meta.get("status") == "running" and _last_line(text) \
             != "# status: complete":  # a recording (labkit.hardware.recorder) that did not end normally
@@ -485,16 +491,11 @@ _DERIVED_KEYS = ("omega_source", "theta_source", "speed_sensor", "counts_per_rev
 def _ignore_own_keys(meta: dict, source: str) -> None:
     """What labkit works out from the data itself (how the speed was sensed, the encoder's effective
     resolution, ...) is never taken from a file's header: a file cannot tell labkit what labkit
-    inferred (``# effective_counts_per_rev: -3``, ``# omega_source: foo``). Such lines are dropped,
-    with a warning, and the values are worked out again."""
-    own = [k for k in _DERIVED_KEYS if k in meta]
-    if own:
-        import warnings
-
-        for k in own:
-            meta.pop(k)
-        warnings.warn(f"{source}: header line(s) {', '.join(f'# {k}:' for k in own)} are what labkit works out "
-                      "from the data itself; the file's values are ignored and worked out again.", stacklevel=3)
+    inferred (``# effective_counts_per_rev: -3``, ``# omega_source: foo``). Such lines are dropped
+    and the values worked out again (older labkit versions wrote ``# speed_sensor:``; it never
+    counted)."""
+    for k in _DERIVED_KEYS:
+        meta.pop(k, None)
 
 
 def _check_axis_columns(names: list[str], meta: dict, source: str) -> None:
@@ -705,10 +706,12 @@ def write_measurement(df: pd.DataFrame, path, meta: dict | None = None, *, comme
         ``source`` are skipped).
     comment : optional first comment line (e.g. how the file was generated).
     """
+    from labkit.safefiles import atomic_write
+
     p = Path(os.fspath(path))
     m = dict(df.attrs if meta is None else meta)
     skip = {"source", "input", "motor", *_DERIVED_KEYS}
-    with p.open("w", encoding="utf-8", newline="") as fh:
+    with atomic_write(p, force=True, what="measurement file") as fh:   # replaced whole, never written through
         if comment:
             for line in comment.splitlines():
                 fh.write(f"# {line}\n")
