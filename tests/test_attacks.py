@@ -24,6 +24,7 @@ outputs that must survive a refusal).
 from __future__ import annotations
 
 import csv
+import fnmatch
 import hashlib
 import json
 import os
@@ -63,6 +64,20 @@ def template(tmp_path_factory):
     (root / "old.csv").write_text("old measurement\n")
     (root / "old.key.json").write_text('{"old": "key"}\n')
     (root / "grades.csv").write_text("old grades\n")
+    # issue 20: the students' spaces (class handout/collect), a class list, a course and its working copy
+    for sid, src in (("s01", "a"), ("s02", "b")):
+        shutil.copytree(root / "subs" / src, root / "home" / sid / "work")
+    (root / "class.csv").write_text("student_id\ns01\ns02\n")
+    (root / "one.csv").write_text("student_id\ns02\n")
+    (root / "course" / "sub").mkdir(parents=True)
+    for name in ("01-a.ipynb", "sub/02-b.ipynb"):
+        (root / "course" / name).write_text(f"{name} v1")
+    from labkit.lessons.workcopy import sync
+
+    sync(root / "course", root / "work")
+    for name in ("01-a.ipynb", "sub/02-b.ipynb"):     # new versions, and the student's own changes
+        (root / "course" / name).write_text(f"{name} v2")
+        (root / "work" / name).write_text(f"{name} v1 + my answers")
     return root
 
 
@@ -512,8 +527,157 @@ DIAGNOSE_EDGE_CASES = [
     Case("diagnose-no-excitation", ["diagnose", "in.csv"], _no_excitation, words="excitation"),
 ]
 
+# ------------------------------------------------------------------ 10. issue 20, one case per class
+# (the full attack, ~1,000 cases generated from these classes, is scripts/attack.py, outside make test)
+def chardev(p: Path) -> None:
+    os.mknod(p, 0o666 | stat.S_IFCHR, os.makedev(1, 3))    # a /dev/null of the workspace's own (root)
+
+
+def _header(line: str, src: str = "step.csv", dst: str = "in.csv"):
+    """``src`` with the metadata ``line`` added (or its data rows passed through ``rows``)."""
+    def make(w):
+        lines = Path(src).read_text().splitlines()
+        k = next(j for j, ln in enumerate(lines) if not ln.startswith("#"))
+        Path(dst).write_text("\n".join(lines[:k] + [line] + lines[k:]) + "\n")
+    return make
+
+
+def _rows(fn, src: str = "step.csv", dst: str = "in.csv"):
+    """``src`` with its data rows passed through ``fn`` (its last '# status: complete' line kept)."""
+    def make(w):
+        lines = Path(src).read_text().splitlines()
+        k = next(j for j, ln in enumerate(lines) if not ln.startswith("#"))
+        body = [ln for ln in lines[k + 1:] if ln and not ln.startswith("#")]
+        Path(dst).write_text("\n".join(lines[:k + 1] + fn(body) + ["# status: complete"]) + "\n")
+    return make
+
+
+def _long_extra_cell(w):
+    """3,000 rows at 1 ms (the one-pass reader's size), each with one cell more than the header: pandas
+    would take the first cell as an index and shift every column."""
+    Path("in.csv").write_text("t,u,omega\n" + "".join(f"0,{k / 1000:.3f},2.0,{k % 7 / 10}\n" for k in range(3000)))
+
+
+def _jump(body):
+    return body[:20] + [f"{float(ln.split(',')[0]) + 1e9!r}," + ln.split(",", 1)[1] for ln in body[20:]]
+
+
+needs_root = pytest.mark.skipif(os.geteuid() != 0, reason="mknod needs root (CI runs as root)")
+H = ["class", "handout", "class.csv", "--out", "home", "--keys", "ik"]
+C = ["class", "collect", "--from", "home", "--out", "coll", "--class", "class.csv"]
+L = ["lessons", "update", "--course", "course", "--work", "work"]
+ROSTER = Path("ik") / "handout.json"
+
+
+def _roster(text: str):
+    return lambda w: (Path("ik").mkdir(), ROSTER.write_text(text))
+
+
+ISSUE20_CASES = [
+    # B. outputs: a FIFO or device is never replaced, even with --force; a dangling link neither
+    Case("simulate-out-fifo-force", ["simulate", "--out", "p.csv", "--force"], lambda w: os.mkfifo("p.csv"),
+         words="is a FIFO (named pipe), not a regular file; labkit never replaces one, even with --force"),
+    Case("simulate-out-chardev-force", ["simulate", "--out", "d.csv", "--force"], lambda w: chardev(w / "d.csv"),
+         words="is a device", marks=(needs_root,)),
+    Case("step-out-chardev-force", [*STEP[:3], "--out", "d.csv", "--force"], lambda w: chardev(w / "d.csv"),
+         words="is a device", marks=(needs_root,)),
+    Case("grade-out-fifo-force", [*GRADE[:4], "--out", "p.csv", "--force"], lambda w: os.mkfifo("p.csv"),
+         words="FIFO"),
+    Case("mystery-out-fifo-force", ["mystery", "--out", "p.csv", "--force"], lambda w: os.mkfifo("p.csv"),
+         words="FIFO"),
+    Case("simulate-out-dangling-link-force", ["simulate", "--out", "l.csv", "--force"],
+         lambda w: Path("l.csv").symlink_to(w / "outside" / "new.csv"), words="a symbolic link to nothing"),
+    Case("diagnose-out-dangling-link", ["diagnose", "step.csv", "--separate", "deadzone,stiction", "--out", "l.csv"],
+         lambda w: Path("l.csv").symlink_to(w / "outside" / "new.csv"), words="already exists"),
+    Case("simulate-out-named-link-force", ["simulate", "--out", "l.csv", "--force", "--duration", "2"],
+         lambda w: Path("l.csv").symlink_to(w / "old.csv"), code=0, outputs=("old.csv",)),
+    Case("mystery-default-key-a-planted-link", ["mystery", "--out", "n.csv", "--force", "--samples", "400"],
+         lambda w: Path("n.key.json").symlink_to(w / "outside" / "secret.txt"),
+         words="labkit does not write through a link it did not get from you"),
+    Case("hil-link-over-a-link", ["hil", "--link", "l"], lambda w: Path("l").symlink_to("/dev/null"),
+         words="already exists (a link to '/dev/null'); pass --force"),
+    Case("hil-link-folder-missing", ["hil", "--link", "nodir/uno"], words="the folder 'nodir' does not exist"),
+    # A. files given to read: limits up front, with the limit in the message
+    Case("class-list-a-fifo", H[:2] + ["pipe"] + H[3:], lambda w: os.mkfifo("pipe"), words="FIFO"),
+    Case("class-list-6000-students", H, lambda w: Path("class.csv").write_text(
+        "student_id\n" + "".join(f"s{k}\n" for k in range(6000))), words="more than 5,000 students (the limit)"),
+    Case("class-list-a-200-kB-cell", H, lambda w: Path("class.csv").write_text("student_id\n" + "x" * 200_000 + "\n"),
+         words="longer than 131,072 characters (the limit)"),
+    Case("survey-20000-questions", ["survey", "s.csv", "--out", "figs"], lambda w: Path("s.csv").write_text(
+        ",".join(f"q{k}" for k in range(20_000)) + "\n"), words="over the limit of 200"),
+    Case("survey-12-MB", ["survey", "s.csv", "--out", "figs"], lambda w: sparse(w / "s.csv", 12 * MB),
+         words="over the 10 MB limit"),
+    Case("survey-a-200-kB-question", ["survey", "s.csv", "--out", "figs"],
+         lambda w: Path("s.csv").write_text("q" * 200_000 + "\n1\n"), words="(the limit)"),
+    Case("survey-no-respondents", ["survey", "s.csv", "--out", "figs"], lambda w: Path("s.csv").write_text("[[[[\n"),
+         words="no respondent rows"),
+    Case("tune-a-45-MB-line", ["tune", "in.csv"], lambda w: Path("in.csv").write_bytes(b"x" * (3 * MB)),
+         words="characters long"),
+    Case("tune-motor-json-deep", ["tune", "step.csv", "--motor", "m.json"],
+         lambda w: Path("m.json").write_text("[" * 100_000), words="levels deep"),
+    Case("simulate-motor-json-ra-1e300", ["simulate", "--motor", "m.json", "--out", "n.csv"],
+         lambda w: Path("m.json").write_text('{"Ra": 1e300}'), words="accepted: 0.001 to 1000 ohm"),
+    Case("mystery-motor-json-text", ["mystery", "--motor", "m.json", "--out", "n.csv"],
+         lambda w: Path("m.json").write_text('{"Ra": "7"}'), words="must be a number, got str"),
+    # D. values checked against physics; labkit's own header keys never trusted
+    Case("tune-counts-per-rev-1e12", ["tune", "in.csv"], _header("# counts_per_rev: 1e12"),
+         words="accepted: 1 to 1e+07 counts/rev"),
+    Case("tune-ra-1e300", ["tune", "in.csv"], _header("# Ra: 1e300"), words="accepted: 0.001 to 1000 ohm"),
+    Case("tune-v-supply-1e300", ["tune", "in.csv"], _header("# v_supply: 1e300"), words="accepted: 0.1 to 100 V"),
+    Case("tune-time-jumps-1e9-s", ["tune", "in.csv"], _rows(_jump), words="t jumps by 1e+09 s"),
+    Case("tune-axis-linear-without-force", ["tune", "in.csv"], _header("# axis: linear"),
+         words="'# axis: linear' says this is a linear axis"),
+    Case("tune-extra-leading-cell-every-row", ["tune", "in.csv"], _long_extra_cell,
+         words="line 2 has 4 cells but the header names 3"),
+    Case("tune-own-key-effective-counts-negative", ["tune", "in.csv"], _header("# effective_counts_per_rev: -3"),
+         code=0),
+    Case("tune-own-key-omega-source-foo", ["tune", "in.csv"], _header("# omega_source: foo"), code=0),
+    # L. lists
+    Case("diagnose-with-twice", ["diagnose", "step.csv", "--with", "stiction", "--with", "stiction"],
+         words="--with names 'stiction' twice"),
+    Case("diagnose-candidates-empty", ["diagnose", "step.csv", "--candidates", ","], words="unknown effect"),
+    Case("grade-lessons-empty", [*GRADE[:-2], "--lessons", ","], words="--lessons ',' names no lesson"),
+    # F. instructor folders stay apart; labkit's own state files checked like any input
+    Case("handout-keys-inside-out", [*H[:-1], "home/ik"], words="is inside --out 'home'"),
+    Case("handout-keys-equal-out", [*H[:-1], "home"], words="is --out 'home'"),
+    Case("handout-roster-malformed", H, _roster("{"), words="handout.json' is not valid JSON"),
+    Case("handout-roster-a-list", H, _roster("[]"), words="the top level must be an object, got list"),
+    Case("handout-roster-deep", H, _roster("[" * 100_000), words="levels deep"),
+    Case("handout-roster-wrong-type", H, _roster('{"class_seed": "x", "students": {}}'),
+         words="'class_seed' must be a whole number, got str"),
+    Case("handout-key-without-file", [*H[:2], "one.csv", *H[3:]],
+         lambda w: (Path("ik").mkdir(), (Path("ik") / "s02.key.json").write_text("{}")),
+         words="1 student(s) not handed out (the others were), first 's02': their answer key",
+         outputs=("ik/handout.json",)),
+    Case("collect-out-in-a-students-space", [*C[:5], "home/s01/grab", *C[6:]],
+         words="is inside the space of student 's01'"),
+    Case("lessons-manifest-deep", L, lambda w: Path("work/.labkit-lessons.json").write_text("[" * 100_000),
+         words="levels deep"),
+    Case("lessons-manifest-wrong-types", L, lambda w: Path("work/.labkit-lessons.json").write_text(
+        '{"schema": "labkit-workcopy/1", "files": {"01-a.ipynb": "x"}}'), words="must be an object, got str"),
+    Case("lessons-manifest-offered-path-outside", L, lambda w: Path("work/.labkit-lessons.json").write_text(json.dumps(
+        {"schema": "labkit-workcopy/1", "files": {"01-a.ipynb": {"sha256": "0", "offered": {
+            "sha256": "0", "path": "../outside/secret.txt"}}}})), words="leaves the working copy"),
+    Case("lessons-notes-a-planted-link", L, lambda w: Path("work/LESSON-UPDATES.txt").symlink_to(
+        w / "outside" / "secret.txt"), code=0, outputs=("work/*", "work/sub/*")),
+    Case("lessons-notes-a-fifo", L, lambda w: os.mkfifo("work/LESSON-UPDATES.txt"), code=0,
+         outputs=("work/*", "work/sub/*")),
+    Case("lessons-subfolder-a-planted-link", L, lambda w: (shutil.rmtree("work/sub"), Path("work/sub").symlink_to(
+        w / "outside", target_is_directory=True)), code=0, outputs=("work/*",)),
+]
+#: E. grading: each a hostile submission, reported in b's row (a keeps a full score)
+ISSUE20_GRADE_CASES = [
+    G("student-folder-link-to-sibling", lambda w: (shutil.rmtree(_b(w)), _b(w).symlink_to(w / "subs" / "a")),
+      "is a link to student 'a''s folder"),
+    G("data-file-hard-link-outside", lambda w: swap_data(_b(w), "runs/step-03.csv", lambda p: os.link(
+        w / "outside" / "stolen" / "runs" / "step-03.csv", p)), "is a hard link", b_graded=True),
+    G("results-hard-link-outside", lambda w: ((_b(w) / "results.json").unlink(), os.link(
+        w / "outside" / "stolen" / "results.json", _b(w) / "results.json")), "is a hard link"),
+]
+
 CASES = (SUBMISSION_CASES + KEY_CASES + GRADE_ARG_CASES + SIMULATE_CASES + STEP_CASES + RUN_CASES
-         + MYSTERY_CASES + SURVEY_CASES + TUNE_CASES + OTHER_CASES + DIAGNOSE_FILE_CASES)
+         + MYSTERY_CASES + SURVEY_CASES + TUNE_CASES + OTHER_CASES + DIAGNOSE_FILE_CASES + ISSUE20_CASES
+         + ISSUE20_GRADE_CASES)
 
 
 def _param(c: Case):
@@ -550,11 +714,13 @@ def run_case(case: Case, w: Path, capsys) -> None:
         assert case.words in lines[0], err
     after = tree(w)
     changed = {k for k in before.keys() | after.keys() if before.get(k) != after.get(k)}
-    assert changed <= set(case.outputs), f"files changed that were not the output: {sorted(changed - set(case.outputs))}"
+    others = {k for k in changed if not any(fnmatch.fnmatch(k, o) for o in case.outputs)}  # (an output may be a pattern)
+    assert not others, f"files changed that were not the output: {sorted(others)}"
     assert not _WATCH["bad"], f"read outside where it was pointed: {_WATCH['bad']}"
     if case.code == 0:
         for o in case.outputs:
-            assert o in after and after[o] != before.get(o), f"{o} was not written"
+            if "*" not in o:
+                assert o in after and after[o] != before.get(o), f"{o} was not written"
     if case.argv[0] == "grade" and case.code == 0:
         check_grades(w, case)
 

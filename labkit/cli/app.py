@@ -9,7 +9,9 @@ stderr and exit with code 2; no traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
 import sys
 
 from labkit.errors import LabkitError
@@ -96,10 +98,16 @@ def main(argv: list[str] | None = None) -> int:
         kept = getattr(args, "on_interrupt", None) or "nothing was written; existing files are unchanged"
         print(f"{cmd}: interrupted; {kept}.", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of stdout went away (`labkit grade ... | head`): the files are written
+        with contextlib.suppress(OSError):
+            sys.stdout = open(os.devnull, "w")   # no second error when Python flushes stdout at exit
+        print(f"labkit {getattr(args, 'command', '')}: error: stdout was closed before everything was printed "
+              "(a pipe into head?); any file written is complete.", file=sys.stderr)
+        return 2
     except OSError as exc:  # a file system problem the checks could not foresee (permissions, disk full)
         where = f" ({exc.filename!r})" if getattr(exc, "filename", None) else ""
-        print(f"labkit {getattr(args, 'command', '')}: error: {exc.strerror or exc}{where}; "
-              "nothing was replaced.", file=sys.stderr)
+        print(f"labkit {getattr(args, 'command', '')}: error: {exc.strerror or exc}{where}; the file being "
+              "written was not replaced (every output is written to a temporary file first).", file=sys.stderr)
         return 2
     except MemoryError:
         print(f"labkit {getattr(args, 'command', '')}: error: out of memory; use a smaller input or "

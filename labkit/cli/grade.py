@@ -114,8 +114,6 @@ def run(args: argparse.Namespace) -> int:
 def _check_complete(subs: Path, keys, allow: bool) -> None:
     """Refuse a submissions folder, or an answer-key folder, that an interrupted `labkit class collect` /
     `handout` marked incomplete (unless ``allow``)."""
-    import json
-
     from labkit import safefiles
     from labkit.errors import LabkitError, ParameterError
 
@@ -125,10 +123,10 @@ def _check_complete(subs: Path, keys, allow: bool) -> None:
                              "a new folder, or pass --allow-incomplete to grade it as it is.")
     roster = Path(keys) / "handout.json" if keys else None
     if roster is not None and os.path.isfile(roster) and not os.path.islink(roster):
-        try:
-            status = json.loads(safefiles.read_text(roster, max_bytes=safefiles.STATE_MAX_BYTES,
-                                                    what="handout record")).get("status")
-        except (LabkitError, ValueError, AttributeError):
+        try:   # (a damaged record is the handout's business; here only its mark counts)
+            status = safefiles.load_json(roster, max_bytes=safefiles.STATE_MAX_BYTES, what="handout record",
+                                         schema={"status?": str}).get("status")
+        except LabkitError:
             status = None
         if status == "incomplete" and not allow:
             raise ParameterError(f"the answer keys in {str(keys)!r} are from a `labkit class handout` that did not "

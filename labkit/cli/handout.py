@@ -48,6 +48,10 @@ def run_handout(args: argparse.Namespace) -> int:
     from labkit.errors import ParameterError
     from labkit.instructor.handout import handout
 
+    if args.seed is not None:
+        from labkit.cli.args import count
+
+        count("--seed", args.seed, 0, 2**31 - 1)
     args.on_interrupt = (f"the students handed out so far have their files; {args.keys}/handout.json says "
                          "'incomplete': run the same command again to finish")
     report = handout(args.class_csv, args.out, args.keys, class_seed=args.seed, effect=args.effect)

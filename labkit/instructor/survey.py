@@ -173,7 +173,7 @@ def parse_survey(text: str, source: str = "<text>") -> SurveyData:
     header_line = lines[skip]
     delim = ";" if ("," not in header_line and ";" in header_line) else ","
     reader = csv_rows("".join(lines[skip:]), source, what="survey", delimiter=delim, first_line=skip + 1,
-                      max_rows=MAX_RESPONDENTS + 1, max_cols=MAX_QUESTIONS + 50)
+                      max_rows=MAX_RESPONDENTS + 1)
     _, header = next(reader)
     questions = [h.strip() for h in header]
     if len(questions) > MAX_QUESTIONS:
@@ -198,6 +198,9 @@ def parse_survey(text: str, source: str = "<text>") -> SurveyData:
     rows: list[int] = []
     problems: list[Problem] = []
     for row, cells in reader:
+        if len(cells) > nq + 50:
+            raise DataFileError(f"survey {source!r} row {row} has {len(cells):,} cells for {nq} question(s); is this "
+                                "the right file (one column per question)?")
         if not any(c.strip() for c in cells):
             continue
         vals = [math.nan] * nq
@@ -213,6 +216,9 @@ def parse_survey(text: str, source: str = "<text>") -> SurveyData:
                 vals[k] = float(v)
         answers.append(vals)
         rows.append(row)
+    if not answers:
+        raise DataFileError(f"survey {source!r} has a header ({nq} question(s), the first {questions[0]!r:.60}) but "
+                            "no respondent rows; is this the right file (one row per respondent below the header)?")
     arr = np.array(answers, dtype=float).reshape(len(answers), nq)
     return SurveyData(questions=questions, answers=arr, rows=rows, problems=problems, source=source)
 

@@ -362,7 +362,7 @@ def load_measurement(path, *, motor=None, motor_file: str = "--motor file") -> p
         sep = "semicolons" if ";" in header_line else "tabs"
         raise _fail(source, f"line {k + 1}: the columns are separated by {sep}; labkit reads comma-separated "
                             "files. Re-export with commas (and a '.' as decimal point).")
-    header_cells = next(csv.reader([header_line]))
+    header_cells = _cells(header_line, source, k + 1)
     linear = str(meta.get("axis", "rotary")).strip().lower() == "linear"
     names, _units = _parse_header(header_cells, source, k + 1, linear=linear)
     names = _rotary_names(names, meta)
@@ -386,7 +386,7 @@ def load_measurement(path, *, motor=None, motor_file: str = "--motor file") -> p
     for lineno, line in enumerate(body, start=k + 2):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
-        cells = next(csv.reader([line]))
+        cells = _cells(line, source, lineno)
         if len(cells) != len(names):
             raise _fail(source, f"line {lineno} has {len(cells)} cells but the header names {len(names)} "
                                 f"columns {names!r}; every row needs one value per column.")
@@ -413,6 +413,20 @@ def load_measurement(path, *, motor=None, motor_file: str = "--motor file") -> p
         raise _fail(source, f"only {len(rows)} samples; a measurement needs at least 10 (record a longer run).")
     df = pd.DataFrame(rows, columns=names)
     return _finish(df, meta, source, np.asarray(row_lines))
+
+
+def _cells(line: str, source: str, lineno: int) -> list[str]:
+    """The cells of one CSV line; a cell over :data:`labkit.safefiles.CSV_FIELD_MAX` characters (or a
+    broken quote) is a DataFileError naming the line, not a ``_csv.Error``."""
+    from labkit.safefiles import CSV_FIELD_MAX
+
+    if len(line) > CSV_FIELD_MAX:
+        raise _fail(source, f"line {lineno} is {len(line):,} characters long: not a row of numbers (limit "
+                            f"{CSV_FIELD_MAX:,}); is this a measurement file?")
+    try:
+        return next(csv.reader([line]))
+    except (csv.Error, StopIteration) as exc:
+        raise _fail(source, f"line {lineno} is not valid CSV ({exc}).") from None
 
 
 def _fast_rows(body: list[str], names: list[str]) -> pd.DataFrame | None:
