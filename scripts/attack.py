@@ -21,14 +21,16 @@ G. ``lessons update`` (damaged manifests, links planted at a lesson, at the temp
    notes file, at a subfolder);
 H. the serial port: devices that are not boards, and a fake board (a pty) that sends absurd samples;
 I. interrupts (SIGINT, SIGKILL) of commands that write folders and files;
-J. survey sizes; K. ``--motor FILE.json`` contents; L. effect and lesson lists.
+J. survey sizes; K. ``--motor FILE.json`` contents; L. effect and lesson lists;
+M. memory: ``labkit tune`` on valid 1 kHz step tests of 30 s to 10^6 rows (300 MB peak RSS, measured with
+   ``os.wait4``).
 
 Each case is judged from what the user sees and what changed on disk (every entry of the workspace,
 links and devices included, before and after):
 
 * ``clear``: the right answer: one line ``labkit CMD: error: ...`` and exit 2 for a mistake, exit 0
   for a valid case, a report in the student's row for ``grade``;
-* ``traceback``; ``hang`` (no answer within the time limit, or out of memory);
+* ``traceback``; ``hang`` (no answer within the time limit, out of memory, or over a memory case's peak);
 * ``unsafe``: nonsense accepted without a word (exit 0 where a refusal was due), a file written or
   read where it was not asked (outside the workspace's outputs, a device replaced), a hostile
   student graded on someone else's files, a motor left running by an absurd board;
@@ -84,6 +86,7 @@ class Case:
     timeout: float = 60.0
     interrupt: tuple[int, float] | None = None  # (signal, after seconds)
     board: Callable | None = None              # makes a fake board; its port replaces "{PORT}" in argv
+    max_rss_mb: float | None = None            # a peak resident memory above this is a memory blow-up
 
 
 @dataclass
@@ -150,7 +153,7 @@ def one_error_line(res: Result, cmd: str) -> bool:
 def verdict(case: Case, res: Result, before: dict, after: dict, ws: Path) -> tuple[str, str]:
     """(category, why) of one case."""
     if res.hang:
-        return "hang", f"no answer within {case.timeout:g} s"
+        return "hang", res.extra.get("why", f"no answer within {case.timeout:g} s")
     if "Traceback" in res.err or "Traceback" in res.out:
         return "traceback", res.err.strip().splitlines()[-1][:160] if res.err.strip() else "traceback on stdout"
     if "MemoryError" in res.err or "out of memory" in res.err:
@@ -207,26 +210,18 @@ def run_case(python: str, case: Case, template: Path, scratch: Path) -> tuple[st
         before = snapshot(ws)
         env = {**os.environ, "MPLBACKEND": "Agg", "OPENBLAS_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1"}
         t0 = time.monotonic()
-        p = subprocess.Popen([python, "-m", "labkit.cli", *argv], cwd=ws, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True, env=env,
-                             preexec_fn=_limits)
-        hang = False
-        if case.interrupt is not None:
-            sig, after_s = case.interrupt
-            try:
-                p.wait(after_s)
-            except subprocess.TimeoutExpired:
-                os.kill(p.pid, sig)
-        try:
-            out, err = p.communicate(timeout=case.timeout)
-        except subprocess.TimeoutExpired:
-            hang = True
+        with tempfile.TemporaryFile("w+") as fo, tempfile.TemporaryFile("w+") as fe:
+            p = subprocess.Popen([python, "-m", "labkit.cli", *argv], cwd=ws, stdout=fo, stderr=fe,
+                                 stdin=subprocess.DEVNULL, text=True, env=env, preexec_fn=_limits)
+            code, hang, rss_kb = _wait(p, case, t0)
             with _quiet():
-                os.killpg(p.pid, signal.SIGKILL)
-            out, err = p.communicate()
-        with _quiet():
-            os.killpg(p.pid, signal.SIGKILL)   # a harness or worker left behind
-        res = Result(p.returncode, out, err, hang, board, time.monotonic() - t0)
+                os.killpg(p.pid, signal.SIGKILL)   # a harness or worker left behind
+            fo.seek(0)
+            fe.seek(0)
+            out, err = fo.read(), fe.read()
+        res = Result(code, out, err, hang, board, time.monotonic() - t0, {"rss_mb": rss_kb / 1024})
+        if case.max_rss_mb is not None and res.extra["rss_mb"] > case.max_rss_mb and not hang:
+            res.hang, res.extra["why"] = True, f"peak memory {res.extra['rss_mb']:.0f} MB > {case.max_rss_mb} MB"
         after = snapshot(ws)
         cat, why = verdict(case, res, before, after, ws)
         return cat, why, res.seconds
@@ -237,6 +232,29 @@ def run_case(python: str, case: Case, template: Path, scratch: Path) -> tuple[st
             board.close()
         _check_devices()
         shutil.rmtree(ws, ignore_errors=True)
+
+
+def _wait(p: subprocess.Popen, case: Case, t0: float) -> tuple[int | None, bool, int]:
+    """(exit code, hang, peak RSS [kB]) of ``p``: its own ``ru_maxrss`` from ``os.wait4``; the interrupt
+    sent after its time; SIGKILL to its session after ``case.timeout``."""
+    sent = False
+    while True:
+        pid, status, usage = os.wait4(p.pid, os.WNOHANG)
+        if pid:
+            p.returncode = os.waitstatus_to_exitcode(status)
+            return p.returncode, False, usage.ru_maxrss
+        now = time.monotonic() - t0
+        if case.interrupt is not None and not sent and now >= case.interrupt[1]:
+            with _quiet():
+                os.kill(p.pid, case.interrupt[0])
+            sent = True
+        if now > case.timeout:
+            with _quiet():
+                os.killpg(p.pid, signal.SIGKILL)
+            pid, status, usage = os.wait4(p.pid, 0)
+            p.returncode = os.waitstatus_to_exitcode(status)
+            return p.returncode, True, usage.ru_maxrss
+        time.sleep(0.02)
 
 
 class _quiet:
@@ -1125,9 +1143,27 @@ def cases_misc() -> list[Case]:
     return out
 
 
+def _step_1khz(n: int):
+    """A valid 2 -> 10 V step recorded at 1 ms, ``n`` rows (what benchmarks/bench_memory.py writes)."""
+    def make(ws):
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        from bench_memory import write_step
+
+        write_step(ws / "long1k.csv", n)
+    return make
+
+
+def cases_memory() -> list[Case]:
+    """M. memory that must not grow with the file: labkit tune on ordinary 1 kHz recordings, 300 MB peak
+    (issue 20: a hub gives a student a few hundred MB; the 30 s step took 2 GB)."""
+    return [Case("tune", f"tune:memory:{label}", ["tune", "long1k.csv"], _step_1khz(n), "ok", max_rss_mb=300,
+                 timeout=300) for label, n in (("30-s-at-1-kHz", 30_000), ("60-s-at-1-kHz", 60_000),
+                                               ("1e5-rows", 100_000), ("1e6-rows", 1_000_000))]
+
+
 def all_cases() -> list[Case]:
     cases = (cases_input_files() + cases_outputs() + cases_numbers() + cases_headers() + cases_grade()
-             + cases_class() + cases_lessons() + cases_ports() + cases_interrupts() + cases_misc())
+             + cases_class() + cases_lessons() + cases_ports() + cases_interrupts() + cases_misc() + cases_memory())
     ids = Counter(c.id for c in cases)
     dup = [i for i, n in ids.items() if n > 1]
     if dup:
