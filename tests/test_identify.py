@@ -262,3 +262,15 @@ def test_recorded_step_on_the_simulated_board(tmp_path):
     assert ident.lsq.window.u_timing == "end"
     assert rel(ident.lsq.K, p.static_gain) < 0.02
     assert rel(ident.lsq.tau, p.tau_mechanical) < 0.05
+
+
+def test_a_response_the_opposite_way_is_named_as_such_not_as_no_response():
+    """Issue 20: "the motor did not respond" about a run whose speed changed by 15 rad/s was untrue; a
+    reversed response says what is likely swapped."""
+    from labkit.fitting.fopdt import identify_step
+
+    t = np.arange(0, 3, 0.01)
+    u = np.where(t < 1, 2.0, 10.0)
+    y = -fopdt_step(t, 1.9, 0.15, 0.0, t_step=1.0, u0=2.0, u1=10.0, y0=3.8)
+    with pytest.raises(SignalError, match=r"changed by -15.2 rad/s for a CO step of \+8 V: the opposite way"):
+        identify_step(t, u, y)

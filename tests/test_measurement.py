@@ -153,3 +153,50 @@ def test_linear_axis_columns_and_units():
         load_text("# axis: linear\nt,torque [N m],theta\n" + "\n".join(f"{a:.3f},1,{a:.4f}" for a in t))
     with pytest.raises(DataFileError, match="metadata 'axis' must be 'rotary' or 'linear'"):
         load_text("# axis: diagonal\nt,torque,theta\n" + "\n".join(f"{a:.3f},1,{a:.4f}" for a in t))
+
+
+def test_a_large_file_read_in_one_pass_is_the_same_as_read_line_by_line(tmp_path, monkeypatch):
+    """Over 2 MB an ASCII file is parsed from its bytes (issue 20: memory that does not grow with a list of
+    lines); the result, and the line a mistake is named at, are those of the general reader."""
+    from labkit.measurement import files
+
+    rng = np.random.default_rng(20)
+    n = 130_000
+    t = np.arange(n) * 1e-3
+    lines = ["# sample_time: 0.001", "t,u,omega"] + [f"{a:.3f},{u:g},{w:.5f}" for a, u, w in
+                                                     zip(t, np.where(t < 1, 2.0, 10.0), rng.normal(5, 0.1, n))]
+    lines.insert(5000, "# a comment among the rows")
+    path = tmp_path / "big.csv"
+    path.write_text("\n".join(lines) + "\n")
+    assert path.stat().st_size > files._LARGE_FILE
+    fast = files.load_measurement(path)
+    monkeypatch.setattr(files, "_LARGE_FILE", 1 << 40)
+    slow = files.load_measurement(path)
+    pd.testing.assert_frame_equal(fast, slow)
+    assert fast.attrs == slow.attrs
+    lines[-1] = "0.500,10,8.5"                                 # time goes back on the last line
+    for body in (lines, [ln for ln in lines if not ln.startswith("# a")]):   # with and without a comment row
+        path.write_text("\n".join(body) + "\n")
+        msgs = []
+        for limit in (1 << 40, 2 * 1024 * 1024):
+            monkeypatch.setattr(files, "_LARGE_FILE", limit)
+            with pytest.raises(DataFileError) as err:
+                files.load_measurement(path)
+            msgs.append(str(err.value))
+        assert msgs[0] == msgs[1] and f"lines {len(body) - 1} and {len(body)}" in msgs[0]
+
+
+@pytest.mark.parametrize("line", ["# omega_source: foo", "# omega_source: derived from nothing",
+                                  "# effective_counts_per_rev: -3", "# effective_counts_per_rev: abc",
+                                  "# savgol_window: -1", "# speed_sensor: derived", "# lattice_q: 7"])
+def test_what_labkit_works_out_itself_is_never_taken_from_a_header(line):
+    """Issue 20: a header key labkit writes for itself and read back as trusted gave tracebacks in diagnose
+    and tune (``# effective_counts_per_rev: -3``, ``# omega_source: foo``); they are worked out again."""
+    t = np.arange(300) * 0.01
+    rows = "".join(f"{a:.2f},{2.0 if a < 1 else 10.0},{0.1 * k % 3:.3f}\n" for k, a in enumerate(t))
+    plain = load_measurement(io.StringIO("# sample_time: 0.01\nt,u,omega\n" + rows))
+    df = load_measurement(io.StringIO(f"# sample_time: 0.01\n{line}\nt,u,omega\n" + rows))
+    key = line[2:].split(":")[0]
+    assert df.attrs.get(key) == plain.attrs.get(key)
+    assert df.attrs["omega_source"] == "measured" and df.attrs.get("effective_counts_per_rev") is None
+    pd.testing.assert_frame_equal(df, plain)

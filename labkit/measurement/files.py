@@ -261,14 +261,12 @@ def _large_body(data: bytes, k: int, names: list[str]):
     if len(df) < 10 or df.shape[1] != len(names) or not np.isfinite(df.to_numpy()).all():
         return None
     df.columns = names
-    body = memoryview(data)[_offset_after(data, k):]
-    if b"#" in body or b"\n\n" in body or b"\n\r\n" in body:   # comment or blank lines among the rows
-        row_lines = _row_line_numbers(data, k)
-        if row_lines.size != len(df):
-            return None
-    else:
-        row_lines = range(k + 2, k + 2 + len(df))
-    return df, row_lines
+    start = _offset_after(data, k)
+    n_lines = data.count(b"\n", start) + (0 if data.endswith(b"\n") else 1)
+    if n_lines == len(df):                # one row per line after the header: line j + k + 2
+        return df, range(k + 2, k + 2 + len(df))
+    row_lines = _row_line_numbers(data, k)  # comment or blank lines among the rows
+    return (df, row_lines) if row_lines.size == len(df) else None
 
 
 def _offset_after(data: bytes, k: int) -> int:
