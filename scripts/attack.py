@@ -84,7 +84,7 @@ class Case:
     outputs: tuple[str, ...] = ()              # fnmatch patterns (relative to the workspace) that may change
     check: Callable | None = None              # (ws, result, before, after) -> category or None
     timeout: float = 60.0
-    interrupt: tuple[int, float] | None = None  # (signal, after seconds)
+    interrupt: tuple | None = None             # (signal, after seconds[, once this glob exists in the workspace])
     board: Callable | None = None              # makes a fake board; its port replaces "{PORT}" in argv
     max_rss_mb: float | None = None            # a peak resident memory above this is a memory blow-up
 
@@ -213,7 +213,7 @@ def run_case(python: str, case: Case, template: Path, scratch: Path) -> tuple[st
         with tempfile.TemporaryFile("w+") as fo, tempfile.TemporaryFile("w+") as fe:
             p = subprocess.Popen([python, "-m", "labkit.cli", *argv], cwd=ws, stdout=fo, stderr=fe,
                                  stdin=subprocess.DEVNULL, text=True, env=env, preexec_fn=_limits)
-            code, hang, rss_kb = _wait(p, case, t0)
+            code, hang, rss_kb = _wait(p, case, t0, ws)
             with _quiet():
                 os.killpg(p.pid, signal.SIGKILL)   # a harness or worker left behind
             fo.seek(0)
@@ -234,20 +234,25 @@ def run_case(python: str, case: Case, template: Path, scratch: Path) -> tuple[st
         shutil.rmtree(ws, ignore_errors=True)
 
 
-def _wait(p: subprocess.Popen, case: Case, t0: float) -> tuple[int | None, bool, int]:
+def _wait(p: subprocess.Popen, case: Case, t0: float, ws: Path) -> tuple[int | None, bool, int]:
     """(exit code, hang, peak RSS [kB]) of ``p``: its own ``ru_maxrss`` from ``os.wait4``; the interrupt
-    sent after its time; SIGKILL to its session after ``case.timeout``."""
+    sent after its time (counted from when its glob appeared, if it has one: mid-run whatever the speed);
+    SIGKILL to its session after ``case.timeout``."""
     sent = False
+    since = None if case.interrupt is not None and len(case.interrupt) > 2 else 0.0
     while True:
         pid, status, usage = os.wait4(p.pid, os.WNOHANG)
         if pid:
             p.returncode = os.waitstatus_to_exitcode(status)
             return p.returncode, False, usage.ru_maxrss
         now = time.monotonic() - t0
-        if case.interrupt is not None and not sent and now >= case.interrupt[1]:
-            with _quiet():
-                os.kill(p.pid, case.interrupt[0])
-            sent = True
+        if case.interrupt is not None and not sent:
+            if since is None and any(ws.glob(case.interrupt[2])):
+                since = now
+            if since is not None and now - since >= case.interrupt[1]:
+                with _quiet():
+                    os.kill(p.pid, case.interrupt[0])
+                sent = True
         if now > case.timeout:
             with _quiet():
                 os.killpg(p.pid, signal.SIGKILL)
@@ -1065,31 +1070,38 @@ def _graded_half_handout(ws, res, before, after):
 PYTHON = [sys.executable]
 
 
+def _big_submissions(ws: Path, n: int = 40) -> None:
+    for k in range(n):
+        shutil.copytree(ws / "subs" / "a", ws / "subs" / f"z{k:02d}", symlinks=True)
+
+
 def cases_interrupts() -> list[Case]:
+    """Signals sent mid-run: counted from the moment the command starts writing (its temporary folder,
+    its first key), so a fast machine does not let the command finish first."""
     out = []
     for sig, name in ((signal.SIGINT, "sigint"), (signal.SIGKILL, "sigkill")):
-        for after_s in (1.5, 3.0):
-            out.append(Case("class collect", f"class collect:{name}-after-{after_s:g}s", COLLECT, _big_class, "either",
-                            ("subs2/**", "subs2", ".subs2.*", ".subs2.*/**"), check=_unmarked_partial("subs2"),
-                            interrupt=(sig, after_s), timeout=180))
-        out.append(Case("class handout", f"class handout:{name}-after-3s", HANDOUT,
+        for after_s in (0.1, 0.4):
+            out.append(Case("class collect", f"class collect:{name}-{after_s:g}s-into-writing", COLLECT, _big_class,
+                            "either", ("subs2/**", "subs2", ".subs2.*", ".subs2.*/**"),
+                            check=_unmarked_partial("subs2"), interrupt=(sig, after_s, "*subs2*/s*"), timeout=180))
+        out.append(Case("class handout", f"class handout:{name}-1s-into-writing", HANDOUT,
                         lambda ws: (ws / "class.csv").write_text("student_id\n" + "".join(
                             f"s{k:02d}\n" for k in range(1, 60))), "either",
                         ("ik/**", "ik", "home/**", "gg.csv", "gg-summary.png"), check=_graded_half_handout,
-                        interrupt=(sig, 3.0), timeout=180))
-        for cmd, argv, outs in (("grade", GRADE, GRADE_OUT),
-                                ("mystery", ["mystery", "--out", "old.csv", "--force", "--samples", "100000"],
-                                 ("old.csv", "old.key.json")),
-                                ("simulate", ["simulate", "--out", "old.csv", "--force", "--duration", "600",
-                                              "--sample-time", "0.0003"], ("old.csv",))):
+                        interrupt=(sig, 1.0, "ik/*.key.json"), timeout=180))
+        for cmd, argv, outs, setup in (("grade", GRADE, GRADE_OUT, _big_submissions),
+                                       ("mystery", ["mystery", "--out", "old.csv", "--force", "--samples",
+                                                    "100000"], ("old.csv", "old.key.json"), None),
+                                       ("simulate", ["simulate", "--out", "old.csv", "--force", "--duration", "600",
+                                                     "--sample-time", "0.0003"], ("old.csv",), None)):
             def check(ws, res, before, after, outs=outs):
                 for o in outs:
                     p = ws / o
                     if p.is_file() and o in before and after.get(o) != before.get(o) and res.code != 0:
                         return "partial", f"{o} replaced by an interrupted run"
                 return "clear", "interrupted: the old file is kept"
-            out.append(Case(cmd, f"{cmd}:{name}-mid-run", argv, None, "either", outs, check=check,
-                            interrupt=(sig, 2.5), timeout=120))
+            out.append(Case(cmd, f"{cmd}:{name}-mid-run", argv, setup, "either", outs, check=check,
+                            interrupt=(sig, 2.5), timeout=180))
     return out
 
 

@@ -312,3 +312,33 @@ def test_the_hub_refuses_homes_other_students_can_read(two_students):
     assert run_hub.exposed_homes([a, b]) == []
     os.chmod(base / "home" / b, 0o755)          # Debian's default for useradd homes
     assert run_hub.exposed_homes([a, b]) == [b]
+
+
+def test_an_interrupted_handout_stays_marked_incomplete_and_grade_refuses_its_keys(tmp_path, monkeypatch, capsys):
+    """Ctrl-C (or a kill) in the middle of a class: handout.json says 'incomplete', so the keys of a half
+    handout are not used without a word; running the handout again completes it."""
+    from labkit.discovery import mystery
+
+    ids = ["s01", "s02", "s03"]
+    out, keys = tmp_path / "class", tmp_path / "keys"
+    out.mkdir()
+    real, calls = mystery.write_mystery, []
+
+    def interrupted(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(mystery, "write_mystery", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        handout(class_csv(tmp_path / "c.csv", ids), out, keys, class_seed=5, **SMALL)
+    assert json.loads((keys / "handout.json").read_text())["status"] == "incomplete"
+    classroom.do_lessons(tmp_path / "subs" / "s01", "s01", seed=1, keys_dir=tmp_path / "k2", diagnose=False)
+    assert main(["grade", str(tmp_path / "subs"), "--key", str(keys), "--lessons", "02-inertia", "--quiet",
+                 "--out", str(tmp_path / "g.csv")]) == 2
+    assert "did not finish (handout.json says 'incomplete')" in capsys.readouterr().err
+    monkeypatch.setattr(mystery, "write_mystery", real)
+    rep = handout(tmp_path / "c.csv", out, keys, class_seed=5, **SMALL)
+    assert sorted(rep.written) == ["s02", "s03"] and list(rep.kept) == ["s01"]
+    assert json.loads((keys / "handout.json").read_text())["status"] == "complete"

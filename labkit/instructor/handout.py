@@ -211,6 +211,7 @@ def handout(class_csv, out_dir, keys_dir, *, class_seed: int | None = None, effe
     tmp.mkdir(mode=0o700)
     report = HandoutReport(keys)
     out_fd = open_dir(None, str(out))
+    finished = False
     try:
         for sid in ids:
             try:
@@ -221,10 +222,11 @@ def handout(class_csv, out_dir, keys_dir, *, class_seed: int | None = None, effe
                                       "the hub's administrator (root)")
             except (LabkitError, OSError) as exc:
                 report.failed[sid] = " ".join(str(exc).split()) or type(exc).__name__
-    finally:
+        finished = True
+    finally:   # (interrupted, or a student not handed out: the record stays 'incomplete')
         os.close(out_fd)
         shutil.rmtree(tmp, ignore_errors=True)
-        roster["status"] = "incomplete" if report.failed else "complete"
+        roster["status"] = "complete" if finished and not report.failed else "incomplete"
         _write_roster(roster_path, roster)
     return report
 
