@@ -46,7 +46,14 @@ Format (CSV, comma separated)::
   compare with it (the EMG30's limits only when nothing is declared; a torque input only
   against a declared motor).
 * ``# axis: linear`` (or columns ``force`` [N], ``x`` [m], ``v`` [m/s]): a linear axis; the
-  columns are stored under ``torque``, ``theta``, ``omega`` with those units.
+  columns are stored under ``torque``, ``theta``, ``omega`` with those units. It needs the force
+  column: ``# axis: linear`` over a voltage input is refused.
+* Declared values are checked against what a bench can give
+  (:data:`labkit.measurement.motorfile.BENCH_RANGES`: refused outside with the range, a warning
+  outside the usual one); a time step of over 1,000 sample periods and 60 s is refused (a broken
+  clock, two runs in one file), gaps of over 10 periods are accepted with a warning. What labkit
+  works out from the data itself (``omega_source``, ``effective_counts_per_rev``, ...) is never
+  taken from a header.
 
 :func:`load_measurement` returns a :class:`pandas.DataFrame` with the columns in
 the order above and the metadata in ``df.attrs`` (``sample_time``,
