@@ -9,7 +9,12 @@ siblings). Target: every run under 300 MB.
 The same files are run by the interpreter given with ``--before PYTHON`` (e.g. the venv of a checkout
 of ``main``) in the same run, so the table compares like with like and prints the ratio.
 
-Run: ``.venv/bin/python benchmarks/bench_memory.py [--before /work/main/.venv/bin/python] [--quick]``
+The peak includes what any process importing numba (the compiled kernel ``diagnose`` needs) holds:
+measured here, a diagnose of a 3,000-sample file peaks at about 290 MB in ``.venv`` (pyenv's Python
+3.11.7) and 250 MB in the class hub's venv (Debian's 3.11.2), about 100 MB of it libllvmlite's shared
+pages; ``tune`` does not load numba.
+
+Run: ``.venv/bin/python benchmarks/bench_memory.py [--before /work/main/.venv/bin/python] [--after PY] [--quick]``
 """
 
 from __future__ import annotations
@@ -80,6 +85,9 @@ def peak_mb(python: str, argv: list[str], cwd: Path, timeout: float = 900.0) -> 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--before", default=None, help="interpreter of the version to compare with (same files)")
+    ap.add_argument("--after", default=sys.executable,
+                    help="interpreter of the version measured (default this one; e.g. the class hub's venv, "
+                         "deploy/hub/venv/bin/python, the students' environment)")
     ap.add_argument("--quick", action="store_true", help="30 s and 10^5 rows only")
     args = ap.parse_args()
     sizes = [("30 s at 1 kHz", 30_000), ("60 s at 1 kHz", 60_000), ("10^5 rows", 100_000),
@@ -87,7 +95,7 @@ def main() -> int:
     if args.quick:
         sizes = sizes[:1] + sizes[2:3]
     commands = [("tune", lambda f: ["tune", f]), ("diagnose", lambda f: ["diagnose", f, "--max-effects", "1"])]
-    pythons = [("after", sys.executable)] + ([("before", args.before)] if args.before else [])
+    pythons = [("after", args.after)] + ([("before", args.before)] if args.before else [])
     ok = True
     print(f"{'file':<15}{'command':<10}" + "".join(f"{label + ' MB':>11}{label + ' s':>9}" for label, _ in pythons)
           + ("   ratio" if args.before else "") + "  note")
