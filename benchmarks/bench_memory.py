@@ -14,7 +14,7 @@ measured here, a diagnose of a 3,000-sample file peaks at about 290 MB in ``.ven
 3.11.7) and 250 MB in the class hub's venv (Debian's 3.11.2), about 100 MB of it libllvmlite's shared
 pages; ``tune`` does not load numba.
 
-Run: ``.venv/bin/python benchmarks/bench_memory.py [--before /work/main/.venv/bin/python] [--after PY] [--quick]``
+Run: ``.venv/bin/python benchmarks/bench_memory.py [--before-source /work/main | --before PY] [--after PY] [--quick]``
 """
 
 from __future__ import annotations
@@ -60,13 +60,16 @@ def _cap() -> None:  # pragma: no cover - runs in the child
     resource.setrlimit(resource.RLIMIT_AS, (CAP_GB << 30, CAP_GB << 30))
 
 
-def peak_mb(python: str, argv: list[str], cwd: Path, timeout: float = 900.0) -> tuple[float, float, int, str]:
+def peak_mb(python: str, argv: list[str], cwd: Path, timeout: float = 900.0,
+            source: str | None = None) -> tuple[float, float, int, str]:
     """(peak RSS [MB], seconds, exit code, last stderr line) of ``python -m labkit.cli ARGV``, in at most
     :data:`CAP_GB` of address space (past it the command says "out of memory" and exits 2)."""
     t0 = time.monotonic()
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    if source:   # another checkout's labkit on this interpreter (ahead of the installed one)
+        env["PYTHONPATH"] = source
     p = subprocess.Popen([python, "-m", "labkit.cli", *argv], cwd=cwd, stdout=subprocess.DEVNULL,
-                         stderr=subprocess.PIPE, text=True, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
-                         preexec_fn=_cap)
+                         stderr=subprocess.PIPE, text=True, env=env, preexec_fn=_cap)
     deadline = t0 + timeout
     while True:
         pid, status, usage = os.wait4(p.pid, os.WNOHANG)
@@ -85,6 +88,11 @@ def peak_mb(python: str, argv: list[str], cwd: Path, timeout: float = 900.0) -> 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--before", default=None, help="interpreter of the version to compare with (same files)")
+    ap.add_argument("--before-source", default=None, metavar="DIR",
+                    help="a checkout (e.g. /work/main) whose labkit runs on the --after interpreter as 'before': "
+                         "the same interpreter and libraries for both (the resident pages of a shared library, "
+                         "libllvmlite's 100 MB, depend on what the page cache holds, so two venvs can differ by "
+                         "40 MB running the same code)")
     ap.add_argument("--after", default=sys.executable,
                     help="interpreter of the version measured (default this one; e.g. the class hub's venv, "
                          "deploy/hub/venv/bin/python, the students' environment)")
@@ -95,18 +103,22 @@ def main() -> int:
     if args.quick:
         sizes = sizes[:1] + sizes[2:3]
     commands = [("tune", lambda f: ["tune", f]), ("diagnose", lambda f: ["diagnose", f, "--max-effects", "1"])]
-    pythons = [("after", args.after)] + ([("before", args.before)] if args.before else [])
+    pythons = [("after", args.after, None)]
+    if args.before_source:
+        pythons.append(("before", args.after, args.before_source))
+    elif args.before:
+        pythons.append(("before", args.before, None))
     ok = True
-    print(f"{'file':<15}{'command':<10}" + "".join(f"{label + ' MB':>11}{label + ' s':>9}" for label, _ in pythons)
-          + ("   ratio" if args.before else "") + "  note")
+    print(f"{'file':<15}{'command':<10}" + "".join(f"{label + ' MB':>11}{label + ' s':>9}" for label, *_ in pythons)
+          + ("   ratio" if len(pythons) > 1 else "") + "  note")
     with tempfile.TemporaryDirectory() as tmp:
         for label, n in sizes:
             path = Path(tmp) / f"step-{n}.csv"
             write_step(path, n)
             for cmd, argv in commands:
                 cells, mbs, notes = "", [], []
-                for who, py in pythons:
-                    mb, sec, code, last = peak_mb(py, argv(str(path)), Path(tmp))
+                for who, py, source in pythons:
+                    mb, sec, code, last = peak_mb(py, argv(str(path)), Path(tmp), source=source)
                     mbs.append(mb)
                     cells += f"{mb:11.0f}{sec:9.1f}"
                     if code != 0:

@@ -213,7 +213,7 @@ def run_case(python: str, case: Case, template: Path, scratch: Path) -> tuple[st
         with tempfile.TemporaryFile("w+") as fo, tempfile.TemporaryFile("w+") as fe:
             p = subprocess.Popen([python, "-m", "labkit.cli", *argv], cwd=ws, stdout=fo, stderr=fe,
                                  stdin=subprocess.DEVNULL, text=True, env=env, preexec_fn=_limits)
-            code, hang, rss_kb = _wait(p, case, t0, ws)
+            code, hang, rss_kb = _wait(p, case, t0, ws, fo)
             with _quiet():
                 os.killpg(p.pid, signal.SIGKILL)   # a harness or worker left behind
             fo.seek(0)
@@ -234,9 +234,18 @@ def run_case(python: str, case: Case, template: Path, scratch: Path) -> tuple[st
         shutil.rmtree(ws, ignore_errors=True)
 
 
-def _wait(p: subprocess.Popen, case: Case, t0: float, ws: Path) -> tuple[int | None, bool, int]:
+def _started(case: Case, ws: Path, stdout) -> bool:
+    """Whether the interrupt's condition holds: a glob exists in the workspace, or (``stdout:TEXT``) the
+    command has printed TEXT (``labkit hil`` is running only once it says so)."""
+    cond = case.interrupt[2]
+    if cond.startswith("stdout:"):
+        return cond[7:] in open(f"/proc/self/fd/{stdout.fileno()}", errors="replace").read()
+    return any(ws.glob(cond))
+
+
+def _wait(p: subprocess.Popen, case: Case, t0: float, ws: Path, stdout) -> tuple[int | None, bool, int]:
     """(exit code, hang, peak RSS [kB]) of ``p``: its own ``ru_maxrss`` from ``os.wait4``; the interrupt
-    sent after its time (counted from when its glob appeared, if it has one: mid-run whatever the speed);
+    sent after its time (counted from when its condition held, if it has one: mid-run whatever the speed);
     SIGKILL to its session after ``case.timeout``."""
     sent = False
     since = None if case.interrupt is not None and len(case.interrupt) > 2 else 0.0
@@ -247,7 +256,7 @@ def _wait(p: subprocess.Popen, case: Case, t0: float, ws: Path) -> tuple[int | N
             return p.returncode, False, usage.ru_maxrss
         now = time.monotonic() - t0
         if case.interrupt is not None and not sent:
-            if since is None and any(ws.glob(case.interrupt[2])):
+            if since is None and _started(case, ws, stdout):
                 since = now
             if since is not None and now - since >= case.interrupt[1]:
                 with _quiet():
@@ -421,6 +430,9 @@ class Writer:
     interrupt: tuple | None = None             # runs until Ctrl-C (hil)
 
 
+#: ``labkit hil`` runs until Ctrl-C: sent 2 s after it says it runs (never while it starts)
+HIL_RUNNING = (signal.SIGINT, 2.0, "stdout:Ctrl-C stops it")
+
 FILE_WRITERS = [
     Writer("simulate", lambda o, f: ["simulate", "--duration", "2", "--out", o, *f]),
     Writer("step", lambda o, f: ["step", "--port", "sim", "--duration", "1.5", "--out", o, *f]),
@@ -437,8 +449,8 @@ FILE_WRITERS = [
                                   "--summary", o, *f], extra=lambda o: ("g.csv",), missing_parent_ok=True),
     Writer("diagnose", lambda o, f: ["diagnose", "small.csv", "--separate", "deadzone,stiction", "--candidates",
                                      "deadzone,stiction", "--out", o, *f]),
-    Writer("hil", lambda o, f: ["hil", "--fast", "--truth-log", o, *f], interrupt=(signal.SIGINT, 4.0)),
-    Writer("hil", lambda o, f: ["hil", "--fast", "--link", o, *f], interrupt=(signal.SIGINT, 4.0)),
+    Writer("hil", lambda o, f: ["hil", "--fast", "--truth-log", o, *f], interrupt=HIL_RUNNING),
+    Writer("hil", lambda o, f: ["hil", "--fast", "--link", o, *f], interrupt=HIL_RUNNING),
 ]
 
 #: B. what is at the output's name: (name, make(ws, path), expectation without --force, with --force)
@@ -576,7 +588,7 @@ def cases_numbers() -> list[Case]:
                 allowed = ("o.csv", "m.csv", "m.key.json", "g.csv", "g-summary.png", "ik/**", "ik", "home/**",
                            "runs/**")
                 out.append(Case(cmd, f"{cmd}:{opt}={v!r}", argv, None, expect, allowed, timeout=120,
-                                interrupt=(signal.SIGINT, 4.0) if cmd == "hil" else None))
+                                interrupt=HIL_RUNNING if cmd == "hil" else None))
     return out
 
 
