@@ -23,7 +23,8 @@ H. the serial port: devices that are not boards, and a fake board (a pty) that s
 I. interrupts (SIGINT, SIGKILL) of commands that write folders and files;
 J. survey sizes; K. ``--motor FILE.json`` contents; L. effect and lesson lists;
 M. memory: ``labkit tune`` on valid 1 kHz step tests of 30 s to 10^6 rows (300 MB peak RSS, measured with
-   ``os.wait4``).
+   ``os.wait4``); N. messages that must say what is true (a missing link folder, a sample time at its
+   bound, a reversed response, a closed stdout, a handout without --force).
 
 Each case is judged from what the user sees and what changed on disk (every entry of the workspace,
 links and devices included, before and after):
@@ -87,6 +88,7 @@ class Case:
     interrupt: tuple | None = None             # (signal, after seconds[, once this glob exists in the workspace])
     board: Callable | None = None              # makes a fake board; its port replaces "{PORT}" in argv
     max_rss_mb: float | None = None            # a peak resident memory above this is a memory blow-up
+    stdout_closed: bool = False                # stdout is a pipe nobody reads (`labkit ... | head`)
 
 
 @dataclass
@@ -211,8 +213,16 @@ def run_case(python: str, case: Case, template: Path, scratch: Path) -> tuple[st
         env = {**os.environ, "MPLBACKEND": "Agg", "OPENBLAS_NUM_THREADS": "1", "PYTHONDONTWRITEBYTECODE": "1"}
         t0 = time.monotonic()
         with tempfile.TemporaryFile("w+") as fo, tempfile.TemporaryFile("w+") as fe:
-            p = subprocess.Popen([python, "-m", "labkit.cli", *argv], cwd=ws, stdout=fo, stderr=fe,
+            if case.stdout_closed:     # a pipe whose reading end is closed: every write fails with EPIPE
+                r, w = os.pipe()
+                os.close(r)
+                stdout = w
+            else:
+                stdout = fo
+            p = subprocess.Popen([python, "-m", "labkit.cli", *argv], cwd=ws, stdout=stdout, stderr=fe,
                                  stdin=subprocess.DEVNULL, text=True, env=env, preexec_fn=_limits)
+            if case.stdout_closed:
+                os.close(w)
             code, hang, rss_kb = _wait(p, case, t0, ws, fo)
             with _quiet():
                 os.killpg(p.pid, signal.SIGKILL)   # a harness or worker left behind
@@ -814,11 +824,11 @@ def no_student_space_written_outside(ws, res, before, after):
     return None   # the generic rule: outside/ is not an output, so any change there is unsafe/overwrite
 
 
-def handout_check(ws, res, before, after):
+def handout_check(ws, res, before, after, bad: str = "s02"):
     """One student's bad space is their line: the message names them and the others are handed out."""
     if "--force" in res.err:
         return "wrong", "tells to pass --force, which handout does not accept"
-    if res.code == 2 and "s02" not in res.err:
+    if res.code == 2 and bad not in res.err:
         return "wrong", "the error does not name the student: " + res.err.strip()[:120]
     if not (ws / "home" / "s03" / "work" / "mystery" / "s03.csv").is_file():
         return "wrong", "one student's space stopped the whole class's handout"
@@ -1185,9 +1195,53 @@ def cases_memory() -> list[Case]:
                                                ("1e5-rows", 100_000), ("1e6-rows", 1_000_000))]
 
 
+def _says(words: str, not_words: str | None = None):
+    """A check: a refusal's line holds ``words`` (and not ``not_words``): the message says what is true."""
+    def check(ws, res, before, after):
+        if res.code == 2 and (words not in res.err or (not_words and not_words in res.err)):
+            return "wrong", "a misleading message: " + res.err.strip()[:140]
+        return None
+    return check
+
+
+def _reversed_step(ws: Path) -> None:
+    lines = (ws / "long.csv").read_text().splitlines()
+    out = [lines[0]] + [",".join(c[:2] + [repr(-float(c[2]))]) for c in (ln.split(",") for ln in lines[1:])]
+    (ws / "rev.csv").write_text("\n".join(out) + "\n")
+
+
+def _pipe_closed(ws, res, before, after):
+    if res.code == 2 and "nothing was replaced" in res.err and (ws / "g.csv").exists():
+        return "wrong", "says 'nothing was replaced' after writing its table and chart"
+    return None
+
+
+def cases_messages() -> list[Case]:
+    """N. the messages the issue named as misleading, each as a class: what is said must be true."""
+    return [
+        Case("hil", "hil:message:link-folder-missing", ["hil", "--link", "nodir/uno"], None, "refuse",
+             check=_says("nodir"), interrupt=HIL_RUNNING, timeout=60),
+        Case("simulate", "simulate:message:sample-time-at-its-bound", ["simulate", "--out", "o.csv", "--duration", "600",
+                                                                      "--sample-time", "0.0003"], None, "ok",
+             ("o.csv",), timeout=300),
+        Case("tune", "tune:message:reversed-response", ["tune", "rev.csv"], _reversed_step, "refuse",
+             check=_says("opposite", "did not respond"), timeout=60),
+        Case("grade", "grade:message:stdout-closed", ["grade", "subs", "--lessons", "02-inertia", "--quiet", "--out",
+                                                      "g.csv"],
+             None, "either", ("g.csv", "g-summary.png"), check=_pipe_closed, stdout_closed=True, timeout=120),
+        Case("simulate", "simulate:message:stdout-closed", ["simulate", "--duration", "100", "--sample-time", "0.001"],
+             None, "either", (), check=_says("stdout", "nothing was replaced"), stdout_closed=True, timeout=120),
+        Case("class handout", "class handout:message:no-force-option", HANDOUT,
+             lambda ws: ((ws / "ik").mkdir(), (ws / "ik" / "s01.key.json").write_text("{}")), "either", ("ik/**",
+                                                                                                  "home/**"),
+             check=lambda ws, r, b, a: handout_check(ws, r, b, a, bad="s01"), timeout=180),
+    ]
+
+
 def all_cases() -> list[Case]:
     cases = (cases_input_files() + cases_outputs() + cases_numbers() + cases_headers() + cases_grade()
-             + cases_class() + cases_lessons() + cases_ports() + cases_interrupts() + cases_misc() + cases_memory())
+             + cases_class() + cases_lessons() + cases_ports() + cases_interrupts() + cases_misc() + cases_memory()
+             + cases_messages())
     ids = Counter(c.id for c in cases)
     dup = [i for i, n in ids.items() if n > 1]
     if dup:
