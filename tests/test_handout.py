@@ -301,6 +301,8 @@ def test_a_student_running_the_instructor_commands_gets_nothing(two_students):
     only_b = class_csv(base / "b.csv", [b])
     os.chmod(only_b, 0o644)
     r = as_user(a, labkit, "class", "handout", str(only_b), "--out", str(homes), "--keys", str(homes / a / "k"))
+    assert r.returncode == 2 and "is inside --out" in r.stderr          # keys in the students' space: refused
+    r = as_user(a, labkit, "class", "handout", str(only_b), "--out", str(homes), "--keys", str(area / "k"))
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Permission denied" in r.stderr
     assert not (homes / b / "work" / "mystery").exists()
 

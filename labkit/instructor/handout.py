@@ -456,10 +456,10 @@ def _collect_into(dest: int, got: Collected, base_fd: int, sid: str, inner: list
                 finally:
                     os.close(dfd)
             except FileNotFoundError:
-                got.notes.append(f"data file {rel!r:.80} is missing")
+                got.notes.append(f"data file {rel!r:.200} is missing")
                 continue
             except UnsafePath as exc:
-                got.notes.append(f"data file {rel!r:.80} refused: {exc}")
+                got.notes.append(f"data file {rel!r:.200} refused: {exc}")
                 continue
             total += len(data)
             tfd = open_path(dest, parts[:-1], create=True)
