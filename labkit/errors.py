@@ -57,3 +57,8 @@ class SimulatorError(DeviceError):
 class EffectError(LabkitError, ValueError):
     """A user's effect (a file of ``@torque_effect``/``@voltage_effect`` functions) cannot be used: a syntax
     error, a wrong signature, an exception or a non-finite result; the message names the file and effect."""
+
+
+class ImplausibleSample(DeviceError):
+    """The board sent a sample no motor can produce (a voltage beyond the supply, a speed far beyond the
+    motor's, a time that goes backwards): the run is stopped at 0 V and the sample named."""

@@ -75,9 +75,12 @@ def test_handout_does_not_follow_a_students_link(tmp_path):
     victim = tmp_path / "victim"
     victim.mkdir()
     (out / "s01" / "work" / "mystery").symlink_to(victim)
-    with pytest.raises(DataFileError, match="not followed"):
-        handout(class_csv(tmp_path / "c.csv", ["s01"]), out, tmp_path / "keys", class_seed=1, **SMALL)
+    rep = handout(class_csv(tmp_path / "c.csv", ["s01", "s02"]), out, tmp_path / "keys", class_seed=1, **SMALL)
     assert not list(victim.iterdir())
+    # the bad folder is s01's line in the report; the rest of the class is handed out
+    assert list(rep.failed) == ["s01"] and "not followed" in rep.failed["s01"] and list(rep.written) == ["s02"]
+    assert not (tmp_path / "keys" / "s01.key.json").exists()
+    assert json.loads((tmp_path / "keys" / "handout.json").read_text())["status"] == "incomplete"
 
 
 def do_lesson_03(folder: Path, sid: str, seed: int) -> None:
@@ -118,7 +121,9 @@ def test_collect_copies_exactly_the_named_files_and_grade_reads_them(tmp_path):
     subs = tmp_path / "submissions"
     rep = collect(src, subs, class_csv=class_csv(tmp_path / "c.csv", ids), max_file=200_000)
     assert sorted(p.relative_to(subs).as_posix() for p in subs.rglob("*") if p.is_file()) == [
-        "s01/results.json", "s01/runs/step-03.csv", "s02/results.json", "s02/runs/step-03.csv"]
+        ".labkit-status", "s01/results.json", "s01/runs/step-03.csv", "s02/results.json", "s02/runs/step-03.csv"]
+    assert (subs / ".labkit-status").read_text().startswith("# status: complete")
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []   # no temporary folder left
     notes = {s.student_id: " | ".join(s.notes) for s in rep.students}
     for rel, why in (("runs/link.csv", "symbolic link"), ("../../../secret.txt", "leaves the submission folder"),
                      (str(secret), "leaves the submission folder"), ("runs/fifo", "not a regular file"),
@@ -282,7 +287,13 @@ def test_a_student_running_the_instructor_commands_gets_nothing(two_students):
     assert os.access(labkit, os.X_OK), "the hub's venv is missing: run `make hub-deps`"
     csv_path = class_csv(base / "class.csv", [a, b])
     os.chmod(csv_path, 0o644)
-    out = homes / a / "stolen"
+    out = homes / a / "stolen"         # into a's own space: refused (a could change the class's submissions)
+    r = as_user(a, labkit, "class", "collect", "--from", str(homes), "--out", str(out), "--class", str(csv_path))
+    assert r.returncode == 2 and "inside the space of student" in r.stderr and not out.exists(), r.stderr
+    area = base / "a-area"             # a folder of a's own outside every student's space
+    area.mkdir()
+    os.chown(area, pwd.getpwnam(a).pw_uid, pwd.getpwnam(a).pw_gid)
+    out = area / "stolen"
     r = as_user(a, labkit, "class", "collect", "--from", str(homes), "--out", str(out), "--class", str(csv_path))
     assert r.returncode == 0, r.stderr
     assert f"{b}: cannot read their files (Permission denied)" in r.stdout
@@ -290,6 +301,8 @@ def test_a_student_running_the_instructor_commands_gets_nothing(two_students):
     only_b = class_csv(base / "b.csv", [b])
     os.chmod(only_b, 0o644)
     r = as_user(a, labkit, "class", "handout", str(only_b), "--out", str(homes), "--keys", str(homes / a / "k"))
+    assert r.returncode == 2 and "is inside --out" in r.stderr          # keys in the students' space: refused
+    r = as_user(a, labkit, "class", "handout", str(only_b), "--out", str(homes), "--keys", str(area / "k"))
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Permission denied" in r.stderr
     assert not (homes / b / "work" / "mystery").exists()
 
@@ -301,3 +314,33 @@ def test_the_hub_refuses_homes_other_students_can_read(two_students):
     assert run_hub.exposed_homes([a, b]) == []
     os.chmod(base / "home" / b, 0o755)          # Debian's default for useradd homes
     assert run_hub.exposed_homes([a, b]) == [b]
+
+
+def test_an_interrupted_handout_stays_marked_incomplete_and_grade_refuses_its_keys(tmp_path, monkeypatch, capsys):
+    """Ctrl-C (or a kill) in the middle of a class: handout.json says 'incomplete', so the keys of a half
+    handout are not used without a word; running the handout again completes it."""
+    from labkit.discovery import mystery
+
+    ids = ["s01", "s02", "s03"]
+    out, keys = tmp_path / "class", tmp_path / "keys"
+    out.mkdir()
+    real, calls = mystery.write_mystery, []
+
+    def interrupted(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(mystery, "write_mystery", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        handout(class_csv(tmp_path / "c.csv", ids), out, keys, class_seed=5, **SMALL)
+    assert json.loads((keys / "handout.json").read_text())["status"] == "incomplete"
+    classroom.do_lessons(tmp_path / "subs" / "s01", "s01", seed=1, keys_dir=tmp_path / "k2", diagnose=False)
+    assert main(["grade", str(tmp_path / "subs"), "--key", str(keys), "--lessons", "02-inertia", "--quiet",
+                 "--out", str(tmp_path / "g.csv")]) == 2
+    assert "did not finish (handout.json says 'incomplete')" in capsys.readouterr().err
+    monkeypatch.setattr(mystery, "write_mystery", real)
+    rep = handout(tmp_path / "c.csv", out, keys, class_seed=5, **SMALL)
+    assert sorted(rep.written) == ["s02", "s03"] and list(rep.kept) == ["s01"]
+    assert json.loads((keys / "handout.json").read_text())["status"] == "complete"
