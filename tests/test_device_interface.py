@@ -226,7 +226,7 @@ def test_run_plot_follows_the_run():
     from labkit.hardware.runs import run_step
     from labkit.hardware.recorder import RunPlot
 
-    plot = RunPlot("test", every=5)
+    plot = RunPlot("test", every=5, clock=lambda: 0.0)      # redraws that take no time: every 5 samples
     with SimulatedMotor(PARAMS) as m:
         got = run_step(m, 2.0, 10.0, at=1.0, duration=3.0, on_sample=plot.add)
     assert len(got) == 60 and plot.redraws == 12
@@ -236,6 +236,43 @@ def test_run_plot_follows_the_run():
     assert list(plot.line_u.get_data()[1]) == [s.u for s in got]
     lo, hi = plot.ax_w.get_ylim()
     assert lo <= min(w) and hi >= max(w)             # rescaled to the data
+    # an open-loop run has no setpoint: no "setpoint" line stuck at 0 (issue 18), in the legend neither
+    assert not plot.line_sp.get_visible()
+    assert [t.get_text() for t in plot.ax_w.get_legend().get_texts()] == ["measured omega"]
+
+
+def test_a_slow_redraw_waits_twice_as_long_as_it_took():
+    """A redraw taking d seconds holds the next one off for 2 d, so a slow page keeps up with the samples."""
+    from labkit.hardware.interface import Sample
+    from labkit.hardware.recorder import RunPlot
+
+    now = [0.0]
+    plot = RunPlot("slow", every=1, clock=lambda: now[0])
+    rescale = plot.ax_u.autoscale_view
+
+    def slow_rescale(*args, **kw):   # each redraw takes 0.1 s of the fake clock
+        now[0] += 0.1
+        rescale(*args, **kw)
+
+    plot.ax_u.autoscale_view = slow_rescale
+    for k in range(20):         # a sample every 50 ms
+        plot.add(Sample(t=0.05 * k, seq=k, counts=0, omega=0.0, u=0.0, i=0.0, setpoint=0.0, fault=0))
+        now[0] += 0.05
+    assert len(plot.t) == 20                        # every sample kept
+    assert 4 <= plot.redraws <= 6                   # about one in three periods, not 20
+
+
+def test_run_plot_draws_the_setpoint_of_a_closed_loop_run():
+    from labkit.hardware.runs import run_pi_steps
+    from labkit.hardware.recorder import RunPlot
+
+    plot = RunPlot("pi", every=5)
+    with SimulatedMotor(PARAMS) as m:
+        got = run_pi_steps(m, 0.5, 0.16, [(0.0, 0.0), (0.5, 10.0)], duration=1.5, on_sample=plot.add)
+    plot.redraw()
+    assert plot.line_sp.get_visible() and list(plot.line_sp.get_data()[1]) == [s.setpoint for s in got]
+    assert "setpoint" in [t.get_text() for t in plot.ax_w.get_legend().get_texts()]
+    assert not RunPlot("pi", setpoint=False).setpoint_shown and RunPlot("pi", setpoint=True).setpoint_shown
 
 
 def test_open_kit_uses_the_simulated_arduino_and_stops_it():
@@ -276,3 +313,32 @@ def test_step_recording_holds_exactly_the_run(rig, tmp_path):
     assert len(df) == len(got)
     np.testing.assert_array_equal(df["counts"], [s.counts for s in got])
     assert set(np.round(df.u, 1)) <= {2.0, 10.0}
+
+
+def test_a_slow_live_plot_does_not_delay_a_step_or_a_setpoint(tmp_path):
+    """Lesson 06 on the simulated Arduino (real time): the planned step at 1.0 s and setpoint at
+    0.5 s land where planned (within one sample) although every sample's plot takes longer than a
+    sample period, holding the interpreter (issue 18: they had come at 1.15-1.70 s and 0.75-1.05 s)."""
+    need_firmware()
+    from labkit.fitting.fopdt import find_step
+    from labkit.hardware.runs import run_pi_steps, run_step
+    from labkit.measurement.files import load_measurement
+
+    def slow_plot(sample):                  # 70 ms per 50 ms sample, 20 ms of it holding the GIL
+        time.sleep(0.05)
+        t = time.perf_counter()
+        while time.perf_counter() - t < 0.02:
+            pass
+
+    with SimulatedArduino(PARAMS, realtime=True) as board, open_motor(board.port, watchdog=5.0) as m:
+        got = run_step(m, 2.0, 10.0, at=1.0, duration=2.0, record=tmp_path / "step.csv", on_sample=slow_plot)
+        pi = run_pi_steps(m, 0.52, 0.157, [(0.0, 0.0), (0.5, 10.0)], duration=1.0, record=tmp_path / "pi.csv",
+                          on_sample=slow_plot)
+    step = load_measurement(tmp_path / "step.csv")
+    assert len(step) == len(got) == 40
+    w = find_step(step.t, step.u, step.omega)
+    assert abs(w.t_step - 1.0) <= 0.05 + 1e-9, (w.t_step, step.u.tolist())
+    run = load_measurement(tmp_path / "pi.csv")
+    assert len(run) == len(pi) == 20
+    t_sp = float(run.t[run.setpoint > 0].iloc[0])
+    assert 0.5 - 1e-9 <= t_sp <= 0.55 + 1e-9, (t_sp, run.setpoint.tolist())

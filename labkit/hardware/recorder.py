@@ -36,6 +36,7 @@ import math
 import os
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 from labkit.errors import DataFileError, ParameterError
@@ -197,9 +198,21 @@ class RunPlot:
         Redraw after this many new samples (default 5: 4 redraws per second at Ts = 50 ms).
     reference : DataFrame or dict, optional
         A curve to draw under the data (``t`` [s], ``omega`` [rad/s]), e.g. the simulation.
+    setpoint : bool, optional
+        Draw the setpoint [rad/s]: True, False (an open-loop run has none), or None (default):
+        from the first sample whose setpoint is not 0.
+    clock : callable() -> float
+        Monotonic time [s] (default :func:`time.monotonic`; tests pass a fake one).
+
+    Notes
+    -----
+    Redrawing costs time (tens of ms, more on a busy computer or in a notebook page), so after
+    a redraw that took ``d`` seconds the next one waits at least ``2 d``: the plot takes at most a
+    third of the time and keeps up with the samples (it skips redraws, never samples).
     """
 
-    def __init__(self, title: str = "run", every: int = 5, reference=None) -> None:
+    def __init__(self, title: str = "run", every: int = 5, reference=None, setpoint: bool | None = None,
+                 clock=None) -> None:
         import ipywidgets as W
 
         from labkit.live import new_figure
@@ -207,6 +220,10 @@ class RunPlot:
         if not isinstance(every, int) or isinstance(every, bool) or every < 1:
             raise ParameterError(f"every must be a whole number of samples >= 1, got {every!r}.")
         self.every = every
+        self.show_setpoint = setpoint
+        self.clock = clock or time.monotonic
+        self._next_draw = -math.inf       # [s] of self.clock: no redraw before
+        self._since = 0                   # samples added since the last redraw
         self.fig, (self.ax_w, self.ax_u) = new_figure(2, 1, figsize=(8, 5), sharex=True)
         self.fig.suptitle(title)
         self.t: list[float] = []
@@ -222,7 +239,7 @@ class RunPlot:
         self.ax_w.set_ylabel("speed [rad/s]")
         self.ax_u.set_ylabel("voltage [V]")
         self.ax_u.set_xlabel("t [s]")
-        self.ax_w.legend(loc="lower right")
+        self._legend()
         self.redraws = 0
         self.output = W.Output()
 
@@ -234,16 +251,19 @@ class RunPlot:
         self.omega.append(sample.omega)
         self.u.append(sample.u)
         self.sp.append(sample.setpoint)
-        if len(self.t) % self.every == 0:
+        self._since += 1
+        if self._since >= self.every and self.clock() >= self._next_draw:
             self.redraw()
 
     def redraw(self) -> None:
         """Update the lines with all samples so far and show the figure."""
         from labkit.live import _in_kernel
 
+        start = self.clock()
         self.line_w.set_data(self.t, self.omega)
         self.line_sp.set_data(self.t, self.sp)
         self.line_u.set_data(self.t, self.u)
+        self._legend()
         for ax in (self.ax_w, self.ax_u):
             ax.relim()
             ax.autoscale_view()
@@ -254,6 +274,20 @@ class RunPlot:
             with self.output:
                 self.output.clear_output(wait=True)
                 display(self.fig)
+        now = self.clock()
+        self._next_draw = now + 2.0 * (now - start)
+        self._since = 0
+
+    @property
+    def setpoint_shown(self) -> bool:
+        """Whether the setpoint line is drawn (see ``setpoint``)."""
+        if self.show_setpoint is not None:
+            return bool(self.show_setpoint)
+        return any(sp != 0 for sp in self.sp)
+
+    def _legend(self) -> None:
+        self.line_sp.set_visible(self.setpoint_shown)
+        self.ax_w.legend(handles=[ln for ln in self.ax_w.lines if ln.get_visible()], loc="lower right")
 
     def _ipython_display_(self) -> None:
         from IPython.display import display

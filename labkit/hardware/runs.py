@@ -83,35 +83,90 @@ def run_pi_steps(motor, kc: float, ti: float, setpoints, *, duration: float, ant
 
 
 def _run(motor, start, duration: float, events, on_sample, record) -> list:
-    """``start()``, then the schedule; 0 V at the end and on any error (the error goes on)."""
+    """``start()``, then the schedule; 0 V at the end and on any error (the error goes on).
+
+    The samples the live plot (``on_sample``) has not taken yet when the run ends are given to
+    it after the motor is at 0 V and the recording closed: a slow plot never lengthens a run.
+    """
+    def finish() -> None:
+        if record is not None:
+            motor.stop_recording(complete=True)  # the file holds exactly the run: not the 0 V sample after it
+        motor.stop()
+
     try:
         start()
-        out = _run_schedule(motor, duration, events, on_sample)
+        out, late = _run_schedule(motor, duration, events, on_sample, finish)
     except BaseException:
         _stop_quietly(motor)
         raise
-    if record is not None:
-        motor.stop_recording(complete=True)  # the file holds exactly the run: not the 0 V sample after it
-    motor.stop()
+    for s in late:
+        on_sample(s)
     return out
 
 
-def _run_schedule(motor, duration: float, events, on_sample) -> list:
+_END = object()
+
+
+def _run_schedule(motor, duration: float, events, on_sample, finish=None) -> tuple[list, list]:
     """Read ``duration`` [s] of samples; run each ``(time [s], action)`` at the first sample at
-    least ``time`` after the first one (half a period early counts). Returns the samples."""
+    least ``time`` after the first one (half a period early counts); ``finish()`` right after the
+    last sample (closing the recording, 0 V).
+
+    The samples are read, and the actions run, in a thread of their own as the samples arrive,
+    while this thread feeds them to ``on_sample``: a live plot that takes longer than a sample
+    period to redraw (a busy computer, a notebook page) delays only itself, never a step or a
+    setpoint change (issue 18: a setpoint planned for 0.5 s had come at 0.75 s, and at 1.05 s on
+    a busy machine). Returns all the samples and those ``on_sample`` has not had yet.
+    """
+    import queue
+    import threading
+
     out: list = []
-    nxt = 0
-    t0 = None
-    for s in motor.samples(duration):
-        _check_fault(s)
-        t0 = s.t if t0 is None else t0
-        while nxt < len(events) and s.t - t0 >= events[nxt][0] - 0.5 * motor.sample_time:
-            events[nxt][1]()
-            nxt += 1
-        out.append(s)
-        if on_sample is not None:
-            on_sample(s)
-    return out
+    feed: queue.Queue = queue.Queue()
+    stop, done = threading.Event(), threading.Event()
+
+    def pump() -> None:
+        try:
+            nxt = 0
+            t0 = None
+            for s in motor.samples(duration):
+                _check_fault(s)
+                t0 = s.t if t0 is None else t0
+                while nxt < len(events) and s.t - t0 >= events[nxt][0] - 0.5 * motor.sample_time:
+                    events[nxt][1]()
+                    nxt += 1
+                out.append(s)
+                feed.put(s)
+                if stop.is_set():
+                    return
+            if finish is not None:
+                finish()
+        except BaseException as exc:  # noqa: B036 - handed to the caller's thread and raised there
+            feed.put(exc)
+        finally:
+            done.set()
+            feed.put(_END)
+
+    reader = threading.Thread(target=pump, name="labkit-run-schedule", daemon=True)
+    reader.start()
+    late: list = []
+    try:
+        while True:
+            item = feed.get()
+            if item is _END:
+                break
+            if isinstance(item, BaseException):
+                raise item
+            if done.is_set():           # the run is over: what is left waits until the motor is at 0 V
+                late.append(item)
+            elif on_sample is not None:
+                on_sample(item)
+    except BaseException:
+        stop.set()                      # Ctrl-C or a failing plot: the reader ends with its next sample
+        reader.join(timeout=max(1.0, 4 * motor.sample_time))
+        raise
+    reader.join()
+    return out, (late if on_sample is not None else [])
 
 
 def _stop_quietly(motor) -> None:
