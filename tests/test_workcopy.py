@@ -69,13 +69,13 @@ def test_update_never_overwrites_the_students_work(course, tmp_path):
     assert (work / "01-a.ipynb").read_text() == "lesson a v1 + MY ANSWERS"
     new = work / "01-a (updated 2026-12-16).ipynb"
     assert new.read_text() == "lesson a v2"
-    assert r.arrived == [("01-a.ipynb", new.name)]
+    assert r.arrived == [("01-a.ipynb", new.name, "edited or ran")]   # not a notebook's JSON: bytes only
     assert r.updated == ["02-b.ipynb"] and (work / "02-b.ipynb").read_text() == "lesson b v2"
     assert r.added == ["04-d.ipynb"] and (work / "04-d.ipynb").read_text() == "lesson d v1"
     assert (work / "results.json").read_text() == '{"mine": 1}'
     assert (work / "runs" / "step.csv").read_text() == "my data"
     msg = r.message()
-    assert new.name in msg and "unchanged" in msg
+    assert new.name in msg and "stays as you left it" in msg and "unchanged" not in msg
     assert new.name in (work / NOTES).read_text()
     # running again offers nothing new, only a reminder; the student's file is still theirs
     r2 = sync(course, work, today=DAY)
@@ -84,7 +84,7 @@ def test_update_never_overwrites_the_students_work(course, tmp_path):
     # a third version the same day gets its own name; the earlier copy is kept
     (course / "01-a.ipynb").write_text("lesson a v3")
     r3 = sync(course, work, today=DAY)
-    assert r3.arrived == [("01-a.ipynb", "01-a (updated 2026-12-16 2).ipynb")]
+    assert r3.arrived == [("01-a.ipynb", "01-a (updated 2026-12-16 2).ipynb", "edited or ran")]
     assert new.read_text() == "lesson a v2"
     assert (work / "01-a (updated 2026-12-16 2).ipynb").read_text() == "lesson a v3"
     assert (work / "01-a.ipynb").read_text() == "lesson a v1 + MY ANSWERS"
@@ -96,6 +96,92 @@ def test_a_student_who_edits_an_unchanged_lesson_keeps_it(course, tmp_path):
     (work / "03-c.ipynb").write_text("my version")
     r = sync(course, work, today=DAY)             # course unchanged
     assert not r.changed and (work / "03-c.ipynb").read_text() == "my version"
+
+
+def notebook(*sources: str) -> str:
+    """A lesson notebook's JSON, committed without outputs, with these code cells."""
+    cells = [{"cell_type": "code", "execution_count": None, "id": f"c{k}", "metadata": {}, "outputs": [],
+              "source": src.splitlines(keepends=True)} for k, src in enumerate(sources)]
+    return json.dumps({"cells": cells, "metadata": {}, "nbformat": 4, "nbformat_minor": 5}, indent=1) + "\n"
+
+
+def run_and_save(path: Path) -> None:
+    """What running a lesson and saving it in JupyterLab does: outputs, execution counts, cell
+    metadata and the widget state change; no cell's source does."""
+    doc = json.loads(path.read_text())
+    for k, c in enumerate(doc["cells"]):
+        c["execution_count"] = k + 1
+        c["outputs"] = [{"output_type": "stream", "name": "stdout", "text": ["ran\n"]}]
+        c["metadata"]["execution"] = {"iopub.status.idle": "2026-12-16T10:00:00Z"}
+    doc["metadata"]["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": {}}}
+    path.write_text(json.dumps(doc))
+
+
+def test_a_lesson_the_student_only_ran_is_updated_in_place_and_said_so(tmp_path):
+    course, work = tmp_path / "notebooks", tmp_path / "work"
+    course.mkdir()
+    (course / "02-b.ipynb").write_text(notebook("x = ...   # your answer", "print(x)"))
+    (course / "03-c.ipynb").write_text(notebook("y = ...", "print(y)"))
+    sync(course, work, today=DAY)
+    assert json.loads((work / MANIFEST).read_text())["files"]["02-b.ipynb"]["source_sha256"] == \
+        workcopy.source_sha256(course / "02-b.ipynb")
+    run_and_save(work / "02-b.ipynb")                                   # ran, saved, not edited
+    run_and_save(work / "03-c.ipynb")
+    mine = notebook("y = 42   # my answer", "print(y)")
+    (work / "03-c.ipynb").write_text(mine)                              # edited
+    for name in ("02-b.ipynb", "03-c.ipynb"):                           # new course versions
+        (course / name).write_text(notebook("# a clearer hint", *[
+            "".join(c["source"]) for c in json.loads((course / name).read_text())["cells"]]))
+    r = sync(course, work, today=DAY)
+    assert r.updated_run == ["02-b.ipynb"] and r.updated == []
+    assert (work / "02-b.ipynb").read_text() == (course / "02-b.ipynb").read_text()   # in place
+    assert not list(work.glob("02-b (updated*"))
+    assert r.arrived == [("03-c.ipynb", "03-c (updated 2026-12-16).ipynb", "edited")]
+    assert (work / "03-c.ipynb").read_text() == mine
+    msg = r.message()
+    assert "you had run them, not edited them" in msg and "02-b.ipynb" in msg
+    assert "you edited '03-c.ipynb'" in msg and "edited or ran" not in msg
+    # once updated, the lesson is handed out again: run it again, the next version comes in place too
+    run_and_save(work / "02-b.ipynb")
+    (course / "02-b.ipynb").write_text(notebook("# v3", "x = ...", "print(x)"))
+    assert sync(course, work, today=DAY).updated_run == ["02-b.ipynb"]
+
+
+def test_a_manifest_without_source_hashes_says_edited_or_ran(tmp_path):
+    """A working copy made by an older labkit knows only the bytes handed out: it cannot tell."""
+    course, work = tmp_path / "notebooks", tmp_path / "work"
+    course.mkdir()
+    (course / "02-b.ipynb").write_text(notebook("x = ..."))
+    sync(course, work, today=DAY)
+    doc = json.loads((work / MANIFEST).read_text())
+    del doc["files"]["02-b.ipynb"]["source_sha256"]
+    (work / MANIFEST).write_text(json.dumps(doc))
+    run_and_save(work / "02-b.ipynb")
+    (course / "02-b.ipynb").write_text(notebook("# v2", "x = ..."))
+    r = sync(course, work, today=DAY)
+    assert r.arrived == [("02-b.ipynb", "02-b (updated 2026-12-16).ipynb", "edited or ran")]
+    assert "you edited or ran '02-b.ipynb'" in r.message()
+
+
+def test_source_hash_ignores_outputs_and_metadata_only(tmp_path):
+    p = tmp_path / "a.ipynb"
+    p.write_text(notebook("x = 1", "print(x)"))
+    before = workcopy.source_sha256(p)
+    run_and_save(p)
+    assert workcopy.source_sha256(p) == before
+    doc = json.loads(p.read_text())
+    doc["cells"][1]["source"] = ["print(x + 1)"]
+    p.write_text(json.dumps(doc))
+    assert workcopy.source_sha256(p) != before
+    doc["cells"][1]["source"] = "print(x)"                     # a string source is the same cell
+    p.write_text(json.dumps(doc))
+    assert workcopy.source_sha256(p) == before
+    doc["cells"][1]["cell_type"] = "markdown"
+    p.write_text(json.dumps(doc))
+    assert workcopy.source_sha256(p) != before
+    p.write_text("{not json")
+    assert workcopy.source_sha256(p) is None
+    assert workcopy.source_sha256(tmp_path / "notes.txt") is None
 
 
 def test_deleted_lessons_come_back_and_links_are_not_written_through(course, tmp_path):
@@ -174,6 +260,7 @@ def test_fresh_clone_work_in_a_lesson_pull_a_new_version(tmp_path):
     cell["source"] = "".join(cell["source"]).replace("K = ...", "K = 1.234   # my answer", 1)
     (work / "03-step-test.ipynb").write_text(json.dumps(nb, indent=1))
     mine = (work / "03-step-test.ipynb").read_text()
+    run_and_save(work / "04-imc-tuning.ipynb")           # lesson 04 run and saved, not edited
     assert git(clone, "status", "--porcelain") == ""
     # the course publishes a new version of 03 and 04, and a new lesson
     for name, extra in (("03-step-test.ipynb", "a clearer hint"), ("04-imc-tuning.ipynb", "a fixed typo")):
@@ -191,6 +278,7 @@ def test_fresh_clone_work_in_a_lesson_pull_a_new_version(tmp_path):
     assert len(new) == 1 and (work / new[0]).read_text() == (clone / "notebooks" / "03-step-test.ipynb").read_text()
     assert new[0] in out
     assert (work / "04-imc-tuning.ipynb").read_text() == (clone / "notebooks" / "04-imc-tuning.ipynb").read_text()
+    assert not list(work.glob("04-imc-tuning (updated *).ipynb")) and "you had run them" in out
     assert (work / "09-extra.ipynb").is_file()
     assert (work / "runs" / "step-03.csv").is_file() and (work / "results.json").is_file()
 

@@ -8,14 +8,19 @@ versions in by these rules, per file:
 * a lesson the working copy does not have yet is **added**;
 * a lesson the student never changed (its bytes still hash to the version handed
   out) is **updated** in place, silently;
-* a lesson the student changed, whose course version changed too, is left alone:
+* a lesson the student only **ran** (a notebook whose cells, compared without outputs,
+  execution counts and metadata, are still those handed out) is updated in place too, and
+  the student is told that its saved outputs were replaced by the new version;
+* a lesson the student **edited**, whose course version changed too, is left alone:
   the new version **arrives next to it** as ``NAME (updated YYYY-MM-DD).ipynb`` and
   the student is told (printed, and appended to ``LESSON-UPDATES.txt``);
 * the student's own files (``results.json``, ``runs/``, anything not in the course)
   are never touched; a lesson the student deleted is put back.
 
 The SHA-256 of the version handed out is kept per file in a small manifest,
-``.labkit-lessons.json`` in the working copy. The working copy sits at the same
+``.labkit-lessons.json`` in the working copy, for a notebook also the SHA-256 of its cells'
+sources (:func:`source_sha256`). A manifest written before that (no ``source_sha256``) cannot
+tell running from editing: such a lesson is treated as edited, and the message says "edited or ran". The working copy sits at the same
 depth as ``notebooks/`` (``work/`` beside it; ``~/work`` beside ``~/data`` on the
 hub), so the lessons' ``../data`` paths keep working, and results and runs are
 written inside the working copy.
@@ -48,6 +53,27 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def source_sha256(path: Path) -> str | None:
+    """SHA-256 of a notebook's cells as the student wrote them: each cell's type, source and
+    attachments, without outputs, execution counts, ids or metadata (saved widget state, the
+    kernel, collapsed cells). Running a lesson and saving it leaves this unchanged; editing a
+    cell changes it. None for a file that is not a readable notebook."""
+    if path.suffix != ".ipynb":
+        return None
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        cells = [[c.get("cell_type"),
+                  "".join(c["source"]) if isinstance(c.get("source"), list) else c.get("source", ""),
+                  c.get("attachments") or {}] for c in doc["cells"]]
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, AttributeError):
+        return None
+    return hashlib.sha256(json.dumps(cells, sort_keys=True, ensure_ascii=False).encode("utf-8")).hexdigest()
+
+
+def _entry(sha: str, src_sha: str | None) -> dict:
+    return {"sha256": sha, **({"source_sha256": src_sha} if src_sha else {})}
+
+
 def course_files(course_dir: Path) -> list[str]:
     """The lesson files of ``course_dir`` (relative POSIX paths, sorted): regular files only,
     hidden names, symbolic links and lesson outputs (:data:`SKIP_NAMES`) left out."""
@@ -71,15 +97,17 @@ class SyncReport:
     created: bool = False
     added: list[str] = field(default_factory=list)
     updated: list[str] = field(default_factory=list)
+    #: lessons the student had run (not edited): updated in place, their saved outputs replaced
+    updated_run: list[str] = field(default_factory=list)
     restored: list[str] = field(default_factory=list)
-    #: (the student's file, the new version written next to it)
-    arrived: list[tuple[str, str]] = field(default_factory=list)
+    #: (the student's file, the new version written next to it, "edited" or "edited or ran")
+    arrived: list[tuple[str, str, str]] = field(default_factory=list)
     #: lessons with a new version already offered before (the copy is still there)
     pending: list[tuple[str, str]] = field(default_factory=list)
 
     @property
     def changed(self) -> bool:
-        return bool(self.added or self.updated or self.restored or self.arrived)
+        return bool(self.added or self.updated or self.updated_run or self.restored or self.arrived)
 
     def message(self) -> str:
         """What the student is told, a few lines."""
@@ -93,11 +121,14 @@ class SyncReport:
                 lines.append(f"new lesson file(s): {', '.join(self.added)}")
             if self.updated:
                 lines.append(f"updated (you had not changed them): {', '.join(self.updated)}")
+            if self.updated_run:
+                lines.append(f"updated (you had run them, not edited them; their saved outputs are replaced, "
+                             f"run them again): {', '.join(self.updated_run)}")
             if self.restored:
                 lines.append(f"put back (you had deleted them): {', '.join(self.restored)}")
-            for yours, new in self.arrived:
-                lines.append(f"a new version of {yours!r} arrived next to it as {new!r}; your "
-                             f"{yours!r} is unchanged: compare them and copy over what you need.")
+            for yours, new, how in self.arrived:
+                lines.append(f"a new version of {yours!r} arrived next to it as {new!r}; you {how} {yours!r}, "
+                             "so it stays as you left it: compare the two and copy over what you need.")
             if not lines:
                 lines.append(f"lessons in {where!r} are up to date.")
         for yours, new in self.pending:
@@ -197,25 +228,31 @@ def sync(course_dir: str | os.PathLike, work_dir: str | os.PathLike, *,
     files: dict = manifest["files"]
     for rel in names:
         src, dst = course / rel, work / rel
-        new = _sha256(src)
+        new, new_src = _sha256(src), source_sha256(src)
         entry = files.get(rel)
         if not os.path.lexists(dst):
             _write_atomic(src, dst)
             (report.restored if entry else report.added).append(rel)
-            files[rel] = {"sha256": new}
+            files[rel] = _entry(new, new_src)
             continue
         if not _is_plain_file(dst):
             continue          # the student put a folder or a link there: theirs, left alone
         cur = _sha256(dst)
         handed = entry["sha256"] if entry else None
+        handed_src = entry.get("source_sha256") if entry else None
+        cur_src = source_sha256(dst) if handed_src else None
         if cur == new:
-            files[rel] = {"sha256": new}              # same bytes as the course version
+            files[rel] = _entry(new, new_src)         # same bytes as the course version
         elif new == handed:
-            continue                                  # course unchanged; the student's edits stand
+            continue                                  # course unchanged; the student's work stands
         elif cur == handed:
             _write_atomic(src, dst)                   # never modified: updated silently
             report.updated.append(rel)
-            files[rel] = {"sha256": new}
+            files[rel] = _entry(new, new_src)
+        elif cur_src is not None and cur_src in (handed_src, new_src):
+            _write_atomic(src, dst)                   # run and saved, not edited: updated, and said so
+            report.updated_run.append(rel)
+            files[rel] = _entry(new, new_src)
         else:
             offered = entry.get("offered") if entry else None
             if offered and offered.get("sha256") == new and _is_plain_file(work / offered["path"]):
@@ -223,8 +260,11 @@ def sync(course_dir: str | os.PathLike, work_dir: str | os.PathLike, *,
                 continue
             copy = _updated_name(rel, today, lambda r: os.path.lexists(work / r))
             _write_atomic(src, work / copy)
-            report.arrived.append((rel, copy))
-            files[rel] = {"sha256": handed or "", "offered": {"sha256": new, "path": copy}}
+            # with the handed-out cells' hash, a difference in them is an edit; without it (a
+            # file that is not a notebook, or an old manifest) the bytes differ for either reason
+            how = "edited" if handed_src or not rel.endswith(".ipynb") else "edited or ran"
+            report.arrived.append((rel, copy, how))
+            files[rel] = {**_entry(handed or "", handed_src), "offered": {"sha256": new, "path": copy}}
     tmp = work / f".{MANIFEST}.tmp"
     tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n", encoding="utf-8")
     os.replace(tmp, work / MANIFEST)
