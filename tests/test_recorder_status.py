@@ -70,3 +70,18 @@ def test_cli_step_refuses_an_existing_recording_without_force(tmp_path, capsys, 
     assert main(["step", "--port", "sim", "--out", "s.csv", "--duration", "1.5"]) == 2
     assert "'s.csv' already exists; pass --force" in capsys.readouterr().err
     assert (tmp_path / "s.csv").read_text() == first
+
+
+def test_a_complete_recording_reads_as_complete(tmp_path):
+    """The header says "running" while the run goes on; the loader reports how the file ends."""
+    from labkit.instructor.grading_lessons import _fast_measurement
+
+    rows = "".join(f"{0.05 * k:.2f},1,{0.5 * k}\n" for k in range(12))
+    path = tmp_path / "run.csv"
+    path.write_text(f"# sample_time: 0.05\n# status: running\nt,u,omega\n{rows}# status: complete\n")
+    assert load_measurement(path).attrs["status"] == "complete"
+    assert _fast_measurement(path).attrs["status"] == "complete"
+    cut = tmp_path / "cut.csv"
+    cut.write_text(f"# sample_time: 0.05\n# status: running\nt,u,omega\n{rows}")
+    with pytest.warns(UserWarning, match="cut short"):
+        assert load_measurement(cut).attrs["status"] == "running"

@@ -37,7 +37,7 @@ def _fast_measurement(path: Path):
 
     import pandas as pd
 
-    from labkit.measurement.files import check_measurement, read_metadata
+    from labkit.measurement.files import check_measurement, final_status, read_metadata
 
     try:
         text = path.read_text(encoding="utf-8-sig")
@@ -47,6 +47,7 @@ def _fast_measurement(path: Path):
     meta, k = read_metadata(lines)
     if k >= len(lines):
         return None
+    final_status(meta, lines)
     names = [c.strip() for c in lines[k].split(",")]
     if len(set(names)) != len(names) or not all(re.fullmatch(r"[A-Za-z_]\w*", c) for c in names):
         return None

@@ -225,6 +225,21 @@ def read_metadata(lines: list[str]) -> tuple[dict, int]:
     return meta, k
 
 
+def final_status(meta: dict, lines: list[str]) -> bool:
+    """Put a recording's final status into ``meta``; False for one that was cut short.
+
+    A recording (:mod:`labkit.hardware.recorder`) says ``# status: running`` in its header and,
+    when the run ended normally, ``# status: complete`` as its last line: then ``meta["status"]``
+    becomes ``"complete"`` (what the file says at its end, not what it said when it started).
+    """
+    if meta.get("status") != "running":
+        return True
+    if next((ln.strip() for ln in reversed(lines) if ln.strip()), "") == "# status: complete":
+        meta["status"] = "complete"
+        return True
+    return False
+
+
 def load_measurement(path) -> pd.DataFrame:
     """Read and check a measurement CSV file (format in the module docstring).
 
@@ -258,8 +273,7 @@ def load_measurement(path) -> pd.DataFrame:
         raise _fail(source, "the file has only comment lines and no header row; the first line after the "
                             "'#' lines must name the columns, e.g. 't,u,omega'.")
     _check_meta(meta, source)
-    if meta.get("status") == "running" and next((ln.strip() for ln in reversed(lines) if ln.strip()), "") \
-            != "# status: complete":  # a recording (labkit.hardware.recorder) that did not end normally
+    if not final_status(meta, lines):  # a recording (labkit.hardware.recorder) that did not end normally
         import warnings
 
         warnings.warn(f"{source}: this recording has no final '# status: complete' line: the run was cut "
