@@ -52,3 +52,21 @@ class DeadlineMissed(LabkitError, RuntimeError):
 
 class SimulatorError(DeviceError):
     """The simulated Arduino (simavr harness) is not built, did not start, or stopped unexpectedly."""
+
+
+class CommandFailed(LabkitError, RuntimeError):
+    """A ``labkit`` command run from Python (a notebook cell) exited with a code other than 0.
+
+    The command has already printed why (one ``labkit CMD: error: ...`` line). In IPython only
+    this message is shown, without a traceback: the cell stops, and Run All stops with it.
+    """
+
+    def __init__(self, argv, code: int) -> None:
+        self.argv = list(argv)
+        self.code = int(code)
+        cmd = " ".join(str(a) for a in self.argv)
+        super().__init__(f"`labkit {cmd}` exited with code {self.code}: the line above says why. "
+                         "Fix that, then run this cell again.")
+
+    def _render_traceback_(self) -> list[str]:   # IPython: the message instead of a traceback
+        return [f"CommandFailed: {self}"]

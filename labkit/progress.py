@@ -168,3 +168,13 @@ class Progress:
         self.widget = None
         self._line_len = 0
 
+
+
+def command_progress(title: str, terminal: Callable[[], Callable]) -> Callable:
+    """The progress callback of a ``labkit`` command: the notebook bar when it runs in a kernel.
+
+    A command called from a notebook cell (:func:`labkit.cli.command`) shows a :class:`Progress`
+    bar titled ``title``, not text on stderr (which a notebook shows as a pink, error-looking
+    block); run from a terminal it keeps its own stderr line, ``terminal()``.
+    """
+    return Progress(title) if _in_kernel() else terminal()

@@ -571,20 +571,24 @@ def solve(nb, solutions: dict) -> list[str]:
 def run_cells(cells: list[tuple[str, str]], cwd, env: dict, timeout: float = 300) -> dict[str, list[str]]:
     """Execute ``(notebook, source)`` code cells in order in one IPython kernel (jupyter_client's
     blocking client, as nbval uses); returns each notebook's printed/displayed text. A cell that
-    raises fails the test with the notebook's name and the error."""
+    raises, or shows error text without raising (tests/lesson_outputs.py, as nbval and the browser
+    tests), fails the test with the notebook's name and the error."""
     from jupyter_client.manager import start_new_kernel
+
+    from lesson_outputs import problems
 
     km, kc = start_new_kernel(kernel_name="python3", cwd=str(cwd), env=env)
     texts: dict[str, list[str]] = {}
     try:
         for name, source in cells:
             out = texts.setdefault(name, [])
-            errors = []
+            errors, shown = [], []
 
-            def hook(msg, out=out, errors=errors):
+            def hook(msg, out=out, errors=errors, shown=shown):
                 kind, content = msg["msg_type"], msg["content"]
                 if kind == "stream":
                     out.append(content["text"])
+                    shown.append(("stderr" if content["name"] == "stderr" else "stdout", content["text"]))
                 elif kind in ("execute_result", "display_data"):
                     out.append(content["data"].get("text/plain", ""))
                 elif kind == "error":
@@ -593,6 +597,9 @@ def run_cells(cells: list[tuple[str, str]], cwd, env: dict, timeout: float = 300
             reply = kc.execute_interactive(source, timeout=timeout, output_hook=hook, allow_stdin=False)
             if reply["content"]["status"] != "ok":
                 pytest.fail(f"notebook {name} raised in cell:\n{source[:400]}\n{errors}")
+            found = problems(f"{name}.ipynb", shown)
+            if found:
+                pytest.fail(f"notebook {name} shows error text in cell:\n{source[:400]}\n{found}")
     finally:
         kc.stop_channels()
         km.shutdown_kernel(now=True)

@@ -2,6 +2,6 @@
 Expected mistakes print one line and exit 2; no traceback.
 May import: every layer below and the ground floor."""
 
-from labkit.cli.app import build_parser, main
+from labkit.cli.app import build_parser, command, main
 
-__all__ = ["build_parser", "main"]
+__all__ = ["build_parser", "command", "main"]

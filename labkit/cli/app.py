@@ -11,8 +11,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
-from labkit.errors import LabkitError
+from labkit.errors import CommandFailed, LabkitError
 
 # (module that registers the subcommand(s)). Add one line per command module.
 COMMAND_MODULES = [
@@ -52,15 +53,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _one_line_warnings(command: str) -> None:
-    """Print warnings as one ``labkit COMMAND: warning: ...`` line each."""
-    import warnings
-
+def _one_line_warnings(command: str):
+    """Print warnings as one ``labkit COMMAND: warning: ...`` line each; returns the previous
+    ``warnings.showwarning`` (restored when the command ends: a notebook's own warnings stay its own)."""
     def show(message, category, filename, lineno, file=None, line=None):
         text = " ".join(str(message).split())
         print(f"labkit {command}: warning: {text}", file=sys.stderr)
 
-    warnings.showwarning = show
+    previous, warnings.showwarning = warnings.showwarning, show
+    return previous
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError:  # not the main thread
             pass
     args = None
+    showwarning = warnings.showwarning
     try:
         parser = build_parser()
         try:
@@ -86,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         if not getattr(args, "func", None):
             parser.print_help()
             return 2
-        _one_line_warnings(args.command)
+        showwarning = _one_line_warnings(args.command)
         return int(args.func(args) or 0)
     except LabkitError as exc:
         print(f"labkit {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
@@ -105,6 +107,22 @@ def main(argv: list[str] | None = None) -> int:
         print(f"labkit {getattr(args, 'command', '')}: error: out of memory; use a smaller input or "
               "shorter run.", file=sys.stderr)
         return 2
+    finally:
+        warnings.showwarning = showwarning
+
+
+def command(argv) -> None:
+    """Run one ``labkit`` command from Python (a notebook cell) as from a terminal.
+
+    ``command(["survey", "answers.csv", "--out", "figs"])`` is ``labkit survey answers.csv --out figs``:
+    the same output and files. Unlike :func:`main`, which returns the exit code, a command that
+    fails (any exit code but 0) raises :class:`~labkit.errors.CommandFailed` after its one-line
+    message, so the cell stops with an error instead of carrying on as if it had worked.
+    """
+    argv = [str(a) for a in argv]
+    code = main(argv)
+    if code != 0:
+        raise CommandFailed(argv, code)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -120,7 +120,9 @@ class Counter:
 
 
 def run(args: argparse.Namespace) -> int:
-    counter = Counter()
+    from labkit.progress import command_progress
+
+    counter = command_progress("labkit diagnose", Counter)   # a bar in a notebook, stderr on a terminal
     try:
         return _run(args, counter)
     except KeyboardInterrupt:
@@ -131,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
         counter.close()
 
 
-def _run(args: argparse.Namespace, counter: Counter) -> int:
+def _run(args: argparse.Namespace, counter) -> int:
     from labkit.errors import ParameterError
     from labkit.discovery.search import diagnose
     from labkit.discovery.fitters import fitter_for

@@ -39,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="class summary chart (default: next to --out, named <out>-summary.png)")
     p.add_argument("--time-limit", type=float, default=None, metavar="S",
                    help="seconds one submission may take before its row says so (default 30)")
-    p.add_argument("--quiet", action="store_true", help="no progress counter on stderr")
+    p.add_argument("--quiet", action="store_true", help="no progress counter on stderr (in a notebook: no bar)")
     add_force(p, "grades table and chart")
     p.set_defaults(func=run, on_interrupt="grades.csv was not written (an existing one is unchanged)")
 
@@ -64,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
     from labkit import safefiles
     from labkit.errors import ParameterError
     from labkit.instructor.grading import DEFAULT_TIME_LIMIT, grade
+    from labkit.progress import command_progress
 
     jobs = checks.count("--jobs", args.jobs, 1, 64)
     limit = DEFAULT_TIME_LIMIT if args.time_limit is None else \
@@ -86,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         if p.parent.exists():
             safefiles.check_output(p, force=args.force, what=what)
     lessons = [x.strip() for x in args.lessons.split(",") if x.strip()] if args.lessons else None
-    progress = None if args.quiet else _progress(sys.stderr)
+    progress = None if args.quiet else command_progress("grading", lambda: _progress(sys.stderr))
     grades = grade(subs, args.key, lessons, jobs=jobs, progress=progress, time_limit=limit)
     for folder in dict.fromkeys(created):
         os.makedirs(folder, exist_ok=True)
