@@ -325,6 +325,17 @@ def _first_crossing(t, y, level, rising) -> float:
     return float(t[j - 1] + (t[j] - t[j - 1]) * (-s0 / (s1 - s0)))
 
 
+#: The unit of each :func:`step_metrics` value.
+METRIC_UNITS = {"overshoot": "%", "rise_time": "s", "settling_time": "s", "time_constant": "s", "IAE": "rad",
+                "max_abs_u": "V", "time_saturated": "s"}
+
+
+def metric_label(name: str) -> str:
+    """A :func:`step_metrics` name with its unit, for tables: ``"overshoot [%]"``."""
+    unit = METRIC_UNITS.get(name)
+    return f"{name} [{unit}]" if unit else name
+
+
 def step_metrics(result: ClosedLoopResult, *, signal: str = "true", band: float = 0.02,
                  t_step: float | None = None) -> dict:
     """Overshoot, rise and settling time, IAE, max |u| and time in saturation of a run.

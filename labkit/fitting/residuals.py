@@ -356,7 +356,7 @@ def plot_overlay(ax, c: Comparison, others: dict | None = None) -> dict:
         lines[label] = ax.plot(c.t, yhat, lw=1.0, label=label)[0]
     ax.set_xlabel("t [s]")
     ax.set_ylabel("omega [rad/s]")
-    ax.legend(loc="upper right", fontsize="small")
+    ax.legend(loc="upper right", fontsize=9)
     return lines
 
 
@@ -398,6 +398,6 @@ def plot_residuals(axes, c: Comparison) -> dict:
     ax = axes[7]
     art["cross_correlation"] = ax.stem(xl, xr)
     ax.axhspan(-xb, xb, color="C1", alpha=0.2)
-    ax.set_xlabel("lag [samples] (input before residual > 0)")
+    ax.set_xlabel("lag [samples]\n(input before residual > 0)")   # two lines: one was cut at the figure's edge
     ax.set_ylabel("cross-corr. with u")
     return art

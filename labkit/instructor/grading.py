@@ -160,10 +160,10 @@ class ClassGrades:
         ax1.barh(names, vals, color=["#2166ac" if v >= 50 else "#b2182b" for v in vals])
         for y, (n, v) in enumerate(zip(names, vals)):
             k, g = rates[n]
-            ax1.text(min(v, 100) + 1, y, f"{k}/{g}", va="center", fontsize=8)
+            ax1.text(min(v, 100) + 1, y, f"{k}/{g}", va="center", fontsize=9)
         ax1.set_xlim(0, 112)
         ax1.set_xlabel("students passing [%]")
-        ax1.tick_params(axis="y", labelsize=8)
+        ax1.tick_params(axis="y", labelsize=9)
         ax1.set_title("pass rate per item")
         hist = self.score_histogram()
         total = len(self.items)

@@ -36,6 +36,7 @@ import os
 from pathlib import Path
 
 from labkit.errors import DataFileError, ParameterError
+from labkit.lessons.printing import say
 
 SCHEMA_PREFIX = "labkit-results/"
 SCHEMA_VERSION = 1
@@ -271,5 +272,6 @@ def export(lesson: str, values: dict, data_files=(), *, path: str | os.PathLike 
     if verbose:
         print(f"saved {lesson} results to {str(p)!r} ({len(files)} data file(s))")
     for name in missing:
-        print(f"✗ {name} has no value yet (still ...): saved as missing. Fill it in and run this cell again.")
+        say(f"✗ {name} has no value yet (still ...): saved as missing. Fill it in and run this cell again.",
+            hang=2)
     return p

@@ -316,14 +316,14 @@ def plot_diverging(data: SurveyData, ax=None, title: str = "Response distributio
                 label=f"{value} {LIKERT[value]}")
         for yy, ww, ll in zip(y, w, left):
             if ww >= 6:
-                ax.text(ll + ww / 2, yy, f"{ww:.0f}", ha="center", va="center", fontsize=8,
+                ax.text(ll + ww / 2, yy, f"{ww:.0f}", ha="center", va="center", fontsize=9,
                         color="white" if j in (0, 4) else "black")
         left = left + w
     labels = [f"{k}. " + textwrap.shorten(q, 70, placeholder="...") for k, q in enumerate(data.questions, 1)]
-    ax.set_yticks(y, ["\n".join(textwrap.wrap(lbl, 38)) for lbl in labels], fontsize=8)
+    ax.set_yticks(y, ["\n".join(textwrap.wrap(lbl, 38)) for lbl in labels], fontsize=9)
     for yy, nn in zip(y, n):
         ax.annotate(f"n={nn}", (1.0, yy), xycoords=("axes fraction", "data"), xytext=(4, 0),
-                    textcoords="offset points", va="center", fontsize=8)
+                    textcoords="offset points", va="center", fontsize=9)
     lim = max(50.0, float(np.max(np.abs(np.r_[left, -(share[:, 0] + share[:, 1] + share[:, 2] / 2)]))) + 5)
     ax.set_xlim(-lim, lim)
     ax.axvline(0, color="black", lw=0.8)
@@ -333,7 +333,7 @@ def plot_diverging(data: SurveyData, ax=None, title: str = "Response distributio
     ax.set_xlabel("share of answers [%]  (left: 1-2 and half of 3, right: half of 3 and 4-5)")
     ax.set_title(title)
     handles, texts = ax.get_legend_handles_labels()
-    fig.legend(handles, texts, ncol=5, loc="outside lower center", fontsize=8, frameon=False)
+    fig.legend(handles, texts, ncol=5, loc="outside lower center", fontsize=9, frameon=False)
     return fig
 
 

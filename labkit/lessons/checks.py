@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import math
 
+from labkit.lessons.printing import say
+
 
 class CheckResult:
     """The outcome of a check: truthy when right; ``message`` holds the printed line.
@@ -39,7 +41,7 @@ class CheckResult:
 
 
 def _say(ok: bool, message: str) -> CheckResult:
-    print(message)
+    say(message, hang=2)          # wrapped at spaces: a long reason does not break inside a word
     return CheckResult(ok, message)
 
 
@@ -62,12 +64,13 @@ def check_close(name: str, answer, expected: float, rtol: float = 0.05, *, unit:
     hint : what to look at when the answer is off
     """
     u = f" {unit}" if unit else ""
+    in_unit = f" (in {unit})" if unit else ""
     if answer is None or answer is Ellipsis:
-        return _say(False, f"✗ {name}: no answer yet. Replace the ... with your value" + (f" (in{u})." if u else "."))
+        return _say(False, f"✗ {name}: no answer yet. Replace the ... with your value{in_unit}.")
     try:
         a = float(answer)
     except (TypeError, ValueError):
-        return _say(False, f"✗ {name}: {answer!r} is not a number. Enter a number{u}.")
+        return _say(False, f"✗ {name}: {answer!r} is not a number. Enter a number{in_unit}, without quotes.")
     if not math.isfinite(a):
         return _say(False, f"✗ {name}: {a!r} is not finite.")
     err = abs(a - expected) / max(abs(expected), 1e-300)
@@ -83,3 +86,40 @@ def check_close(name: str, answer, expected: float, rtol: float = 0.05, *, unit:
             break
     return _say(False, f"✗ {name} = {_fmt(a)}{u} is too {direction}: the reference is {_fmt(expected)}{u} "
                        f"({err:.0%} off, {rtol:.0%} allowed).{extra} {hint}".rstrip())
+
+
+#: How a cell that waits for an answer starts its message (the browser tests look for it).
+WAITING = "⏳"
+
+
+def _unanswered(value) -> bool:
+    return value is None or value is Ellipsis
+
+
+def answered(exercise: str, shows: str = "", **answers) -> bool:
+    """Whether the answers a cell's result would give away are set; if not, say what to do first.
+
+    A cell that prints or plots a result the student is asked for runs its display only once
+    the answer is in::
+
+        if answered("Exercise 2", "the simulation's 63.2 % time", tau_from_plot=tau_from_plot):
+            print(f"63.2 % time from the simulation: {measured:.4f} s")
+
+    Parameters
+    ----------
+    exercise : what to answer first, as the lesson names it ("Exercise 2", "Exercises 1-3")
+    shows : what the cell shows once answered (said in the message)
+    **answers : the answer variables by name; ``...`` or None means not answered yet
+
+    Returns
+    -------
+    bool
+        True when every answer is set. Otherwise False, after printing one line that starts
+        with :data:`WAITING` and names the answers still missing.
+    """
+    missing = [name for name, value in answers.items() if _unanswered(value)]
+    if not missing:
+        return True
+    what = f" to see {shows}" if shows else ""
+    say(f"{WAITING} Answer {exercise} first (set {', '.join(missing)}), then run this cell again{what}.", hang=2)
+    return False

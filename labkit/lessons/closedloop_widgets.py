@@ -80,7 +80,7 @@ def sample_time_widget(model=None, *, u0: float = 2.0, u1: float = 10.0) -> Live
     }
     ax.set_xlabel("t [s]")
     ax.set_ylabel("omega [rad/s]")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="lower right", fontsize=9)
     ax.grid(alpha=0.3)
 
     def update(v):
@@ -142,7 +142,7 @@ def imc_widget(K: float, tau: float, td: float = 0.0, *, model=None, setpoint=No
         "u": axu.step([], [], where="post", color="C3", label="u (controller output)")[0],
     }
     ax.set_ylabel("omega [rad/s]")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="lower right", fontsize=9)
     axu.set_ylabel("u [V]")
     axu.set_xlabel("t [s]")
     axu.axhline(12, color="0.7", lw=0.8)
@@ -221,9 +221,12 @@ def windup_widget(scenario: dict | None = None, *, mode: str = "none") -> LiveFi
     axu.set_ylabel("u [V]")
     axi.set_ylabel("I term [V]")
     axi.set_xlabel("t [s]")
-    for a in (ax, axu, axi):
+    # each legend where its curves are not, whatever the step: the speed has risen (lower right
+    # empty), u has come down from its peak (upper right empty); the I term ends high or low
+    # depending on the step, so matplotlib places it at each draw (60 points: cheap)
+    for a, where in ((ax, "lower right"), (axu, "upper right"), (axi, "best")):
         a.grid(alpha=0.3)
-        a.legend(loc="upper right", fontsize=7)
+        a.legend(loc=where, fontsize=9)
     axu.axhline(12, color="0.7", lw=0.8)
 
     def run(mode_name, r1, tt_ratio):

@@ -114,7 +114,7 @@ def effect_explorer(data, baseline: FitResult | None = None, *, effects=CATALOGU
 
     def overlay_legend():
         # above the axes, not over the data: three entries in one row, as the panel's title
-        ax_over.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncols=3, fontsize="x-small",
+        ax_over.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncols=3, fontsize=9,
                        frameon=False, borderaxespad=0.2, handlelength=1.5, columnspacing=1.0)
 
     overlay_legend()
@@ -137,12 +137,13 @@ def effect_explorer(data, baseline: FitResult | None = None, *, effects=CATALOGU
     (l_ac,) = ax_ac.plot(lags, r, "o-", ms=3)
     ax_ac.axhspan(-bound, bound, color="C1", alpha=0.25, label="99 % band (white noise)")
     ax_ac.axhline(0, color="k", lw=0.5)
+    # the band is named in the title, not in a legend (one lay over the autocorrelation)
     ax_ac.set(xlabel="lag [samples]", ylabel="autocorrelation", ylim=(-1.05, 1.05))
-    ax_ac.legend(loc="upper right", fontsize="x-small")
-    for ax in fig.axes:
-        ax.tick_params(labelsize="x-small")
-        ax.xaxis.label.set_size("small")
-        ax.yaxis.label.set_size("small")
+    ax_ac.set_title("shaded: 99 % band of white noise", fontsize=9)
+    for ax in fig.axes:             # 9 pt at least: the figure is shown at 90 dpi
+        ax.tick_params(labelsize=9)
+        ax.xaxis.label.set_size(9)
+        ax.yaxis.label.set_size(9)
 
     controls = {name: W.Checkbox(value=False, description=name, indent=False, layout=W.Layout(width="190px"))
                 for name in effects}        # (ipywidgets' default 300 px would reach under the figure)
@@ -189,12 +190,11 @@ def _draw_bars(ax, history: dict, current: str) -> None:
     ax.barh(rows, values, color=["C0" if lb == current else "0.8" for lb in labels], height=0.7)
     for k, lb in enumerate(labels):
         name = lb if lb == "base" else " ".join("+" + n for n in lb.split(" + ")[1:])
-        ax.text(0.02 * max(values), k, f"{name}  {history[lb]:.3g}", va="center", ha="left",
-                fontsize=6 if len(labels) > 6 else 7)
+        ax.text(0.02 * max(values), k, f"{name}  {history[lb]:.3g}", va="center", ha="left", fontsize=9)
     ax.set_yticks([])
     ax.set_ylim(len(labels) - 0.5, -0.5)          # oldest on top
     ax.set_xlim(0, 1.05 * max(values))
     ax.set(xlabel="RMSE [rad/s]")
-    ax.set_title("RMSE per model version", fontsize="small")
-    ax.tick_params(labelsize="x-small")
-    ax.xaxis.label.set_size("small")
+    ax.set_title("RMSE per model version", fontsize=9)
+    ax.tick_params(labelsize=9)
+    ax.xaxis.label.set_size(9)

@@ -7,6 +7,7 @@ import numpy as np
 
 from labkit.discovery.diagnosis import Diagnosis
 from labkit.discovery.search import diagnose
+from labkit.lessons.printing import say
 from labkit.motor.effects import CATALOGUE
 
 
@@ -20,19 +21,19 @@ def reveal(answer, data, diagnosis: Diagnosis | None = None) -> Diagnosis | None
     instructor's key decides).
     """
     if answer is Ellipsis or answer is None:
-        print("✗ No answer yet: set MY_ANSWER to the effect you think is hidden (or 'none'), then run this "
-              "cell again to see what labkit diagnose says.")
+        say("✗ No answer yet: set MY_ANSWER to the effect you think is hidden (or 'none'), then run this "
+            "cell again to see what labkit diagnose says.", hang=2)
         return None
     if not isinstance(answer, str) or (answer not in CATALOGUE and answer != "none"):
-        print(f"✗ {answer!r} is not an effect name; use one of {list(CATALOGUE)!r} or 'none'.")
+        say(f"✗ {answer!r} is not an effect name; use one of {list(CATALOGUE)!r} or 'none'.", hang=2)
         return None
     d = diagnosis or diagnose(data)
-    print(d.report())
+    say(d.report())
     if answer == d.verdict:
         print(f"\n✓ You and labkit diagnose agree: {answer}.")
     else:
-        print(f"\n✗ Your answer is {answer!r}, labkit diagnose says {d.verdict!r}. Look again at the residual "
-              "plots of both models; your instructor's key decides.")
+        say(f"\n✗ Your answer is {answer!r}, labkit diagnose says {d.verdict!r}. Look again at the residual "
+            "plots of both models; your instructor's key decides.", hang=2)
     return d
 
 
@@ -43,8 +44,8 @@ def plot_chain(ax, diagnosis: Diagnosis) -> None:
     x = np.arange(len(steps))
     ax.bar(x, [r for _, r in steps], color=["0.6"] + ["C0"] * (len(steps) - 1))
     ax.step(x, [r for _, r in steps], where="mid", color="C3", lw=1.2)
-    ax.set_xticks(x, [label.replace(" + ", "\n+ ") for label, _ in steps], fontsize="small")
+    ax.set_xticks(x, [label.replace(" + ", "\n+ ") for label, _ in steps], fontsize=9)
     for j, c in enumerate(diagnosis.chain, start=1):
         ax.annotate(f"{-100 * c.improvement:+.0f} %\ndBIC {c.delta_bic:+.0f}", (j, c.rmse), ha="center",
-                    va="bottom", fontsize="x-small")
+                    va="bottom", fontsize=9)
     ax.set(ylabel="RMSE [rad/s]", title="error along the chain (verdict: " + diagnosis.verdict + ")")

@@ -69,7 +69,7 @@ def model_explorer(params: MotorParams | None = None, duration: float = 1.5) -> 
         # the current axis never shrinks below the start values' 12 V current (like the speed axis):
         # a lower U then shows a lower current instead of the same curve on a rescaled axis
         ax_i.set_ylim(min(0.0, float(np.min(out["i"]))), 1.1 * max(0.1, float(np.max(out["i"])), i_ref_max))
-        ax_s.set_xlim(0, 12)
+        ax_s.set_xlim(0, 12.5)   # the step's final-speed point at 12 V stays whole (not cut by the axes edge)
         ax_s.set_ylim(0, 1.1 * max(1.0, float(ss.max()), float(np.max(ref["omega"]))))
         moving = out["omega"][-1] > 0
         return {

@@ -26,13 +26,15 @@ def wrap(text: str, *, width: int = WIDTH, bullet: str = "", hang: int | None = 
     bullet : str
         Put before the first line ("• "); the continuation lines are indented by its length.
     hang : int, optional
-        Indentation of continuation lines (default: the length of ``bullet``).
+        Indentation of continuation lines (default: the length of ``bullet``), added to the
+        paragraph's own leading spaces (an indented line of a report stays indented when wrapped).
     """
     indent = " " * (len(bullet) if hang is None else hang)
     out = []
     for k, para in enumerate(text.splitlines() or [""]):
         first = bullet if k == 0 else indent
-        out.append(textwrap.fill(para, width=width, initial_indent=first, subsequent_indent=indent,
+        own = " " * (len(para) - len(para.lstrip(" ")))
+        out.append(textwrap.fill(para, width=width, initial_indent=first, subsequent_indent=indent + own,
                                  break_long_words=False, break_on_hyphens=False) or first.rstrip())
     return "\n".join(out)
 
