@@ -18,12 +18,15 @@ $(VENV)/.dev-installed: pyproject.toml | $(BIN)/python
 	$(BIN)/pip install -q -e '.[dev]'
 	touch $@
 
-$(VENV)/.lab-installed: pyproject.toml | $(BIN)/python
-	$(BIN)/pip install -q -e '.[lab,dev]'
-	touch $@
+# JupyterLab defaults the course needs (deploy/lab/README.md: widget state saved in the notebook),
+# where JupyterLab reads them: <venv>/share/jupyter/lab/settings/overrides.d/
+LAB_OVERRIDE := share/jupyter/lab/settings/overrides.d/labkit.json
+$(VENV)/$(LAB_OVERRIDE): deploy/lab/labkit.json | $(BIN)/python
+	install -D -m 644 $< $@
 
-dev: $(VENV)/.dev-installed
-lab-deps: $(VENV)/.lab-installed
+dev: $(VENV)/.dev-installed $(VENV)/$(LAB_OVERRIDE)
+# the dev install has JupyterLab (the browser tests use it): `make lab` installs nothing more
+lab-deps: dev
 
 system-deps:
 	@bash scripts/system-deps.sh
@@ -55,10 +58,12 @@ discovery: dev
 # JupyterLab refuses to run as root unless told; lab PCs and this CI run as root.
 ROOT_FLAG := $(if $(filter 0,$(shell id -u)),--allow-root,)
 
-# the student works in a copy (WORK, ignored by git) of notebooks/: the committed lessons stay clean
+# the student works in a copy (WORK, ignored by git) of notebooks/: the committed lessons stay clean.
+# scripts/lab.py starts JupyterLab there, its log in $(WORK)/.jupyterlab.log, and prints the address
+# with its token as the last line. LAB_ARGS go to `jupyter lab` (README: port and token).
 WORK ?= work
 lab: lab-deps firmware update
-	MPLBACKEND=module://matplotlib_inline.backend_inline $(BIN)/jupyter lab --notebook-dir=$(WORK) $(ROOT_FLAG) $(LAB_ARGS)
+	MPLBACKEND=module://matplotlib_inline.backend_inline $(BIN)/python scripts/lab.py $(WORK) $(ROOT_FLAG) $(LAB_ARGS)
 
 # create the working copy, or bring new lesson versions in (a lesson you changed gets its new version next to it)
 update: dev
@@ -76,7 +81,9 @@ $(HUB_VENV)/.installed: pyproject.toml
 deploy/hub/node_modules/.bin/configurable-http-proxy: deploy/hub/package.json
 	npm install --prefix deploy/hub --no-audit --no-fund --loglevel=error
 	touch $@
-hub-deps: system-deps $(HUB_VENV)/.installed deploy/hub/node_modules/.bin/configurable-http-proxy
+$(HUB_VENV)/$(LAB_OVERRIDE): deploy/lab/labkit.json $(HUB_VENV)/.installed
+	install -D -m 644 $< $@
+hub-deps: system-deps $(HUB_VENV)/.installed $(HUB_VENV)/$(LAB_OVERRIDE) deploy/hub/node_modules/.bin/configurable-http-proxy
 hub: hub-deps
 	@test -n "$(CLASS)" || { echo "make hub: give the class list: make hub CLASS=class.csv" >&2; exit 2; }
 	$(HUB_VENV)/bin/python deploy/hub/run_hub.py --class $(CLASS) $(HUB_ARGS)
