@@ -20,24 +20,56 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 # diagnosis tests, independent searches that take most of the time, are spread one by one.
 SPREAD_ONE_BY_ONE = {"test_diagnose.py"}
 # The longest groups start first (with --no-loadscope-reorder the workers take the groups in this
-# order), so no long one is left running alone at the end; the order inside a file is kept.
-LONGEST_FIRST = ("notebooks", "test_grading.py", "test_hub_e2e.py", "test_diagnose.py")
+# order), so no long one is left running alone at the end; the order inside a file is kept. The
+# browser groups go first: they mostly wait on the page, so the other workers fill the cores.
+LONGEST_FIRST = ("browser", "notebooks", "test_grading.py", "test_hub_e2e.py", "test_diagnose.py")
+
+# The browser tests (tests/browser) run in BROWSER_GROUPS groups at once, a Chromium page each and
+# one JupyterLab for all (tests/browser/conftest.py). The lessons are dealt out heaviest first to
+# the lightest group, by their measured share of the browser part's time (one run, a busy machine);
+# a lesson not listed (a new one) counts as heavy as the heaviest, the other browser tests as 10.
+BROWSER_GROUPS = int(os.environ.get("LABKIT_BROWSER_GROUPS", "2"))
+BROWSER_WEIGHTS = {"01-modelling": 74, "07-model-vs-measurement": 54, "04-imc-tuning": 54, "05-windup": 51,
+                   "03-step-test": 46, "06-hardware-run": 30, "00-getting-started": 27, "08-instructor": 27,
+                   "02-inertia": 25}
 
 
-def _group(item) -> str | None:
+def _browser_groups(items) -> dict:
+    """Item -> browser group name, the lessons balanced by weight over BROWSER_GROUPS groups."""
+    browser = [it for it in items if "browser" in it.path.parts]
+    heaviest = max(BROWSER_WEIGHTS.values())
+
+    def weight(it) -> float:
+        lesson = it.callspec.params.get("name", "") if hasattr(it, "callspec") else ""
+        return BROWSER_WEIGHTS.get(lesson.removesuffix(".ipynb"), heaviest) if lesson else 10
+
+    load = [0.0] * max(1, BROWSER_GROUPS)
+    groups = {}
+    for it in sorted(browser, key=weight, reverse=True):
+        k = load.index(min(load))
+        load[k] += weight(it)
+        groups[it.nodeid] = f"browser-{k}"
+    return groups
+
+
+def _group(item, browser: dict) -> str | None:
+    if item.nodeid in browser:
+        return browser[item.nodeid]
     if item.path.suffix == ".ipynb":
         return "notebooks"
     return None if item.path.name in SPREAD_ONE_BY_ONE else str(item.path)
 
 
 def _rank(item) -> int:
-    name = "notebooks" if item.path.suffix == ".ipynb" else item.path.name
+    name = "notebooks" if item.path.suffix == ".ipynb" else "browser" if "browser" in item.path.parts \
+        else item.path.name
     return LONGEST_FIRST.index(name) if name in LONGEST_FIRST else len(LONGEST_FIRST)
 
 
 def pytest_collection_modifyitems(config, items):
     items.sort(key=_rank)   # stable: the order inside each file is kept
+    browser = _browser_groups(items)
     for item in items:
-        group = _group(item)
+        group = _group(item, browser)
         if group is not None:
             item.add_marker(pytest.mark.xdist_group(group))

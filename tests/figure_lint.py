@@ -17,9 +17,15 @@ MAX_COVERED = 0.02
 
 
 def _data_lines(ax):
-    """The curves of ``ax`` (not reference lines: axhline/axvline and short helper lines)."""
+    """The curves of ``ax`` (not reference lines: axhline/axvline, short helper lines, error bars' caps)."""
+    from matplotlib.container import ErrorbarContainer
+
+    parts = {id(a) for c in ax.containers if isinstance(c, ErrorbarContainer)
+             for a in c.get_children()}
     out = []
     for ln in ax.get_lines():
+        if id(ln) in parts:
+            continue
         x, y = (np.asarray(v, dtype=float) for v in ln.get_data(orig=False))
         if not ln.get_visible() or x.size < 3:
             continue

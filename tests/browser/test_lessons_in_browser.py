@@ -1,11 +1,25 @@
-"""Every lesson in a real JupyterLab in headless Chromium: Run All is clean, every widget follows the page.
+"""Every lesson in a real JupyterLab in headless Chromium, as a student meets it.
 
-For each notebook: open it, Run All, wait until every code cell has run and the
-kernel is idle, then assert there is no traceback and no "Error displaying
-widget". For each widget: its kernel-side value right after drawing must be the
-lesson's value (a slider's JavaScript snapping it to its grid shows here and only
-here); then it is changed through the page (keys, a drag, clicks) and the kernel's
-value must equal what the page shows, and the figure and the numbers must change.
+For each notebook: open it, Run All with the exercises still ``...``, wait until every code
+cell has run and the kernel is idle, then:
+
+* **no error text** in any output (``tests/lesson_outputs.py``: an exception, a line on
+  stderr the lesson does not expect, ``error:``, a traceback, "Error displaying widget", a
+  ``labkit([...])`` command that failed, a printed line that the page breaks inside words);
+* **no spoiler**: no result an exercise asks for is shown before its answer (:data:`SPOILERS`,
+  each computed in the kernel and looked for in the page's text in the usual number formats);
+  the cells that would show one say what to answer first;
+* then the **answers are typed in** (each ``NAME = ...`` cell edited in the page, the solutions
+  of ``tests/test_grading.py``), those cells and every cell that waited are run again: every
+  check says ✓, nothing waits any more, the results now show, still no error text;
+* **widgets**: each one's kernel-side value right after drawing is the lesson's value (a
+  slider's JavaScript snapping it to its grid shows here and only here); then it is changed
+  through the page (keys, a drag, clicks) and the kernel's value must equal what the page shows,
+  and the figure and the numbers must change;
+* **saved lessons reopen with their widgets**: the lesson is saved, then opened in a freshly
+  loaded page (a reload: no widget model left in the browser), where its widgets must show;
+* every figure the lesson made is checked (``tests/figure_lint.py``: fonts of 9 pt at least,
+  nothing cut off, curves named, no legend on the data).
 
 The notebooks run on a temporary copy (see conftest.py); the committed ones stay clean.
 """
@@ -23,6 +37,49 @@ pytestmark = pytest.mark.browser
 
 ROOT = Path(__file__).resolve().parents[2]
 NOTEBOOKS = sorted(p.name for p in (ROOT / "notebooks").glob("[0-9][0-9]-*.ipynb"))
+sys.path.insert(0, str(ROOT / "tests"))
+
+from figure_lint import KERNEL_CHECK  # noqa: E402
+from lesson_outputs import problems as output_problems  # noqa: E402
+from test_grading import SOLUTIONS, STUDENT_WORK  # noqa: E402
+
+#: What a student types for each ``NAME = ...`` of the lessons the grader does not grade.
+UNGRADED = {
+    "00-getting-started": {"counts_per_period": "10 * 0.05 / (2 * np.pi) * 360"},
+    "01-modelling": {
+        "omega_ss_12V": "(motor.Ks * 12 - motor.Ra * motor.Tc) / (motor.Ks**2 + motor.B * motor.Ra)",
+        "tau_from_plot": "hand_crossing(step.t.to_numpy(), step.omega.to_numpy(), 0.632 * step.omega.iloc[-1])",
+        "v_threshold": "motor.Tc * motor.Ra / motor.Ks",
+    },
+}
+#: The answers typed into the page: the graded lessons' solutions, but lesson 06 keeps its kit, the
+#: simulated Arduino (the grader's run switches PORT to the in-process simulator), and its gains are
+#: read off labkit's printed K and tau: on the real-time board, a machine busy enough to delay the
+#: 10 V command into its sample period moves a hand reading of the step by that period.
+ANSWERS = {**UNGRADED, **{name: {k: v for k, v in sol.items() if k != "PORT"} for name, sol in SOLUTIONS.items()}}
+ANSWERS["06-hardware-run"].update({"Kc": "1 / model.K", "Ti": "model.tau"})
+
+#: Results the exercises ask for (kernel expressions, evaluated after Run All): none may be shown,
+#: in any usual number format, before the student's answer.
+SPOILERS = {
+    "00-getting-started": ["10 * 0.05 / (2 * 3.141592653589793) * 360"],
+    "01-modelling": ["float(step.omega.iloc[-1])", "tau_63(step.t, step.omega)", "motor.tau_mechanical",
+                     "motor.Tc * motor.Ra / motor.Ks"],
+    "02-inertia": ["disc(m=0.14, r=0.15)", "plate(0.15, 0.10, 0.05)",
+                   "parallel_axis(plate(0.15, 0.10, 0.05), m=0.15, r_p=0.11)",
+                   "estimate_inertia(tau, EMG30.Ra, EMG30.Ks, EMG30.B)",
+                   "estimate_inertia(tau, EMG30.Ra, EMG30.Ks, EMG30.B) - load.J"],
+    "03-step-test": ["levels.dy / levels.du", "levels.dy / levels.du * 12 / 22.6",
+                     "step_632(step.t, step.u, step.omega).tau", "2 * np.pi / (360 * 0.05)", "ss_fit.u_threshold"],
+    "04-imc-tuning": ["ref.Kc", "metrics['time_constant']"],
+    "05-windup": ["g.Kc * 15", "100 * (1 - table.loc['conditional', 'overshoot'] / table.loc['none', 'overshoot'])"],
+    "06-hardware-run": ["2 * np.pi / (360 * 0.05)", "gains.Kc", "float(run.u[run.t >= run.t.iloc[-1] - 1.0].mean())"],
+    "07-model-vs-measurement": ["fit_percent(y, y_model)"],
+}
+#: Text that gives an answer away as words (lesson 07's verdict is a name).
+SPOILER_TEXT = {"07-model-vs-measurement": [r"verdict: \S+  chain: ", r"labkit diagnose (agree:|says ')"]}
+#: An output that says the cell waits for an answer (labkit.lessons.checks.answered, check_close, reveal).
+WAITS = re.compile(r"⏳|no answer yet|first\.|no value yet", re.IGNORECASE)
 
 #: defined in each kernel: the newest live widget with this description (they are not all named).
 FIND_WIDGET = """
@@ -38,13 +95,14 @@ def __labkit_widget(description):
 class Lesson:
     """One notebook open in the page, with its kernel."""
 
-    def __init__(self, page, lab, name: str) -> None:
-        self.page, self.lab, self.name = page, lab, name
+    def __init__(self, page, course, name: str) -> None:
+        self.page, self.lab, self.name = page, course.lab, name
+        self.path = course.path(name)           # in the served folder
         self.kernel = None
 
     def open(self) -> None:
         # the app's own command (as a double click in the file browser): no page reload per lesson
-        self.page.evaluate("name => window.jupyterapp.commands.execute('docmanager:open', {path: name})", self.name)
+        self.page.evaluate("path => window.jupyterapp.commands.execute('docmanager:open', {path})", self.path)
         self.page.locator(".jp-NotebookPanel .jp-Cell").first.wait_for()
         self.wait_idle(timeout=90)
 
@@ -65,7 +123,7 @@ class Lesson:
                          '.jp-NotebookPanel .jp-OutputArea-output[data-mime-type="application/vnd.jupyter.stderr"]'); }""",
             timeout=timeout * 1000, polling=250)
         self.wait_idle()
-        self.kernel = self.lab.kernel_for(self.name)
+        self.kernel = self.lab.kernel_for(self.path)
         self.kernel.run(FIND_WIDGET)
         return time.monotonic() - t0
 
@@ -73,29 +131,76 @@ class Lesson:
         """Code cells without an execution count (not run)."""
         return self.page.locator(".jp-NotebookPanel .jp-CodeCell .jp-InputPrompt", has_text=re.compile(r"^\[ \]")).count()
 
+    def outputs(self) -> list[tuple[str, str]]:
+        """Every output as the page shows it: (kind, text), kind "stderr" for what the page shows as
+        an error (a stderr stream, an exception), "stdout" for printed text, else what it shows."""
+        shown = self.page.evaluate("""() => [...document.querySelectorAll(
+            '.jp-NotebookPanel .jp-OutputArea-output')].map(e => [e.dataset.mimeType || '', e.innerText])""")
+        kinds = {"application/vnd.jupyter.stderr": "stderr", "application/vnd.jupyter.stdout": "stdout"}
+        return [(kinds.get(mime, mime or "text"), text) for mime, text in shown]
+
     def problems(self) -> list[str]:
-        """Tracebacks, error outputs and widgets that failed to display."""
-        found = []
-        for el in self.page.locator(".jp-NotebookPanel .jp-OutputArea-output"
-                                    "[data-mime-type='application/vnd.jupyter.stderr']").all():
-            text = el.inner_text()
-            if "Traceback" in text or "Error" in text:
-                found.append(text[-1500:])
-        body = self.page.locator(".jp-NotebookPanel").inner_text()
-        if "Error displaying widget" in body:
+        """Error text anywhere in the page's outputs (tests/lesson_outputs.py), widgets that failed to display."""
+        found = output_problems(self.name, self.outputs())
+        if "Error displaying widget" in self.page.locator(".jp-NotebookPanel").inner_text():
             found.append("Error displaying widget")
         return found
 
+    def shown_text(self) -> str:
+        return "\n".join(text for _, text in self.outputs())
+
+    def code_cells(self) -> list[dict]:
+        """Each code cell: its index among all cells, its source and its output text."""
+        return self.page.evaluate("""() => window.jupyterapp.shell.currentWidget.content.widgets
+            .map((c, i) => ({i, type: c.model.type, source: c.model.sharedModel.getSource(),
+                             out: c.model.type === 'code' ? c.outputArea.node.innerText : ''}))
+            .filter(c => c.type === 'code')""")
+
+    def type_answers(self, answers: dict) -> list[int]:
+        """Replace each ``NAME = ...`` in the page by the student's answer; the edited cells' indices."""
+        edited = []
+        for cell in self.code_cells():
+            src = cell["source"]
+            for name, expr in answers.items():
+                src = re.sub(rf"^(\s*){re.escape(name)}\s*=\s*\.\.\.(?=\s|$)", rf"\g<1>{name} = {expr}", src, flags=re.M)
+            if src != cell["source"]:
+                self.page.evaluate("([i, src]) => window.jupyterapp.shell.currentWidget.content.widgets[i]"
+                                   ".model.sharedModel.setSource(src)", [cell["i"], src])
+                edited.append(cell["i"])
+        left = [c["source"] for c in self.code_cells() if re.search(r"^\s*\w+\s*=\s*\.\.\.(?=\s|$)", c["source"], re.M)]
+        assert not left, f"{self.name}: exercises without an answer in ANSWERS: {left!r}"
+        return edited
+
+    def run_cells(self, indices: list[int], timeout: float = 300) -> None:
+        """Run these cells in order, each to its end (Run Selected Cell, as Shift+Enter without moving on)."""
+        self.page.evaluate("""async (idx) => { const nb = window.jupyterapp.shell.currentWidget.content;
+                                for (const i of idx) { nb.activeCellIndex = i; nb.deselectAll();
+                                                       await window.jupyterapp.commands.execute('notebook:run-cell'); } }""",
+                           sorted(indices))
+        self.wait_idle(timeout)
+
+    def spoilers(self, values: list[float]) -> list[str]:
+        """The forms of ``values`` (3 or more significant digits) that the page's outputs show."""
+        text = self.shown_text()
+        return [form for v in values for form in number_forms(v)
+                if re.search(rf"(?<![\d.]){re.escape(form)}(?!\d)", text)]
+
+    def figure_problems(self) -> list[str]:
+        self.kernel.run(f"import sys; sys.path.insert(0, {str(ROOT / 'tests')!r})\n" + KERNEL_CHECK)
+        return self.kernel.eval("__labkit_figure_problems")
+
     def close(self) -> None:
-        """Shut the kernel down and close the tab (saved: it is the temporary copy)."""
+        """Save the lesson (it is the temporary copy) with its widgets' state, then shut its kernel
+        down and close the tab (in this order: a kernel that is gone takes its widget models along)."""
         if self.kernel is not None:
             self.kernel.close()
+        self.page.evaluate("async () => { await window.jupyterapp.commands.execute('docmanager:save'); }")
         for s in self.lab.api("sessions"):
-            if s["path"].endswith(self.name):
+            if s["path"] == self.path:
                 self.lab.delete(f"sessions/{s['id']}")
-        self.page.evaluate("""async () => { const c = window.jupyterapp.commands;
-                                            await c.execute('docmanager:save');
-                                            await c.execute('application:close-all'); }""")
+        self.page.evaluate("""async () => { const w = window.jupyterapp.shell.currentWidget;
+                                            if (w && w.context) { w.context.model.dirty = false; }
+                                            await window.jupyterapp.commands.execute('application:close-all'); }""")
         self.page.locator(".jp-NotebookPanel").first.wait_for(state="detached")
 
     # -- widgets -------------------------------------------------------------------------
@@ -129,6 +234,17 @@ class Lesson:
             if ok or time.monotonic() > deadline:
                 return ok
             self.page.wait_for_timeout(200)
+
+
+def number_forms(v: float) -> set[str]:
+    """How a lesson may print ``v``: fixed and general formats with 3 or more significant digits."""
+    forms = set()
+    for spec in (".3g", ".4g", ".1f", ".2f", ".3f", ".4f", ".2e", ".3e"):
+        text = format(v, spec)
+        digits = text.split("e")[0].lstrip("-").replace(".", "").lstrip("0")
+        if len(digits) >= 3 and "inf" not in text and "nan" not in text:
+            forms.add(text)
+    return forms
 
 
 def slider_readout(lesson: Lesson, description: str) -> float:
@@ -277,24 +393,116 @@ WIDGETS = {"01-modelling.ipynb": widgets_01, "03-step-test.ipynb": widgets_03, "
            "05-windup.ipynb": widgets_05, "07-model-vs-measurement.ipynb": widgets_07}
 
 
+def reopens_with_widgets(page, lab, path: str) -> None:
+    """The saved lesson, opened in a freshly loaded page (no widget model left in the browser): its
+    widgets show (saved in the notebook: deploy/lab/labkit.json), none says "Error displaying widget"."""
+    plugin = lab.get("lab/api/settings/@jupyter-widgets/jupyterlab-manager:plugin")
+    default = plugin["schema"]["properties"]["saveState"]["default"]      # the overrides change the defaults
+    assert plugin["settings"].get("saveState", default) is True, \
+        f"widget state is not saved: {plugin['settings']!r}, default {default!r} (run `make dev`: deploy/lab/labkit.json)"
+    page.evaluate("path => window.jupyterapp.commands.execute('docmanager:open', {path})", path)
+    panel = page.locator(".jp-NotebookPanel")
+    panel.locator(".jp-Cell").first.wait_for()
+    page.wait_for_function("""() => document.querySelectorAll('.jp-NotebookPanel .jupyter-widgets,'
+                                + ' .jp-NotebookPanel .widget-checkbox').length > 0""", timeout=30_000)
+    assert "Error displaying widget" not in panel.inner_text()
+    assert panel.locator(".widget-slider, .widget-checkbox, .widget-toggle-buttons").count() > 0
+    assert panel.locator(".jupyter-widgets img, .widget-output img").count() > 0, "the widget's figure is not shown"
+    for s in lab.api("sessions"):
+        if s["path"] == path:
+            lab.delete(f"sessions/{s['id']}")
+    # closed without saving (opening it can mark it changed: the widgets' state was read into it)
+    page.evaluate("""async () => { const w = window.jupyterapp.shell.currentWidget; w.context.model.dirty = false;
+                                   await window.jupyterapp.commands.execute('application:close-all'); }""")
+    page.locator(".jp-NotebookPanel").first.wait_for(state="detached")
+
+
 @pytest.mark.parametrize("name", NOTEBOOKS)
-def test_lesson_runs_clean_and_its_widgets_follow_the_page(name, lab, page, shots_dir):
-    lesson = Lesson(page, lab, name)
+def test_lesson_runs_clean_waits_for_answers_and_its_widgets_follow_the_page(name, course, page, fresh_page, shots_dir):
+    lesson = Lesson(page, course, name)
     lesson.open()
+    stem = name.removesuffix(".ipynb")
     try:
         seconds = lesson.run_all()
         print(f"{name}: Run All {seconds:.1f} s")
-        assert lesson.problems() == []
+        found = lesson.problems()
+        assert found == [], "\n".join(found)
         assert lesson.unrun() == 0, "Run All stopped before the last cell"
+        # before any answer: no result an exercise asks for, and the cells say what to do first
+        values = [lesson.kernel.eval(f"float({expr})") for expr in SPOILERS.get(stem, [])]
+        assert lesson.spoilers(values) == [], f"shown before the student's answer: {values!r}"
+        for pattern in SPOILER_TEXT.get(stem, []):
+            assert not re.search(pattern, lesson.shown_text()), f"{pattern!r} shown before the answer"
+        waiting = [c["i"] for c in lesson.code_cells() if WAITS.search(c["out"])]
+        assert bool(waiting) == (stem in ANSWERS), f"cells that wait for an answer: {waiting!r}"
+        if stem in ANSWERS:
+            # the student types the answers in and runs those cells and every one that waited
+            lesson.kernel.run(STUDENT_WORK)          # the solutions' own helper functions, as a student's scratch cell
+            edited = lesson.type_answers(ANSWERS[stem])
+            lesson.run_cells(sorted(set(edited) | set(waiting)))
+            found = lesson.problems()
+            assert found == [], "\n".join(found)
+            after = lesson.code_cells()
+            assert [c["out"] for c in after if WAITS.search(c["out"])] == []
+            crosses = [line for c in after for line in c["out"].splitlines() if line.startswith("✗")]
+            assert crosses == [], "a check says the solution is wrong"
+            if values:
+                assert lesson.spoilers(values), "the answered lesson does not show its results (SPOILERS stale?)"
+        assert lesson.figure_problems() == []
         if name in WIDGETS:
             WIDGETS[name](lesson)
     except BaseException:
-        shot = shots_dir / f"{name.removesuffix('.ipynb')}-failure.png"
+        shot = shots_dir / f"{stem}-failure.png"
         page.screenshot(path=str(shot))
         print(f"\nfailure screenshot: {shot}", file=sys.stderr)
         raise
     finally:
         lesson.close()
+    if name in WIDGETS:
+        reopens_with_widgets(fresh_page, course.lab, lesson.path)
+
+
+PLANTED = [
+    # (cell source, what tests/lesson_outputs.py must report)
+    ('import sys\nprint("labkit survey: error: survey chart \'x.png\' already exists; pass --force", file=sys.stderr)',
+     "stderr: labkit survey: error:"),
+    ('print("Traceback (most recent call last):\\n  File \\"x.py\\", line 1")', "error text: Traceback"),
+    ('import warnings\nwarnings.warn("a warning nobody expects")', "stderr: "),
+    # the page shows an exception as it shows stderr: a pink block
+    ('from labkit.cli import command as labkit\nlabkit(["survey", "no-such-file.csv"])',
+     "stderr: CommandFailed: `labkit survey no-such-file.csv` exited with code 2"),
+]
+
+
+def test_a_planted_failing_cell_fails_the_lesson(course, page):
+    """Cells that show an error without raising, and a labkit command exiting with 2, are caught in the page."""
+    import json
+
+    cells = [{"cell_type": "code", "execution_count": None, "id": f"p{k}", "metadata": {}, "outputs": [],
+              "source": src} for k, (src, _) in enumerate(PLANTED)]
+    name = "zz-planted.ipynb"
+    (course.notebooks / name).write_text(json.dumps({"cells": cells, "metadata": {"kernelspec": {
+        "display_name": "Python 3", "language": "python", "name": "python3"}}, "nbformat": 4, "nbformat_minor": 5}))
+    lesson = Lesson(page, course, name)
+    lesson.open()
+    try:
+        lesson.run_all()
+        found = lesson.problems()
+        for _, expected in PLANTED:
+            assert any(p.startswith(expected) for p in found), (expected, found)
+    finally:
+        lesson.close()
+        (course.notebooks / name).unlink()
+
+
+def test_make_lab_prints_the_address_with_its_token_last(lab):
+    """scripts/lab.py (make lab) started this server: the last line it printed is the address to open."""
+    assert lab.address == f"http://127.0.0.1:{lab.port}/lab?token={lab.token}", lab.printed
+    assert any(".jupyterlab.log" in line for line in lab.printed[:-1])
+    import urllib.request
+
+    with urllib.request.urlopen(lab.address, timeout=10) as r:
+        assert r.status == 200 and b"JupyterLab" in r.read()
 
 
 def test_every_lesson_with_widgets_is_checked():
