@@ -1,12 +1,13 @@
 # labkit: two commands on a fresh machine.
 #   make lab   - set up and open the course (simulated motor by default)
-#   make test  - set up and run every test: unit, firmware, hardware-in-the-loop, notebooks
+#   make test  - set up and run every test: unit, firmware, hardware-in-the-loop, notebooks, browser, hub
+#   make check - lint and the fast unit tests (the edit loop)
 PY      ?= python3
 VENV    := .venv
 BIN     := $(VENV)/bin
 export MPLBACKEND := Agg
 
-.PHONY: lab test discovery firmware system-deps venv dev lab-deps bench clean mutate update hub hub-deps
+.PHONY: lab test check discovery firmware system-deps venv dev lab-deps bench clean mutate update hub hub-deps
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -35,20 +36,31 @@ firmware: system-deps
 	$(MAKE) -C firmware
 
 # The tests on TEST_WORKERS pytest-xdist workers (which tests run together, and in what order:
-# tests/conftest.py), then ALONE the ones a busy machine upsets: the fast-simulated Arduino of
-# tests/test_hil_harness.py (the simulation outruns a host that waits for a core and the board's
-# watchdog latches a fault) and the browser tests (one JupyterLab and Chromium, waiting on the page).
-# Both parts always run; make test fails if either failed.
-TEST_WORKERS ?= auto
+# tests/conftest.py): the browser tests in two groups of lessons (a Chromium page each, one shared
+# JupyterLab; they mostly wait on the page, so two workers more than cores keep the cores busy),
+# nbval on the notebooks, the rest. Then ALONE the fast-simulated Arduino of tests/test_hil_harness.py
+# (its simulation outruns a host that waits for a core, and the board's watchdog latches a fault).
+# Both parts always run; make test fails if either failed. The setup (the two venvs, the proxy, the
+# firmware) is built in parallel too: on a fresh clone it is half the time.
+CORES := $(shell nproc 2>/dev/null || echo 2)
+TEST_WORKERS ?= $(shell echo $$(( $(CORES) + 2 )))
 XDIST := -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder
-ALONE := tests/test_hil_harness.py tests/browser
-test: dev firmware hub-deps
-	$(BIN)/ruff check labkit tests benchmarks
+ALONE := tests/test_hil_harness.py
+test:
+	@$(MAKE) --no-print-directory -j3 dev firmware hub-deps
+	$(BIN)/ruff check labkit tests benchmarks scripts
 	status=0; \
 	$(BIN)/python -m pytest -q -p no:cacheprovider $(XDIST) -m "not discovery" tests \
 	    $(addprefix --ignore=,$(ALONE)) --nbval-lax notebooks || status=$$?; \
 	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not discovery" $(ALONE) || status=$$?; \
 	exit $$status
+
+# The edit loop (at most a minute here): lint, then the fast unit tests on every core, without the
+# browser, the notebooks, the class hub, the simulated Arduino and the diagnosis searches (tests
+# marked slow in tests/conftest.py). `make test` runs everything.
+check: dev
+	$(BIN)/ruff check labkit tests benchmarks scripts
+	$(BIN)/python -m pytest -q -p no:cacheprovider -n $(CORES) -m "not (slow or browser or discovery)" tests
 
 # labkit diagnose scored on the independent reference corpus (tests/refsim; issue 9's gate, see the
 # README's corpus section). It passes; it is not in `make test` because it takes 5-13 min here.

@@ -34,6 +34,27 @@ BROWSER_WEIGHTS = {"01-modelling": 74, "07-model-vs-measurement": 54, "04-imc-tu
                    "02-inertia": 25}
 
 
+# `make check` (the edit loop, lint and fast unit tests in a minute) leaves out the tests marked slow
+# here: whole files that search, simulate the Arduino, run a hub or a subprocess pytest, the tests on
+# the simulated Arduino ([hil] and the hil marker), and these single tests (each several seconds).
+SLOW_FILES = {"test_diagnose.py", "test_cli_diagnose.py", "test_hub_e2e.py", "test_hil_harness.py", "test_refsim.py",
+              "test_discovery_corpus.py", "test_sensors.py", "test_canonical.py", "test_lesson_outputs.py",
+              "test_serial_driver.py", "test_cli_hardware.py"}
+SLOW_TESTS = ("test_grading.py::test_submission_from_executed_lesson_notebooks_grades_all_pass",
+              "test_workcopy.py::test_fresh_clone_work_in_a_lesson_pull_a_new_version",
+              "test_attacks.py::test_attack_diagnose_edge", "test_device_interface.py::test_a_slow_live_plot",
+              "test_device_interface.py::test_open_kit_uses_the_simulated_arduino",
+              "test_cli_instructor.py::test_console_script_runs", "test_cli_tune.py::test_console_script",
+              "test_device_interface.py::test_sim_and_board_agree",
+              "test_handout.py::test_a_student_running_the_instructor_commands_gets_nothing")
+
+
+def _slow(item) -> bool:
+    name = item.nodeid.split("/")[-1]
+    return (item.path.name in SLOW_FILES or "[hil" in item.nodeid or item.get_closest_marker("hil") is not None
+            or name.startswith(SLOW_TESTS))
+
+
 def _browser_groups(items) -> dict:
     """Item -> browser group name, the lessons balanced by weight over BROWSER_GROUPS groups."""
     browser = [it for it in items if "browser" in it.path.parts]
@@ -73,3 +94,5 @@ def pytest_collection_modifyitems(config, items):
         group = _group(item, browser)
         if group is not None:
             item.add_marker(pytest.mark.xdist_group(group))
+        if _slow(item):
+            item.add_marker(pytest.mark.slow)

@@ -415,22 +415,30 @@ def _truth_end(path) -> float:
     return -1.0
 
 
-def test_a_host_that_stops_reading_loses_no_line(tmp_path):
-    """The host stops reading while the board streams at Ts = 10 ms (--fast). The lines
-    (~3 kB per second of device time) soon fill the pty's kernel buffer (~20 kB); the harness
-    then stops the simulation until the host reads again, rather than dropping them, so the
-    board's clock stands still. The stall is wall-clock time on purpose: it is what a busy
-    host does, and the truth log shows whether the simulation waited."""
+@pytest.mark.parametrize("mode, ts_ms", [("fast", 10), ("realtime", 4)])
+def test_a_host_that_stops_reading_loses_no_line(tmp_path, mode, ts_ms):
+    """The host stops reading while the board streams; the harness stops the simulation until the
+    host reads again, rather than dropping lines, so the board's clock stands still. The stall is
+    wall-clock time on purpose: it is what a busy host does, and the truth log shows whether and
+    when the simulation waited.
+
+    * --fast at Ts = 10 ms: the harness asks the pty how much the host has not read (FIONREAD)
+      and waits above about 1 kB, so the board runs at most some 40 lines ahead of its host: a
+      stalled host never lets it run seconds ahead and trip the watchdog (the pty alone holds
+      ~20 kB: 7 s of device time at this rate).
+    * --realtime at Ts = 4 ms (~9 kB per second, near what 115200 baud carries): the pty fills,
+      the bridge's own backlog grows past 4 kB, and the harness waits for it."""
     truth = tmp_path / "truth.csv"
-    with _board(tmp_path, truth_period=0.01) as board:
+    with _board(tmp_path, truth_period=0.01, realtime=mode == "realtime") as board:
         link = Link(board.port)
         assert link.cmd("WD 5000") == "OK WD 5000"
-        assert link.cmd("TS 10") == "OK TS 10"
+        assert link.cmd(f"TS {ts_ms}") == f"OK TS {ts_ms}"
         assert link.cmd("STREAM 1") == "OK STREAM 1"
         link.wait(lambda s: len(s.samples) >= 10)
         # the host stops reading for at least 1.5 s, until the simulation has stood still for 1 s
         start = time.monotonic()
-        t_dev, still_since = _truth_end(truth), time.monotonic()
+        t_stall = t_dev = _truth_end(truth)
+        still_since = time.monotonic()
         while time.monotonic() - start < 12.0:
             time.sleep(0.05)
             now, t = time.monotonic(), _truth_end(truth)
@@ -439,20 +447,32 @@ def test_a_host_that_stops_reading_loses_no_line(tmp_path):
             elif now - still_since >= 1.0 and now - start >= 1.5:
                 break
         stood_still = time.monotonic() - still_since
-        link.wait(lambda s: s.samples[-1][1] >= 1000 * t_dev + 2000)   # read everything, and 2 s more
+        # the host is back: a command first (the watchdog counts device time since the last one; the
+        # reply comes after every line the board waited with), then everything and 0.5 s more
+        assert link.cmd("PING") == "OK PING"
+        link.wait(lambda s: s.samples[-1][1] >= 1000 * t_dev + 500)
         assert link.cmd("STREAM 0") == "OK STREAM 0"
         link.close()
         os.kill(board.pid, signal.SIGTERM)        # the harness prints its statistics as it stops
         assert board.wait(10) == 0
         stats = [ln for ln in board.log_tail(5).split(" | ") if "stopped at" in ln][0]
     s = np.array(link.samples)
-    # every line arrived: no sequence gap, the device clock contiguous at 10 ms
+    # every line arrived: no sequence gap, the device clock contiguous
     assert np.all(np.diff(s[:, 0]) == 1), f"lost lines after seq {s[np.flatnonzero(np.diff(s[:, 0]) != 1), 0]}"
-    assert np.all(np.diff(s[:, 1]) == 10)
+    assert np.all(np.diff(s[:, 1]) == ts_ms)
+    assert not link.faults, link.faults            # the watchdog never saw the host as gone
     # because the board waited for the host (not because the host was fast enough)
     assert stood_still >= 1.0, f"the simulation never stood still (truth log at t = {t_dev:.3f} s)"
-    waits, backlog = int(stats.split("waited ")[1].split()[0]), int(stats.split("max backlog ")[1].split(",")[0])
-    assert waits >= 1 and backlog > 4096, stats
+    waits = int(stats.split("waited ")[1].split()[0])
+    backlog = int(stats.split("max backlog ")[1].split(",")[0])
+    unread = int(stats.split("max unread ")[1].split(",")[0])
+    assert waits >= 1, stats
+    if mode == "fast":
+        # at most about 1 kB unread (some 40 lines, 0.4 s of device time) while the host did not read
+        assert t_dev - t_stall <= 1.0, (t_stall, t_dev, stats)
+        assert unread <= 1024 + 256 + 64 and backlog < 4096, stats
+    else:
+        assert backlog > 4096, stats
 
 
 def test_realtime_pacing(tmp_path):

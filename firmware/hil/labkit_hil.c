@@ -63,6 +63,14 @@
 #define UART_POLL_S 0.5e-3        /* [s] sim time between looks at the pty */
 #define UART_BACKLOG_HIGH 4096u   /* [bytes] output the host has not taken: stop the simulation ... */
 #define UART_BACKLOG_LOW 1024u    /* [bytes] ... until it is down to this */
+/* --fast: the output the host has not read yet, in the pty (tens of kB fit there: some
+ * seconds of simulated time at 10-20x real time, enough for a host that is only waiting for
+ * a core to let the board's watchdog latch a fault). Above UNREAD_HIGH the simulation waits
+ * until the host has read it down to UNREAD_LOW: the board then runs as fast as its host
+ * reads, never seconds ahead of it. Looked at every UNREAD_EVERY bytes of output. */
+#define UNREAD_HIGH 1024u         /* [bytes] about 25 sample lines */
+#define UNREAD_LOW 256u           /* [bytes] */
+#define UNREAD_EVERY 256u         /* [bytes] */
 
 /* ATmega328P data-space addresses (datasheet, "Register Summary") */
 #define R_PINB 0x23
@@ -133,6 +141,7 @@ static double max_lag;          /* [s] wall behind sim, realtime mode */
 static unsigned long re_anchors;
 static unsigned long resets;
 static unsigned long host_waits;  /* times the simulation stopped for a slow host */
+static unsigned long long unread_checked;  /* uart.bytes_out when the host's unread output was last looked at */
 static double host_wait_s;        /* [s] wall time spent so */
 static int warned_mode;
 
@@ -392,13 +401,44 @@ static void pause_clock(double seconds)
  * afterwards; it is behind the wall clock by the wait, and a wait of more than
  * 0.5 s is reported on stderr. (A real Uno would instead lose the bytes its
  * USB-serial chip cannot pass on; here nothing is lost.)
+ *
+ * --fast also stops for the output the pty holds unread (UNREAD_HIGH): the
+ * pty takes tens of kB before the bridge's own backlog grows, so a host that
+ * waits for a core would otherwise fall seconds of simulated time behind.
  */
+static double seconds_since(const struct timespec *t0)
+{
+    struct timespec t1;
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    return (double)(t1.tv_sec - t0->tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0->tv_nsec);
+}
+
+/* --fast: wait while the host has more than UNREAD_LOW bytes of output unread (see UNREAD_HIGH). */
+static void wait_for_host_to_read(void)
+{
+    struct timespec t0, nap = {0, 1000000L};   /* 1 ms between looks */
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    while (uart_bridge_unread(&uart) > UNREAD_LOW && !sig_stop) {
+        nanosleep(&nap, NULL);
+        uart_bridge_service(&uart);           /* the host's commands meanwhile; a closed port ends it */
+        if (opt.parent && getppid() != (pid_t)opt.parent)
+            sig_stop = 1;
+    }
+    host_waits++;
+    host_wait_s += seconds_since(&t0);
+}
+
 static void serve_uart(void)
 {
-    struct timespec t0, t1;
+    struct timespec t0;
     double waited;
 
     uart_bridge_service(&uart);
+    if (!opt.realtime && uart.bytes_out - unread_checked >= UNREAD_EVERY) {
+        unread_checked = uart.bytes_out;
+        if (uart_bridge_unread(&uart) > UNREAD_HIGH)
+            wait_for_host_to_read();
+    }
     if (uart_bridge_pending(&uart) <= UART_BACKLOG_HIGH)
         return;
     clock_gettime(CLOCK_MONOTONIC, &t0);
@@ -408,8 +448,7 @@ static void serve_uart(void)
         if (opt.parent && getppid() != (pid_t)opt.parent)
             sig_stop = 1;
     }
-    clock_gettime(CLOCK_MONOTONIC, &t1);
-    waited = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
+    waited = seconds_since(&t0);
     host_waits++;
     host_wait_s += waited;
     if (opt.realtime) {
@@ -716,10 +755,10 @@ int main(int argc, char **argv)
     fprintf(stderr, "labkit-hil: stopped at t = %.3f s simulated, %.3f s wall (%.2fx real time)"
                     "%s; max lag %.1f ms, %lu re-anchor(s), %lu reset(s), %lu coarse encoder step(s); "
                     "uart %llu bytes out, %llu in, %llu discarded with the port closed, "
-                    "max backlog %zu, waited %lu time(s) %.3f s for the host\n",
+                    "max backlog %zu, max unread %zu, waited %lu time(s) %.3f s for the host\n",
             sim_time(avr->cycle), wall_end, wall_end > 0 ? sim_time(avr->cycle) / wall_end : 0.0,
             opt.realtime ? " realtime" : " fast", max_lag * 1e3, re_anchors, resets, enc_multi,
-            uart.bytes_out, uart.bytes_in, uart.bytes_discarded, uart.max_pending, host_waits,
+            uart.bytes_out, uart.bytes_in, uart.bytes_discarded, uart.max_pending, uart.max_unread, host_waits,
             host_wait_s);
     uart_bridge_close(&uart);
     return 0;

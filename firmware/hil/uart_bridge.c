@@ -11,6 +11,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/ioctl.h>
 #include <termios.h>
 #include <unistd.h>
 
@@ -234,6 +235,24 @@ void uart_bridge_service(uart_bridge_t *b)
     }
     feed_uart(b);
     b->due = b->avr->cycle + b->poll_cycles;
+}
+
+size_t uart_bridge_unread(uart_bridge_t *b)
+{
+    int fd, n = 0;
+    if (!b->listening)
+        return 0;
+    /* a second, momentary opening of the host's side: the host keeps it open, so closing
+     * ours is no hang-up; O_NONBLOCK, O_NOCTTY: it neither waits nor becomes our terminal */
+    fd = open(b->slave, O_RDONLY | O_NOCTTY | O_NONBLOCK | O_CLOEXEC);
+    if (fd < 0)
+        return 0;
+    if (ioctl(fd, FIONREAD, &n) != 0 || n < 0)
+        n = 0;
+    close(fd);
+    if ((size_t)n > b->max_unread)
+        b->max_unread = (size_t)n;
+    return (size_t)n;
 }
 
 void uart_bridge_wait(uart_bridge_t *b, int timeout_ms)

@@ -57,6 +57,7 @@ typedef struct {
     unsigned long long bytes_in;        /* fed into the UART */
     unsigned long long bytes_discarded; /* AVR output while no program had the pty open */
     size_t max_pending;                 /* largest backlog of AVR output [bytes] */
+    size_t max_unread;                  /* largest output the host had not read yet [bytes] */
 } uart_bridge_t;
 
 /* Open a raw pty and connect it to UART `uart` ('0') of `avr`; look for host
@@ -72,6 +73,12 @@ static inline size_t uart_bridge_pending(const uart_bridge_t *b)
 {
     return b->out.tail - b->out.head;
 }
+
+/* Bytes the pty holds that the host has not read yet (asked of the pty's host
+ * side, opened for a moment: FIONREAD); 0 when no program has the port open.
+ * With a pty holding tens of kB, this, not uart_bridge_pending(), tells how far
+ * the simulation runs ahead of a host that has stopped reading. */
+size_t uart_bridge_unread(uart_bridge_t *b);
 
 /* Block up to timeout_ms [ms] until the pty can take output, has input, or the
  * host closed it (or a signal arrives). */

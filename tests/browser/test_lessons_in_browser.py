@@ -26,6 +26,7 @@ The notebooks run on a temporary copy (see conftest.py); the committed ones stay
 
 from __future__ import annotations
 
+import json
 import re
 import sys
 import time
@@ -78,6 +79,93 @@ SPOILERS = {
 }
 #: Text that gives an answer away as words (lesson 07's verdict is a name).
 SPOILER_TEXT = {"07-model-vs-measurement": [r"verdict: \S+  chain: ", r"labkit diagnose (agree:|says ')"]}
+#: Every time, number or name a lesson's text quotes from its data, checked against that data in the
+#: lesson's own kernel after the answered run: (a quote of the notebook's text, code whose asserts
+#: must hold there). Quoted constants of the kit (12 V, 360 counts, 50 ms) are the lessons' inputs.
+CLAIMS = {
+    "00-getting-started": [
+        (r"one count more or less is $2\pi/(360 \cdot 0.05) \approx 0.35$ rad/s",
+         "assert round(2 * 3.141592653589793 / (360 * 0.05), 2) == 0.35"),
+    ],
+    "01-modelling": [
+        (r"about $L_a/R_a \approx 0.5$ ms", "assert round(motor.La / motor.Ra * 1e3, 1) == 0.5"),
+        ("Apply 12 V to the motor at rest", "assert step.u.iloc[-1] == 12.0 and step.omega.iloc[0] == 0.0"),
+    ],
+    "02-inertia": [
+        ("a 12-inch LP ($r_d$ = 0.15 m, $m_d$ = 0.14 kg) and two plates of 0.15 kg, 0.10 m × 0.05 m, whose "
+         "centres sit 0.11 m from the axis",
+         "d = paper_load().to_dict()\nparts = d['parts']\n"
+         "assert [(p['m'], p.get('r'), p.get('a'), p.get('b'), p.get('r_p', 0.0)) for p in parts] == "
+         "[(0.14, 0.15, None, None, 0.0), (0.15, None, 0.10, 0.05, 0.11), (0.15, None, 0.10, 0.05, 0.11)], parts"),
+        ("the motor's own share is small (a few percent of $J$)", "assert 0.01 < J_m / J_est < 0.10, J_m / J_est"),
+    ],
+    "03-step-test": [
+        ("step to 10 V at $t$ = 1 s, record 3 s",
+         "assert (levels.u0, levels.u1) == (2.0, 10.0) and abs(levels.t_step - 1.0) <= 0.05\n"
+         "assert abs(step.t.iloc[-1] - 3.0) <= 0.05"),
+        ("the EMG30's no-load speed at 12 V, 216 rpm, datasheet", "assert round(PV_SPAN[1], 1) == 22.6\n"
+         "assert abs(PV_SPAN[1] - 216 * 2 * np.pi / 60) < 1e-9"),
+        (r"although $\tau$ is only about 150 ms", "assert abs(p.tau_mechanical - 0.150) < 0.015"),
+        ("At 10 ms one count is 1.75 rad/s — 10 % of the final speed — and at 2 V (2.8 rad/s) the settled "
+         "reading flips between 1 and 2 counts",
+         "q = 2 * np.pi / (360 * 0.01)\nassert round(q, 2) == 1.75 and round(q / levels.y1, 2) in (0.09, 0.10, 0.11)\n"
+         "assert round(levels.y0, 1) == 2.8, levels.y0\n"
+         "import labkit.measurement.experiments as _e\n"
+         "_d = _e.step_test(p, 2.0, 10.0, at=1.0, duration=3.0, sample_time=0.01)\n"
+         "assert sorted(set(np.round(_d.omega[(_d.t > 0.5) & (_d.t <= 1.0)] / q).astype(int))) == [1, 2]"),
+    ],
+    "04-imc-tuning": [
+        ("Setpoint: 5 rad/s, then 15 rad/s at $t$ = 1 s",
+         "assert res.setpoint[0] == 5 and res.setpoint[-1] == 15\n"
+         "assert float(res.t[np.argmax(res.setpoint == 15)]) == 1.0"),
+        (r"$2 \cdot 0.05 / 2\pi \cdot 360 \approx 5.7$ counts per period, so the measurement can only be 5 or 6 "
+         "counts: 1.75 or 2.09 rad/s",
+         "assert round(2 * 0.05 / (2 * np.pi) * 360, 1) == 5.7\n"
+         "assert [round(k * 2 * np.pi / (360 * 0.05), 2) for k in (5, 6)] == [1.75, 2.09]\n"
+         "assert set(np.round(low.y[low.t > 1.0] / (2 * np.pi / (360 * 0.05))).astype(int)) <= {5, 6}"),
+        (r"At $t$ = 2 s a brake torque of 0.1 N·m",
+         "_before = dist.omega_fine[(dist.t_fine > 1.0) & (dist.t_fine < 2.0)]\n"
+         "_after = dist.omega_fine[(dist.t_fine > 2.0) & (dist.t_fine < 2.5)]\n"
+         "assert abs(_before - 10).max() < 0.5 and 10 - _after.min() > 1.0, (_before.min(), _after.min())"),
+        (r"raises the voltage by about $0.1\,R_a/K_s \approx 1.4$ V",
+         "assert round(0.1 * kit.Ra / kit.Ks, 1) == 1.4\n"
+         "assert abs(dist.u[dist.t > 3.5].mean() - dist.u[dist.t < 2].mean() - 0.1 * kit.Ra / kit.Ks) < 0.1"),
+    ],
+    "05-windup": [
+        ("the setpoint steps from 0 to 15 rad/s at $t$ = 0.5 s", "assert tuple(sc['points']) == ((0.0, 0.0), (0.5, 15.0))"),
+        ("far above the ~8.4 V the motor needs at 15 rad/s",
+         "assert round(float(runs['conditional'].u[-5:].mean()), 1) == 8.4, runs['conditional'].u[-5:]"),
+        ("overshoots by about 10 % even then — the controller acts only every 50 ms and sees a speed half a "
+         "period old. Windup roughly doubles that.",
+         "import labkit.control.closedloop as _c\n"
+         "_small = _c.simulate_closed_loop(sc['model'], g.pid(anti_windup='none'), _c.steps((0.0, 0.0), (0.5, 5.0)), "
+         "sc['duration']).metrics()['overshoot']\n"
+         "assert 7 <= _small <= 13, _small\n"
+         "assert 1.5 <= table.loc['none', 'overshoot'] / _small <= 2.5, table.loc['none', 'overshoot'] / _small"),
+    ],
+    "06-hardware-run": [
+        ("(tau ~ 157 ms)", "assert round(kit.tau_mechanical * 1e3) == 157"),
+        ("then 10 V at $t$ = 1 s, 3 s in all",
+         "from labkit.fitting.fopdt import find_step\n_w = find_step(step.t, step.u, step.omega)\n"
+         "assert abs(_w.t_step - 1.0) <= 0.05 and abs(step.t.iloc[-1] - 2.95) <= 0.05, (_w.t_step, step.t.iloc[-1])"),
+        ("asks for 10 rad/s at $t$ = 0.5 s", "assert abs(t_sp - 0.5) <= 0.05 + 1e-9, t_sp"),
+        ("the two agree to about one encoder count", "assert rmse <= 2 * np.pi / (360 * 0.05), rmse"),
+        ("the firmware's PWM has 0.03 V steps",
+         "import re, pathlib\n_ino = (pathlib.Path(labkit.__file__).parents[1] / 'firmware/labkit_motor/labkit_motor.ino').read_text()\n"
+         "assert round(12.0 / int(re.search(r'#define PWM_TOP (\\d+)', _ino).group(1)), 2) == 0.03"),
+        ("Here the same PI runs on the host for 2 s", "assert timing['ticks'] == 40, timing"),
+        (r"For a loop with $\tau$ ≈ 150 ms at $T_s$ = 50 ms", "assert abs(kit.tau_mechanical - 0.150) <= 0.01"),
+    ],
+    "07-model-vs-measurement": [
+        (r"With $L_a/R_a \approx 0.5$ ms far below the sample time",
+         "import labkit.motor.params as _p\nassert round(_p.EMG30.La / _p.EMG30.Ra * 1e3, 1) == 0.5\n"
+         "assert df.attrs['sample_time'] * 1e3 > 10 * 0.5"),
+        (r"$K_s$ is held near its datasheet value (±10 %)", "assert '+/-10 % prior' in ' '.join(base.notes)"),
+        (r"the electrical damping $K_s^2/R_a \approx 0.037$ N m s/rad dwarfs it",
+         "import labkit.motor.params as _p\nassert round(_p.EMG30.Ks ** 2 / _p.EMG30.Ra, 3) == 0.037\n"
+         "assert base.params['B'] < 0.1 * _p.EMG30.Ks ** 2 / _p.EMG30.Ra"),
+    ],
+}
 #: An output that says the cell waits for an answer (labkit.lessons.checks.answered, check_close, reveal).
 WAITS = re.compile(r"⏳|no answer yet|first\.|no value yet", re.IGNORECASE)
 
@@ -448,6 +536,11 @@ def test_lesson_runs_clean_waits_for_answers_and_its_widgets_follow_the_page(nam
             assert crosses == [], "a check says the solution is wrong"
             if values:
                 assert lesson.spoilers(values), "the answered lesson does not show its results (SPOILERS stale?)"
+        text = " ".join(src for cell in json.loads((ROOT / "notebooks" / name).read_text())["cells"]
+                        for src in ["".join(cell["source"])]).split()
+        for quote, code in CLAIMS.get(stem, []):
+            assert " ".join(quote.split()) in " ".join(text), f"{name} no longer says {quote!r}: update CLAIMS"
+            lesson.kernel.run(code)
         assert lesson.figure_problems() == []
         if name in WIDGETS:
             WIDGETS[name](lesson)
@@ -476,8 +569,6 @@ PLANTED = [
 
 def test_a_planted_failing_cell_fails_the_lesson(course, page):
     """Cells that show an error without raising, and a labkit command exiting with 2, are caught in the page."""
-    import json
-
     cells = [{"cell_type": "code", "execution_count": None, "id": f"p{k}", "metadata": {}, "outputs": [],
               "source": src} for k, (src, _) in enumerate(PLANTED)]
     name = "zz-planted.ipynb"
