@@ -1,12 +1,13 @@
 # labkit: two commands on a fresh machine.
 #   make lab   - set up and open the course (simulated motor by default)
-#   make test  - set up and run every test: unit, firmware, hardware-in-the-loop, notebooks
+#   make test  - set up and run every test: unit, firmware, hardware-in-the-loop, notebooks, browser, hub
+#   make check - lint and the fast unit tests (the edit loop)
 PY      ?= python3
 VENV    := .venv
 BIN     := $(VENV)/bin
 export MPLBACKEND := Agg
 
-.PHONY: lab test discovery firmware system-deps venv dev lab-deps bench clean mutate update hub hub-deps
+.PHONY: lab test check discovery firmware system-deps venv dev lab-deps bench clean mutate update hub hub-deps
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -18,12 +19,15 @@ $(VENV)/.dev-installed: pyproject.toml | $(BIN)/python
 	$(BIN)/pip install -q -e '.[dev]'
 	touch $@
 
-$(VENV)/.lab-installed: pyproject.toml | $(BIN)/python
-	$(BIN)/pip install -q -e '.[lab,dev]'
-	touch $@
+# JupyterLab defaults the course needs (deploy/lab/README.md: widget state saved in the notebook),
+# where JupyterLab reads them: <venv>/share/jupyter/lab/settings/overrides.d/
+LAB_OVERRIDE := share/jupyter/lab/settings/overrides.d/labkit.json
+$(VENV)/$(LAB_OVERRIDE): deploy/lab/labkit.json | $(BIN)/python
+	install -D -m 644 $< $@
 
-dev: $(VENV)/.dev-installed
-lab-deps: $(VENV)/.lab-installed
+dev: $(VENV)/.dev-installed $(VENV)/$(LAB_OVERRIDE)
+# the dev install has JupyterLab (the browser tests use it): `make lab` installs nothing more
+lab-deps: dev
 
 system-deps:
 	@bash scripts/system-deps.sh
@@ -32,20 +36,31 @@ firmware: system-deps
 	$(MAKE) -C firmware
 
 # The tests on TEST_WORKERS pytest-xdist workers (which tests run together, and in what order:
-# tests/conftest.py), then ALONE the ones a busy machine upsets: the fast-simulated Arduino of
-# tests/test_hil_harness.py (the simulation outruns a host that waits for a core and the board's
-# watchdog latches a fault) and the browser tests (one JupyterLab and Chromium, waiting on the page).
-# Both parts always run; make test fails if either failed.
-TEST_WORKERS ?= auto
+# tests/conftest.py): the browser tests in two groups of lessons (a Chromium page each, one shared
+# JupyterLab; they mostly wait on the page, so two workers more than cores keep the cores busy),
+# nbval on the notebooks, the rest. Then ALONE the fast-simulated Arduino of tests/test_hil_harness.py
+# (its simulation outruns a host that waits for a core, and the board's watchdog latches a fault).
+# Both parts always run; make test fails if either failed. The setup (the two venvs, the proxy, the
+# firmware) is built in parallel too: on a fresh clone it is half the time.
+CORES := $(shell nproc 2>/dev/null || echo 2)
+TEST_WORKERS ?= $(shell echo $$(( $(CORES) + 2 )))
 XDIST := -n $(TEST_WORKERS) --dist loadgroup --no-loadscope-reorder
-ALONE := tests/test_hil_harness.py tests/test_axis_hil.py tests/browser
-test: dev firmware hub-deps
-	$(BIN)/ruff check labkit tests benchmarks
+ALONE := tests/test_hil_harness.py tests/test_axis_hil.py
+test:
+	@$(MAKE) --no-print-directory -j3 dev firmware hub-deps
+	$(BIN)/ruff check labkit tests benchmarks scripts
 	status=0; \
 	$(BIN)/python -m pytest -q -p no:cacheprovider $(XDIST) -m "not discovery" tests \
 	    $(addprefix --ignore=,$(ALONE)) --nbval-lax notebooks || status=$$?; \
 	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not discovery" $(ALONE) || status=$$?; \
 	exit $$status
+
+# The edit loop (at most a minute here): lint, then the fast unit tests on every core, without the
+# browser, the notebooks, the class hub, the simulated Arduino and the diagnosis searches (tests
+# marked slow in tests/conftest.py). `make test` runs everything.
+check: dev
+	$(BIN)/ruff check labkit tests benchmarks scripts
+	$(BIN)/python -m pytest -q -p no:cacheprovider -n $(CORES) -m "not (slow or browser or discovery)" tests
 
 # labkit diagnose scored on the independent reference corpus (tests/refsim; issue 9's gate, see the
 # README's corpus section). It passes; it is not in `make test` because it takes 5-13 min here.
@@ -55,10 +70,12 @@ discovery: dev
 # JupyterLab refuses to run as root unless told; lab PCs and this CI run as root.
 ROOT_FLAG := $(if $(filter 0,$(shell id -u)),--allow-root,)
 
-# the student works in a copy (WORK, ignored by git) of notebooks/: the committed lessons stay clean
+# the student works in a copy (WORK, ignored by git) of notebooks/: the committed lessons stay clean.
+# scripts/lab.py starts JupyterLab there, its log in $(WORK)/.jupyterlab.log, and prints the address
+# with its token as the last line. LAB_ARGS go to `jupyter lab` (README: port and token).
 WORK ?= work
 lab: lab-deps firmware update
-	MPLBACKEND=module://matplotlib_inline.backend_inline $(BIN)/jupyter lab --notebook-dir=$(WORK) $(ROOT_FLAG) $(LAB_ARGS)
+	MPLBACKEND=module://matplotlib_inline.backend_inline $(BIN)/python scripts/lab.py $(WORK) $(ROOT_FLAG) $(LAB_ARGS)
 
 # create the working copy, or bring new lesson versions in (a lesson you changed gets its new version next to it)
 update: dev
@@ -76,7 +93,9 @@ $(HUB_VENV)/.installed: pyproject.toml
 deploy/hub/node_modules/.bin/configurable-http-proxy: deploy/hub/package.json
 	npm install --prefix deploy/hub --no-audit --no-fund --loglevel=error
 	touch $@
-hub-deps: system-deps $(HUB_VENV)/.installed deploy/hub/node_modules/.bin/configurable-http-proxy
+$(HUB_VENV)/$(LAB_OVERRIDE): deploy/lab/labkit.json $(HUB_VENV)/.installed
+	install -D -m 644 $< $@
+hub-deps: system-deps $(HUB_VENV)/.installed $(HUB_VENV)/$(LAB_OVERRIDE) deploy/hub/node_modules/.bin/configurable-http-proxy
 hub: hub-deps
 	@test -n "$(CLASS)" || { echo "make hub: give the class list: make hub CLASS=class.csv" >&2; exit 2; }
 	$(HUB_VENV)/bin/python deploy/hub/run_hub.py --class $(CLASS) $(HUB_ARGS)

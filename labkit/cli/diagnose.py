@@ -127,7 +127,9 @@ class Counter:
 
 
 def run(args: argparse.Namespace) -> int:
-    counter = Counter()
+    from labkit.progress import command_progress
+
+    counter = command_progress("labkit diagnose", Counter)   # a bar in a notebook, stderr on a terminal
     try:
         return _run(args, counter)
     except KeyboardInterrupt:
@@ -138,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
         counter.close()
 
 
-def _run(args: argparse.Namespace, counter: Counter) -> int:
+def _run(args: argparse.Namespace, counter) -> int:
     from labkit.errors import ParameterError
     from labkit.discovery.search import diagnose
     from labkit.discovery.fitters import fitter_for

@@ -39,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="class summary chart (default: next to --out, named <out>-summary.png)")
     p.add_argument("--time-limit", type=float, default=None, metavar="S",
                    help="seconds one submission may take before its row says so (default 30)")
-    p.add_argument("--quiet", action="store_true", help="no progress counter on stderr")
+    p.add_argument("--quiet", action="store_true", help="no progress counter on stderr (in a notebook: no bar)")
     p.add_argument("--allow-incomplete", action="store_true",
                    help="grade a submissions folder (or use answer keys) marked '# status: incomplete' by an "
                         "interrupted `labkit class collect` / `handout` (default: refuse)")
@@ -67,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
     from labkit import safefiles
     from labkit.errors import ParameterError
     from labkit.instructor.grading import DEFAULT_TIME_LIMIT, grade
+    from labkit.progress import command_progress
 
     jobs = checks.count("--jobs", args.jobs, 1, 64)
     limit = DEFAULT_TIME_LIMIT if args.time_limit is None else \
@@ -96,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
             raise ParameterError(f"--lessons {args.lessons!r} names no lesson; give lesson names separated by "
                                  "commas (e.g. 02-inertia,03-step-test), or leave --lessons out to grade all.")
     _check_complete(subs, args.key, args.allow_incomplete)
-    progress = None if args.quiet else _progress(sys.stderr)
+    progress = None if args.quiet else command_progress("grading", lambda: _progress(sys.stderr))
     grades = grade(subs, args.key, lessons, jobs=jobs, progress=progress, time_limit=limit)
     for folder in dict.fromkeys(created):
         os.makedirs(folder, exist_ok=True)

@@ -307,6 +307,21 @@ def read_metadata(lines: list[str]) -> tuple[dict, int]:
     return meta, k
 
 
+def final_status(meta: dict, text) -> bool:
+    """Put a recording's final status into ``meta``; False for one that was cut short.
+
+    A recording (:mod:`labkit.hardware.recorder`) says ``# status: running`` in its header and,
+    when the run ended normally, ``# status: complete`` as its last line: then ``meta["status"]``
+    becomes ``"complete"`` (what the file says at its end, not what it said when it started).
+    """
+    if meta.get("status") != "running":
+        return True
+    if _last_line(text) == "# status: complete":
+        meta["status"] = "complete"
+        return True
+    return False
+
+
 def load_measurement(path, *, motor=None, motor_file: str = "--motor file") -> pd.DataFrame:
     """Read and check a measurement CSV file (format in the module docstring).
 
@@ -356,8 +371,7 @@ def load_measurement(path, *, motor=None, motor_file: str = "--motor file") -> p
     if motor is not None:
         meta["motor"], meta["motor_file"] = motor, motor_file
     _check_meta(meta, source)
-    if meta.get("status") == "running" and _last_line(text) \
-            != "# status: complete":  # a recording (labkit.hardware.recorder) that did not end normally
+    if not final_status(meta, text):  # a recording (labkit.hardware.recorder) that did not end normally
         import warnings
 
         warnings.warn(f"{source}: this recording has no final '# status: complete' line: the run was cut "
