@@ -58,7 +58,7 @@ test:
 # The edit loop (at most a minute here): lint, then the fast unit tests on every core, without the
 # browser, the notebooks, the class hub, the simulated Arduino and the diagnosis searches (tests
 # marked slow in tests/conftest.py). `make test` runs everything.
-check: dev
+check: dev firmware
 	$(BIN)/ruff check labkit tests benchmarks scripts
 	$(BIN)/python -m pytest -q -p no:cacheprovider -n $(CORES) -m "not (slow or browser or discovery)" tests
 

@@ -41,6 +41,22 @@ def grade_one(folder, keys=None):
     return g.grade_folder(folder)
 
 
+#: Items of the exercises a class may leave out (lesson 07's last one): the simulated class does not do
+#: them, so they are skipped as "not attempted"; the executed notebooks below grade them.
+OPTIONAL = {k for k in grading.all_items() if grading.LESSONS[k.split(".")[0]].optional}
+
+
+def unpassed(grade) -> dict:
+    """The items that did not pass, an optional exercise skipped as not attempted left out (checked here)."""
+    out = {}
+    for k, o in grade.outcomes.items():
+        if k in OPTIONAL and o.status == "skip":
+            assert o.reason.startswith("not attempted"), (k, o.reason)
+        elif not o.passed:
+            out[k] = o.reason
+    return out
+
+
 def cells(grade):
     return {k: o.cell() for k, o in grade.outcomes.items()}
 
@@ -50,9 +66,8 @@ def test_correct_submission_passes_every_item(good):
     g = grade_one(folder, keys)
     assert g.problems == []
     assert set(g.outcomes) == set(grading.all_items())
-    failing = {k: o.reason for k, o in g.outcomes.items() if not o.passed}
-    assert failing == {}
-    assert g.passed == g.graded == len(grading.all_items())
+    assert OPTIONAL and unpassed(g) == {}
+    assert g.passed == g.graded == len(grading.all_items()) - len(OPTIONAL)
 
 
 def test_each_number_is_recomputed_from_the_students_own_file(variant, good):
@@ -65,7 +80,7 @@ def test_each_number_is_recomputed_from_the_students_own_file(variant, good):
     # carol's kit (her own load) gives different K, tau, J values ...
     assert theirs["03-step-test"]["values"]["tau"] != mine["03-step-test"]["values"]["tau"]
     assert theirs["02-inertia"]["values"]["J_load"] != mine["02-inertia"]["values"]["J_load"]
-    assert all(o.passed for o in grade_one(other, keys).outcomes.values())
+    assert unpassed(grade_one(other, keys)) == {}
     # ... and alice's numbers pasted over carol's data fail where they differ by more than the tolerance
     doc = json.loads((other / "results.json").read_text())
     for les in ("02-inertia", "03-step-test", "04-imc-tuning"):
@@ -300,7 +315,7 @@ def test_without_keys_the_effect_items_are_skipped_not_failed(good):
     g = grade_one(folder)
     assert g.outcomes[f"{M}.effect"].status == "skip"
     assert g.outcomes[f"{M}.rmse_after"].passed  # recomputed from the data, no key needed
-    assert g.graded == len(grading.all_items()) - 2
+    assert g.graded == len(grading.all_items()) - 2 - len(OPTIONAL)
 
 
 def test_claimed_rmse_is_recomputed_from_the_fitted_parameters(variant, good):
@@ -419,7 +434,7 @@ def test_shipped_example_class_grades_as_its_manifest_says():
     n = len(grading.all_items())
     for m in manifest["students"]:
         g, did = by[m["folder"]], m["did"]
-        failed = {k: o.reason for k, o in g.outcomes.items() if not o.passed}
+        failed = unpassed(g)
         if did == "correct":
             assert failed == {} and g.problems == [], (m["folder"], failed, g.problems)
         elif did.startswith("wrong"):

@@ -161,16 +161,13 @@ def run_move(motor, controller, *, target: int | None = None, profile=None, dura
                             setpoint_unit="counts", **metadata)
         motor.run_position(controller, first)
 
-    def follow(sample):
-        if profile is not None:
-            if state["t0"] is None:
-                state["t0"] = sample.t
-            want = counts_at(sample.t - state["t0"] + Ts)
-            if want != state["last"]:
-                motor.set_position(want)
-                state["last"] = want
-        if on_sample is not None:
-            on_sample(sample)
+    def follow(sample):           # in the thread that reads the samples: the profile on time
+        if state["t0"] is None:
+            state["t0"] = sample.t
+        want = counts_at(sample.t - state["t0"] + Ts)
+        if want != state["last"]:
+            motor.set_position(want)
+            state["last"] = want
 
-    return _run(motor, start, duration, [], follow, record)
+    return _run(motor, start, duration, [], on_sample, record, act=follow if profile is not None else None)
 

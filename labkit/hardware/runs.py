@@ -82,8 +82,11 @@ def run_pi_steps(motor, kc: float, ti: float, setpoints, *, duration: float, ant
     return _run(motor, start, duration, events, on_sample, record)
 
 
-def _run(motor, start, duration: float, events, on_sample, record) -> list:
+def _run(motor, start, duration: float, events, on_sample, record, act=None) -> list:
     """``start()``, then the schedule; 0 V at the end and on any error (the error goes on).
+
+    ``act(sample)``, when given, acts on the motor at each sample (a profile's next setpoint): it
+    runs where the samples are read, on time, never after the run (unlike ``on_sample``).
 
     The samples the live plot (``on_sample``) has not taken yet when the run ends are given to
     it after the motor is at 0 V and the recording closed: a slow plot never lengthens a run.
@@ -95,7 +98,7 @@ def _run(motor, start, duration: float, events, on_sample, record) -> list:
 
     try:
         start()
-        out, late = _run_schedule(motor, duration, events, on_sample, finish)
+        out, late = _run_schedule(motor, duration, events, on_sample, finish, act)
     except BaseException:
         _stop_quietly(motor)
         raise
@@ -107,7 +110,7 @@ def _run(motor, start, duration: float, events, on_sample, record) -> list:
 _END = object()
 
 
-def _run_schedule(motor, duration: float, events, on_sample, finish=None) -> tuple[list, list]:
+def _run_schedule(motor, duration: float, events, on_sample, finish=None, act=None) -> tuple[list, list]:
     """Read ``duration`` [s] of samples; run each ``(time [s], action)`` at the first sample at
     least ``time`` after the first one (half a period early counts); ``finish()`` right after the
     last sample (closing the recording, 0 V).
@@ -135,6 +138,8 @@ def _run_schedule(motor, duration: float, events, on_sample, finish=None) -> tup
                 while nxt < len(events) and s.t - t0 >= events[nxt][0] - 0.5 * motor.sample_time:
                     events[nxt][1]()
                     nxt += 1
+                if act is not None:
+                    act(s)
                 out.append(s)
                 feed.put(s)
                 if stop.is_set():
