@@ -93,7 +93,7 @@ def test_json_has_exactly_the_documented_shape():
     d = diagnose(Data.from_frame(df), candidates=["deadzone", "load_torque", "delay"])
     j = d.to_json()
     assert set(j) == {"baseline", "candidates", "verdict", "chain", "equivalents", "unexplained", "residual",
-                      "contradicts"}
+                      "contradicts", "not_tried"}
     assert set(j["baseline"]) == {"rmse", "fit_percent", "params"}
     assert set(j["baseline"]["params"]) == {"Ks", "J", "B", "Tc"}
     assert [c["effect"] for c in j["candidates"]][0] == "deadzone"
@@ -149,7 +149,9 @@ def test_torque_input_runs_are_searched_over_the_mechanical_effects_only():
     assert is_torque_input(frame) and not is_torque_input(Data(np.zeros(2), np.zeros(2), np.zeros(2)))
     assert candidate_effects(frame) == list(MECHANICAL)
     assert candidate_effects(frame, present=("delay",)) == [e for e in MECHANICAL if e != "delay"]
-    assert len(candidate_effects(Data(np.zeros(2), np.zeros(2), np.zeros(2)))) == 10
+    from labkit.motor.effects import CATALOGUE
+
+    assert candidate_effects(Data(np.zeros(2), np.zeros(2), np.zeros(2))) == list(CATALOGUE)
     with pytest.raises(ParameterError, match="'deadzone' acts on the driver or the voltage"):
         candidate_effects(frame, ["stiction", "deadzone"])
 
