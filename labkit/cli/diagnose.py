@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import json
 import sys
 import time
@@ -37,6 +38,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--separate", default=None, metavar="A,B",
                    help="design an input (t, u) under which the models with A and with B differ most; "
                         "prints the predicted difference (write it with --out)")
+    p.add_argument("--jobs", default=None, metavar="N",
+                   help="fit each round's models in N processes, or 'auto' (one per CPU); the result is the same "
+                        "(default: $LABKIT_JOBS, else 1)")
     p.add_argument("--out", default=None, metavar="PLAN.csv", help="with --separate: write the designed input")
     p.add_argument("--force", action="store_true", help="with --out: replace an existing file")
     from labkit.cli.args import add_motor
@@ -58,6 +62,23 @@ def _names(text: str, option: str, user: tuple = ()) -> list[str]:
         extra = "" if user else " (your own effects: --effects MY_EFFECTS.py)"
         raise ParameterError(f"{option} {text!r}: unknown effect(s) {bad or [text]!r}; use names from {known!r}{extra}.")
     return names_once(option, names)
+
+
+def _jobs(text) -> int | None:
+    """``--jobs``: None (the default: $LABKIT_JOBS, else 1), a whole number 1-64, or 'auto'."""
+    from labkit.errors import ParameterError
+
+    if text is None:
+        return None
+    if text.strip() == "auto":
+        return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= 64:
+        raise ParameterError(f"--jobs {text!r}: give a whole number of processes from 1 to 64, or 'auto'.")
+    return n
 
 
 def load_user_effects(files) -> tuple[str, ...]:
@@ -156,6 +177,7 @@ def _run(args: argparse.Namespace, counter) -> int:
     if pair is not None and len(pair) != 2:
         raise ParameterError(f"--separate {args.separate!r}: give exactly two effects, e.g. "
                              "--separate load_torque,asymmetric_friction.")
+    jobs = _jobs(args.jobs)
     if not 1 <= args.max_effects <= 6:
         raise ParameterError(f"--max-effects {args.max_effects!r}: use 1 to 6.")
     out = _check_out(args)
@@ -193,7 +215,7 @@ def _run(args: argparse.Namespace, counter) -> int:
             print(f"wrote {out} ({plan.t.size} samples of t [s], u); record it and run labkit diagnose on it")
         return 0
     result = diagnose(data, candidates=candidates, baseline=baseline, sim=sim, max_effects=args.max_effects,
-                      progress=counter, fitter=fitter)
+                      progress=counter, fitter=fitter, jobs=jobs)
     counter.close()
     if args.json:
         sys.stdout.write(json.dumps(result.to_json(), allow_nan=False) + "\n")

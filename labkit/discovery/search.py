@@ -142,7 +142,8 @@ def _planned(n_names: int, width: int, depth: int) -> int:
 
 def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline: FitResult | None = None,
              sim=None, max_effects: int = MAX_EFFECTS, beam_width: int = BEAM_WIDTH,
-             fitter: Fitter | None = None, progress: Callable[[int, int, str], None] | None = None) -> Diagnosis:
+             fitter: Fitter | None = None, progress: Callable[[int, int, str], None] | None = None,
+             jobs: int | None = None) -> Diagnosis:
     """Find the effects missing from ``model`` (default: the paper's base model) by a beam search.
 
     Parameters
@@ -168,6 +169,10 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
     progress : callable ``(done, total, label)``, optional
         Called after every fit with the number of fits done, an upper bound on the total (the search
         may stop earlier) and a label of the model just fitted.
+    jobs : int, optional
+        Fits of a round run in this many processes (default ``$LABKIT_JOBS``, else 1; see
+        :func:`search_jobs`). The result is the same for any number: each fit depends only on its
+        parent's fit and the effect added, and they are collected in order.
 
     Returns
     -------
@@ -213,7 +218,8 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
         bar.tick("baseline")
     root = _Node(tuple(baseline.effects), baseline)
     # round 1: every candidate added to the baseline
-    first = [(name, fitter.add(data, baseline, name, sim=sim)) for name in _ticking(names, bar)]
+    jobs = search_jobs(jobs, names)
+    first = list(zip(names, _fit_many(fitter, data, sim, [(baseline, name, name) for name in names], bar, jobs)))
     polished = _polish(data, baseline, [f for _, f in first], sim, fitter)
     if polished is not baseline:
         baseline = polished
@@ -231,7 +237,7 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
     for _depth in range(2, max_effects + 1):
         if not beam:
             break
-        fits: dict[frozenset, tuple[FitResult, list[_Node]]] = {}
+        wanted: dict[frozenset, tuple[_Node, str, list[_Node]]] = {}
         for parent in beam:
             for name in names:
                 if name in parent.effects:
@@ -239,11 +245,14 @@ def diagnose(data, model: MotorModel | None = None, *, candidates=None, baseline
                 key = frozenset(parent.effects + (name,))
                 if key in seen:
                     continue
-                if key in fits:
-                    fits[key][1].append(parent)       # fitted once, judged against every parent
+                if key in wanted:
+                    wanted[key][2].append(parent)     # fitted once, judged against every parent
                     continue
-                fits[key] = (fitter.add(data, parent.fit, name, sim=sim), [parent])
-                bar.tick(" + ".join(parent.effects + (name,)))
+                wanted[key] = (parent, name, [parent])
+        tasks = [(parent.fit, name, " + ".join(parent.effects + (name,))) for parent, name, _ in wanted.values()]
+        fitted = _fit_many(fitter, data, sim, tasks, bar, jobs)
+        fits: dict[frozenset, tuple[FitResult, list[_Node]]] = {
+            key: (f, parents) for (key, (_, _, parents)), f in zip(wanted.items(), fitted)}
         if not fits:
             break
         # each parent gets the chance its children had: refit from its best child's parameters, so that
@@ -332,10 +341,64 @@ def _lattice_step(data, model_fit, lattice: tuple[float, int, float]) -> Candida
     return Candidate(LATTICE_EFFECT, fit, dbic, 0.0, from_lattice=True)
 
 
-def _ticking(names, bar: _Progress):
-    for name in names:
-        yield name
-        bar.tick(name)
+#: What the worker processes of :func:`_fit_many` fit: (fitter, data, sim, tasks), set before they fork.
+_WORK: tuple | None = None
+
+
+def search_jobs(jobs: int | None, names=()) -> int:
+    """The number of processes the fits of a round run in: ``jobs``, else ``$LABKIT_JOBS``, else 1.
+
+    More than one needs ``fork`` (Linux, macOS) and effects of the catalogue only: a user's effect
+    (``--effects``) is compiled in this process and its fits stay here. At most the CPUs this process
+    may use."""
+    if jobs is None:
+        text = os.environ.get("LABKIT_JOBS", "1").strip()
+        try:
+            jobs = len(os.sched_getaffinity(0)) if text == "auto" else int(text)
+        except ValueError:
+            raise ParameterError(f"LABKIT_JOBS={text!r}: give a whole number of processes, or 'auto'.") from None
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ParameterError(f"jobs {jobs!r}: give a whole number of processes, 1 or more.")
+    import multiprocessing
+
+    from labkit.motor.effects import CATALOGUE
+
+    if "fork" not in multiprocessing.get_all_start_methods() or any(n not in CATALOGUE for n in names):
+        return 1
+    return max(1, min(jobs, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else jobs))
+
+
+def _fit_task(j: int) -> FitResult:
+    fitter, data, sim, tasks = _WORK
+    parent, name, _ = tasks[j]
+    return fitter.add(data, parent, name, sim=sim)
+
+
+def _fit_many(fitter: Fitter, data, sim, tasks: list, bar: _Progress, jobs: int) -> list[FitResult]:
+    """``fitter.add(data, parent, name)`` for each task ``(parent fit, effect name, label)``, in order.
+
+    With ``jobs > 1`` the fits run in forked worker processes (each with its copy of the data and the
+    simulator; a fit depends on nothing else), and the results come back in the tasks' order, so the
+    search decides exactly as it does in one process. The progress bar ticks here, as results arrive."""
+    global _WORK
+    if jobs <= 1 or len(tasks) < 2:
+        out = []
+        for parent, name, label in tasks:
+            out.append(fitter.add(data, parent, name, sim=sim))
+            bar.tick(label)
+        return out
+    import multiprocessing
+
+    _WORK = (fitter, data, sim, tasks)
+    try:
+        with multiprocessing.get_context("fork").Pool(min(jobs, len(tasks))) as pool:
+            out = []
+            for (_, _, label), f in zip(tasks, pool.imap(_fit_task, range(len(tasks)))):
+                out.append(f)
+                bar.tick(label)
+            return out
+    finally:
+        _WORK = None
 
 
 def _round_n_eff(fits: list[FitResult], baseline: FitResult) -> float:

@@ -76,6 +76,7 @@ from labkit.measurement.sensors import independent_stride
 from labkit.fitting.inverse_dynamics import fit_inverse_dynamics
 from labkit.fitting.residuals import effective_samples, fit_percent, rmse
 from labkit.fitting.simulator import Simulator
+from labkit.fitting.threads import one_blas_thread
 
 #: Bounds of the base parameters during fits (physically possible, wide).
 BASE_BOUNDS = {"Ks": (0.05, 5.0), "J": (1e-6, 1.0), "B": (0.0, 0.1), "Tc": (0.0, 1.0), "Ra": (0.3, 100.0)}
@@ -339,8 +340,9 @@ def _solve(data: Data, sim: Simulator, model: MotorModel, free: list[FreeParam],
         problem = _Problem(data, sim, model, free, ks_prior, stage)
         opts = dict(options)
         budget = opts.pop("max_nfev")
-        res = least_squares(problem, x, bounds=(lo, hi), method="trf", x_scale=1.0,
-                            max_nfev=max_nfev if budget is None else min(max_nfev, budget), **opts)
+        with one_blas_thread():            # a small SVD per iteration: faster on one thread (fitting/threads.py)
+            res = least_squares(problem, x, bounds=(lo, hi), method="trf", x_scale=1.0,
+                                max_nfev=max_nfev if budget is None else min(max_nfev, budget), **opts)
         nfev += int(res.nfev)
         x = res.x
     res.nfev = nfev
