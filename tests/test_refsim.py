@@ -619,3 +619,48 @@ def test_a_piece_whose_event_root_scipy_cannot_bracket_is_redone(monkeypatch):
     tr = simulate(M6, TrueEffects(), np.array([0.0]), np.array([4.0]), t)
     assert calls[:2] == ["LSODA", "Radau"]
     assert np.allclose(tr.omega, ref.omega, rtol=0, atol=1e-5 * np.max(ref.omega))
+
+
+def test_a_run_resumed_from_its_state_is_the_run_in_one_go():
+    """simulate(t_start=, state=) goes on exactly where a trajectory ended (the closed loop steps so),
+    through sticking and breakaway: a stiction motor under a square wave, in one go and in 50 ms steps."""
+    eff = TrueEffects(ts=2.5 * M6.tc)
+    ts = 0.05
+    t = ts * np.arange(41)
+    u = np.where((t // 0.5) % 2 == 0, 1.2, -1.2)
+    whole = simulate(M6, eff, t, u, t)
+    state, omega = None, [0.0]
+    for k in range(1, t.size):
+        tr = simulate(M6, eff, t[k - 1:k], u[k - 1:k], t[k:k + 1], t_start=float(t[k - 1]), state=state)
+        state = tr.final_state
+        omega.append(float(tr.omega[-1]))
+    assert whole.events >= 4                       # it does break away and stick, each way
+    assert np.max(np.abs(np.array(omega) - whole.omega)) < 1e-4 * np.max(np.abs(whole.omega))
+
+
+def test_the_closed_loop_tracks_its_setpoints_on_the_counts():
+    """The PI on the counts (refsim.closedloop) closes the loop: at the end of each hold the true speed
+    is at its setpoint within a few counts per sample; the recorded command stays within the supply."""
+    from refsim.closedloop import run_pi
+
+    rng = np.random.default_rng(3)
+    run = run_pi(M6, TrueEffects(), 0.05, 20.0, rng)
+    q = 2 * math.pi / (M6.cpr * 0.05)              # one count per sample [rad/s]
+    ends = np.flatnonzero(np.diff(run["setpoint"]) != 0)
+    assert ends.size >= 5
+    err = np.abs(run["omega_true"][ends] - run["setpoint"][ends])
+    assert np.median(err) < 3 * q, (err / q).round(1)
+    assert np.max(np.abs(run["u"])) <= M6.v_supply
+
+
+def test_blind_specs_build_closed_loop_files(tmp_path):
+    from refsim.corpus import blind_specs
+
+    specs = blind_specs()
+    assert {s.layout for s in specs} == {"counts_closedloop", "angle"}
+    spec = next(s for s in specs if s.layout == "counts_closedloop" and s.effects == ("stiction",))
+    spec = replace(spec, duration=4.0)
+    (name, entry), = build_one(spec, tmp_path).items()
+    head = (tmp_path / name).read_text().splitlines()
+    assert entry["closed_loop"] and entry["effects"] == ["stiction"] and entry["samples"] == 80
+    assert [ln for ln in head if not ln.startswith("#")][0] == "t,u,counts"

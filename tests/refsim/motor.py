@@ -181,7 +181,7 @@ class Trajectory:
 
 def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarray, t_samples: np.ndarray,
              dist: Disturbance | None = None, rtol: float = 1e-7, max_step: float = 0.01,
-             method: str = "LSODA") -> Trajectory:
+             method: str = "LSODA", t_start: float = 0.0, state: tuple | None = None) -> Trajectory:
     """Integrate the true motor for a zero-order-hold command.
 
     Parameters
@@ -196,6 +196,11 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
     method : ``solve_ivp`` method. LSODA (stiff/non-stiff switching, fast); a piece on which it
         returns a non-finite state (it does, rarely, while a stuck shaft's current decays to
         zero) is redone with Radau.
+    t_start, state : go on from ``t_start`` [s] in ``state``, the ``final_state`` of the trajectory
+        that ended there (a closed loop, :mod:`tests.refsim.closedloop`, steps one sample at a time);
+        default: at rest at 0 s.
+
+    The returned trajectory's ``final_state`` is ``(y, sliding direction, current-limit side)`` at the end.
     """
     dist = dist or Disturbance.zero()
     t_samples = np.asarray(t_samples, dtype=float)
@@ -205,10 +210,10 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
     tb = np.asarray(t_cmd, dtype=float) + eff.delay
     keep = np.r_[True, np.diff(v_cmd) != 0]
     tb, vb = tb[keep], v_cmd[keep]
-    inner = [float(x) for x in tb if 0.0 < x < t_end]
+    inner = [float(x) for x in tb if t_start < x < t_end]
     if eff.clutch_b:            # the clutch engages and releases at piece boundaries
-        inner = sorted(set(inner) | {x for x in (eff.clutch_on, eff.clutch_off) if 0.0 < x < t_end})
-    seg_t = [0.0] + inner + [t_end]
+        inner = sorted(set(inner) | {x for x in (eff.clutch_on, eff.clutch_off) if t_start < x < t_end})
+    seg_t = [t_start] + inner + [t_end]
 
     def v_at(x):
         j = int(np.searchsorted(tb, x, side="right")) - 1
@@ -246,6 +251,8 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
 
     y = np.zeros(4)
     s, c = 0, 0          # s: sliding direction (0 stuck); c: current-limit side (0 free)
+    if state is not None:
+        y, s, c = np.array(state[0], dtype=float), int(state[1]), int(state[2])
     pieces = []          # (t0, t1, dense solution or constant state)
     n_events = 0
     atol = np.array([1e-7, 1e-7, 1e-9, 1e-6])
@@ -367,7 +374,9 @@ def simulate(motor: Motor, eff: TrueEffects, t_cmd: np.ndarray, u_cmd: np.ndarra
         m = idx == j
         t0, t1, f = pieces[j]
         out[:, m] = f(np.clip(t_samples[m], t0, t1))
-    return Trajectory(t_samples, out[0], out[1], out[2], out[3], n_events)
+    traj = Trajectory(t_samples, out[0], out[1], out[2], out[3], n_events)
+    traj.final_state = (y.copy(), s, c)
+    return traj
 
 
 def solve_piece(rhs, span, y, events, rtol, atol, max_step, method="LSODA"):
