@@ -89,6 +89,7 @@ def test_the_exercise_from_no_answer_to_the_fall_to_the_noise(shipped, clean_reg
     from the 'where' (most of the excess in the first seconds: a drag that fades with time): the error falls to
     within 1.2x the noise floor (measured 0.89x), its parameters near the key's."""
     from labkit.lessons.outside_cells import outside_results, refit_with, where_it_fails
+    from labkit.lessons.printing import WIDTH
 
     df, base = shipped
     left = where_it_fails(df, base)
@@ -96,7 +97,8 @@ def test_the_exercise_from_no_answer_to_the_fall_to_the_noise(shipped, clean_reg
     assert not left.consistent and said.startswith("✗ the model still fails: the error is")
     window = next(w for w in left.where if w["pattern"] == "time")
     assert window["to"] < 0.2 * df.t.iloc[-1]                 # the excess is early in the run
-    assert refit_with(df, base, ...).fit is None and "No answer yet" in capsys.readouterr().out
+    assert refit_with(df, base, ...).fit is None and "No answer yet" in (said := capsys.readouterr().out)
+    assert max(map(len, said.splitlines())) <= WIDTH, said      # wrapped at spaces (printing.say)
 
     @torque_effect("nothing_yet", params=[Param("a_zero", "N m", 0.0, (-1.0, 1.0), (-0.05, 0.05))])
     def nothing_yet(omega, theta, i, u, t, a_zero):
@@ -106,6 +108,7 @@ def test_the_exercise_from_no_answer_to_the_fall_to_the_noise(shipped, clean_reg
     after = refit_with(df, base, drag)
     said = capsys.readouterr().out
     assert after.at_the_noise and said.startswith("✓ the RMSE went from"), said
+    assert max(map(len, said.splitlines())) <= WIDTH, said
     truth = json.loads((KEYS / "outside-1.key.json").read_text())["outside"]["params"]
     assert abs(after.fit.params["c_student"] / truth["dB_cold"] - 1) < 0.25
     assert abs(after.fit.params["tau_student"] / truth["tau_warm"] - 1) < 0.25

@@ -18,6 +18,7 @@ from labkit.discovery.unexplained import ResidualCheck, check_residual
 from labkit.errors import LabkitError
 from labkit.fitting.add_effect import fit_with_effect
 from labkit.fitting.output_error import FitResult
+from labkit.lessons.printing import say
 from labkit.measurement.data import as_data
 from labkit.motor.effects.user import SIGNALS, UserEffect
 
@@ -28,7 +29,7 @@ AT_THE_NOISE = 1.2
 def where_it_fails(data, fit: FitResult) -> ResidualCheck:
     """Print what the model leaves unexplained (its error over the noise floor, and where) and return the check."""
     chk = check_residual(as_data(data), fit)
-    print(("✗ " if not chk.consistent else "✓ ") + chk.words() + ".")
+    say(("✗ " if not chk.consistent else "✓ ") + chk.words() + ".", hang=2)
     return chk
 
 
@@ -66,31 +67,31 @@ def refit_with(data, base: FitResult, effect) -> Refit:
     data = as_data(data)
     floor = float(check_residual(data, base).floor.get("speed", float("nan")))
     if effect is Ellipsis or effect is None:
-        print("✗ No answer yet: write your torque in the function above and set MY_EFFECT = my_torque "
-              "(the name of your decorated function), then run this cell again.")
+        say("✗ No answer yet: write your torque in the function above and set MY_EFFECT = my_torque "
+            "(the name of your decorated function), then run this cell again.", hang=2)
         return Refit(None, None, floor, None)
     if not (isinstance(effect, type) and issubclass(effect, UserEffect)):
-        print(f"✗ MY_EFFECT must be the function you decorated with @torque_effect(...), got {effect!r:.60}.")
+        say(f"✗ MY_EFFECT must be the function you decorated with @torque_effect(...), got {effect!r:.60}.", hang=2)
         return Refit(None, None, floor, None)
     if not _written(effect, data):
-        print(f"✗ {effect.function.__name__} returns 0 at every state of your run: write your torque [N m] as a "
-              f"function of {', '.join(SIGNALS)} and your parameter(s), then run the cell above and this one.")
+        say(f"✗ {effect.function.__name__} returns 0 at every state of your run: write your torque [N m] as a "
+            f"function of {', '.join(SIGNALS)} and your parameter(s), then run the cell above and this one.", hang=2)
         return Refit(None, None, floor, None)
     try:
         fit = fit_with_effect(data, base, effect.name)
     except LabkitError as exc:
-        print(f"✗ {exc}")
+        say(f"✗ {exc}", hang=2)
         return Refit(None, None, floor, None)
     chk = check_residual(data, fit)
     ratio = fit.rmse / floor
     values = ", ".join(f"{p.name} = {fit.params[p.name]:.4g} {p.unit}" for p in effect.parameters)
     fall = f"the RMSE went from {base.rmse:.4g} to {fit.rmse:.4g} rad/s, {ratio:.3g}x the noise floor ({floor:.3g} rad/s)"
     if ratio <= AT_THE_NOISE:
-        print(f"✓ {fall}: your effect explains what was left ({values}).")
+        say(f"✓ {fall}: your effect explains what was left ({values}).", hang=2)
     elif fit.rmse < 0.95 * base.rmse:
-        print(f"✗ {fall}: better, but not yet the noise ({values}). What is left: {chk.words()}.")
+        say(f"✗ {fall}: better, but not yet the noise ({values}). What is left: {chk.words()}.", hang=2)
     else:
-        print(f"✗ {fall}: your torque does not explain what was left ({values}). Look again at where the error is.")
+        say(f"✗ {fall}: your torque does not explain what was left ({values}). Look again at where the error is.", hang=2)
     return Refit(fit, chk, floor, ratio)
 
 
