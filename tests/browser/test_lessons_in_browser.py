@@ -260,12 +260,29 @@ class Lesson:
         return edited
 
     def run_cells(self, indices: list[int], timeout: float = 300) -> None:
-        """Run these cells in order, each to its end (Run Selected Cell, as Shift+Enter without moving on)."""
+        """Run these cells in order, each to its end (Run Selected Cell, as Shift+Enter without moving on),
+        and wait until the page shows what they output: each has a new execution count, and as many
+        outputs in the page as in its model, each printed one with its text (the run command and the
+        kernel's idle come before the page renders a fast cell's output: read at once, the page shows
+        the cell empty, and an empty cell neither waits nor says ✗)."""
+        before = self.page.evaluate("""(idx) => idx.map(i => window.jupyterapp.shell.currentWidget.content
+                                                      .widgets[i].model.executionCount)""", sorted(indices))
         self.page.evaluate("""async (idx) => { const nb = window.jupyterapp.shell.currentWidget.content;
                                 for (const i of idx) { nb.activeCellIndex = i; nb.deselectAll();
                                                        await window.jupyterapp.commands.execute('notebook:run-cell'); } }""",
                            sorted(indices))
         self.wait_idle(timeout)
+        self.page.wait_for_function(
+            """([idx, before]) => idx.every((i, k) => {
+                 const c = window.jupyterapp.shell.currentWidget.content.widgets[i], m = c.model;
+                 if (m.executionCount === null || m.executionCount === before[k]) return false;
+                 const shown = c.outputArea.node.querySelectorAll(':scope > .jp-OutputArea-child > .jp-OutputArea-output');
+                 if (shown.length !== m.outputs.length) return false;
+                 for (let j = 0; j < m.outputs.length; j++) {
+                   const o = m.outputs.get(j).toJSON(), text = [].concat(o.text || []).join('');
+                   if (text.trim() && !shown[j].innerText.trim()) return false;
+                 }
+                 return true; })""", arg=[sorted(indices), before], timeout=timeout * 1000, polling=250)
 
     def spoilers(self, values: list[float]) -> list[str]:
         """The forms of ``values`` (3 or more significant digits) that the page's outputs show."""
