@@ -58,7 +58,7 @@ def position_widget(K: float, tau: float, td: float = 0.0, *, model=None, target
     }
     band = [ax.axhline(0, color="0.6", lw=0.6, ls=":"), ax.axhline(0, color="0.6", lw=0.6, ls=":")]
     ax.set_ylabel("angle [counts = deg]")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="lower right", fontsize=9)
     axu.set(xlabel="t [s]", ylabel="u [V]")
     for a in (ax, axu):
         a.grid(alpha=0.3)
@@ -118,11 +118,21 @@ def plot_bode(ag, ap, f, H, *, label: str, gain_ci=None, phase_ci=None, style: s
     g, ph = fr.gain_db(H), fr.phase_deg(H, near=near)
     if gain_ci is not None:
         line = ag.errorbar(f, g, yerr=gain_ci, fmt="o", ms=4, capsize=2, label=label, color=color)
-        ap.errorbar(f, ph, yerr=phase_ci, fmt="o", ms=4, capsize=2, color=line[0].get_color())
+        ap.errorbar(f, ph, yerr=phase_ci, fmt="o", ms=4, capsize=2, color=line[0].get_color(), label=label)
     else:
         (line,) = ag.plot(f, g, style, label=label, color=color)
-        ap.plot(f, ph, style, color=line.get_color())
-    ag.legend(fontsize=8)
+        ap.plot(f, ph, style, color=line.get_color(), label=label)
+    bode_legend(ag)
+
+
+def bode_legend(ag) -> None:
+    """One legend below both axes of a Bode plot, naming each response once (its gain and its phase
+    curve carry the same label), outside the data."""
+    fig = ag.figure
+    for old in list(fig.legends):
+        old.remove()
+    handles, labels = ag.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=2, fontsize=9)
 
 
 def points_arrays(points) -> dict:
@@ -148,13 +158,13 @@ def margins_widget(f, H, K: float, tau: float, *, sample_time: float = 0.05, mod
     fig, ag, ap = bode_axes()
     lines = {
         "meas_g": ag.plot([], [], "o", color="C0", label="measured plant x PI")[0],
-        "meas_p": ap.plot([], [], "o", color="C0")[0],
+        "meas_p": ap.plot([], [], "o", color="C0", label="measured plant x PI")[0],
         "model_g": ag.plot([], [], "-", color="C1", label="model x PI")[0],
-        "model_p": ap.plot([], [], "-", color="C1")[0],
+        "model_p": ap.plot([], [], "-", color="C1", label="model x PI")[0],
     }
     ag.axhline(0, color="k", lw=0.8)
     ap.axhline(-180, color="k", lw=0.8)
-    ag.legend(fontsize=8)
+    bode_legend(ag)
 
     def update(v):
         g = imc_tuning(K, tau, tau_cl=float(v["tau_cl"]))

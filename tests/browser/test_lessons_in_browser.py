@@ -76,6 +76,14 @@ SPOILERS = {
     "05-windup": ["g.Kc * 15", "100 * (1 - table.loc['conditional', 'overshoot'] / table.loc['none', 'overshoot'])"],
     "06-hardware-run": ["2 * np.pi / (360 * 0.05)", "gains.Kc", "float(run.u[run.t >= run.t.iloc[-1] - 1.0].mean())"],
     "07-model-vs-measurement": ["fit_percent(y, y_model)"],
+    # Exercise 1's gains (the widget shows them), 2's settling and overshoot, 3's following error (and
+    # v_max/Kp, close to it), 4's e_max, 5's cycle, 6's settling on the kit
+    "09-position-control": ["ref.Kp", "ref.Ti", "ref.Td", "m_cas['settling_time']", "m_pid['overshoot_counts']",
+                            "m_trap['max_following_error']", "v_over_kp", "bound", "measured.amplitude_counts",
+                            "measured.period", "m_kit['settling_time']"],
+    # Exercise 1's static gain, 2's delay (printed in ms), 3's gain change, 4's phase margin (also in the widget)
+    "10-frequency-response": ["abs(meas['H'][0])", "fitted_delay", "fitted_delay * 1e3", "measured_change",
+                              "m_meas.phase_margin"],
 }
 #: Text that gives an answer away as words (lesson 07's verdict is a name).
 SPOILER_TEXT = {"07-model-vs-measurement": [r"verdict: \S+  chain: ", r"labkit diagnose (agree:|says ')"]}
@@ -164,6 +172,64 @@ CLAIMS = {
         (r"the electrical damping $K_s^2/R_a \approx 0.037$ N m s/rad dwarfs it",
          "import labkit.motor.params as _p\nassert round(_p.EMG30.Ks ** 2 / _p.EMG30.Ra, 3) == 0.037\n"
          "assert base.params['B'] < 0.1 * _p.EMG30.Ks ** 2 / _p.EMG30.Ra"),
+    ],
+    "09-position-control": [
+        (r"$$K_p = \frac{1}{K(\tau_{cl} + \theta)} \;[\text{V/rad}],\qquad T_d = \tau,\qquad \theta = t_d + T_s/2$$",
+         "assert abs(ref.theta - (model.td + Ts / 2)) < 1e-12 and abs(ref.Td - model.tau) < 1e-12\n"
+         "assert abs(ref.Kp * model.K * (tau_cl + ref.theta) - 1) < 1e-9"),
+        (r"$T_i = 4(\tau_{cl} + \theta)$", "assert abs(ref.Ti - 4 * (tau_cl + ref.theta)) < 1e-9"),
+        (r"Ask for $\tau_{cl}$ = 0.2 s at $T_s$ = 50 ms", "assert tau_cl == 0.2 and Ts == 0.05"),
+        ("A 90° step (90 counts)", "assert all(r.setpoint_counts[-1] == 90 for r in runs.values())"),
+        ("The PID's integral winds up while the error is large, so the PID overshoots; the cascade has no "
+         "integral on the angle", "assert m_pid['overshoot_counts'] >= 2 and m_cas['overshoot_counts'] < m_pid['overshoot_counts']"),
+        (r"Try a fast $\tau_{cl}$ = 0.05 s and a slow 0.5 s",
+         "_w = __labkit_widget('tau_cl [s]')\nassert _w.min <= 0.05 and _w.max >= 0.5, (_w.min, _w.max)"),
+        (r"A P position loop needs an error to make speed: about $v/K_p$",
+         "assert abs(m_trap['max_following_error'] / v_over_kp - 1) < 0.15, (m_trap, v_over_kp)"),
+        ("so a moving setpoint needs less error",
+         "assert profile_runs['trapezoid', 0.5].metrics()['max_following_error'] < m_trap['max_following_error']"),
+        (r"The paper's EMG30 has $T_c$ = 0.040 N·m, $R_a$ = 7.10 Ω, $K_s$ = 0.510 V·s/rad",
+         "assert (round(kit.Tc, 3), round(kit.Ra, 2), round(kit.Ks, 3)) == (0.040, 7.10, 0.510)"),
+        ("With the paper's friction (the breakaway torque equal to the Coulomb torque) the integral creeps the "
+         "shaft to within a count of the target",
+         "assert abs(pi_run.metrics()['final_error']) <= 1 < p_run.metrics()['final_error'] <= bound, (pi_run.counts[-1], bound)"),
+        ("That is **hunting**", "assert hunt_cycle.cycling"),
+        ("The loop settles — on the motor. The gap is outside the loop: the load sits up to half of it (1°) "
+         "from the motor",
+         "assert not motor_side.limit_cycle(tail=15).cycling and motor_side.counts[-1] == 90\n"
+         "assert abs(motor_side.load[-1] - motor_side.theta[-1]) <= math.radians(1.0) + 1e-9"),
+        ("2° of backlash and a load-side encoder), 30 s", "assert abs(cyc.t.iloc[-1] - 30.0) <= Ts + 1e-9, cyc.t.iloc[-1]"),
+        ("**Why it cycles.**", "assert measured.cycling and measured.amplitude_counts >= 1"),
+        ("friction holds it within the band",
+         "assert not after.cycling and abs(90 - fixed.counts.iloc[-1]) <= 1, fixed.counts.iloc[-1]"),
+        ("1 count = 360°/360 = **1°**", "assert CPR == 360"),
+    ],
+    "10-frequency-response": [
+        ("Around 6 V (the shaft turns one way all the time, so Coulomb friction is a constant torque: the plant "
+         "is linear here), ±3 V, at 14 frequencies from 0.1 Hz to 9 Hz",
+         "assert len(points) == 14 and meas['f'][0] == 0.1 and abs(meas['f'][-1] - 9.0) < 1e-9\n"
+         "assert abs(sweep.u.max() - 9.0) < 0.05 and abs(sweep.u.min() - 3.0) < 0.05, (sweep.u.min(), sweep.u.max())\n"
+         "assert (sweep.omega[sweep.t > 1.0] > 0).all()"),
+        ("Each segment lasts 3 periods and at least 3 s, after 0.6 s for the transient",
+         "for _f, _seg in sweep.groupby('f'):\n"
+         "    _d = _seg.t.iloc[-1] - _seg.t.iloc[0] + Ts\n"
+         "    assert abs(_d - 0.6 - max(3 / _f, 3.0)) <= 1.01 / _f + Ts, (_f, _d)"),
+        ("The sweep stops at 0.9 of that limit", "assert abs(meas['f'][-1] - 0.9 * 0.5 / Ts) < 1e-9"),
+        (r"The kit's phase therefore falls by about $360\,f\,T_s$ degrees more than the continuous model's",
+         "assert abs(fitted_delay - Ts) < 0.15 * Ts, fitted_delay"),
+        ("here 0.2 → 6 Hz in 60 s", "assert abs(chirp['t'].iloc[-1] - chirp['t'].iloc[0] - 60.0) <= 0.1"),
+        ("With ±3.5 V around 4 V the command dips to 0.5 V, into the deadzone, for part of every period",
+         "_d = load_measurement(dz_files[1])\nassert abs(_d.u.min() - 0.5) < 0.05 and abs(_d.u.max() - 7.5) < 0.05"),
+        ("dB (one Bode plot)", "assert np.max(np.abs(lin)) < 0.2, lin"),
+        ("dB more than predicted", "assert predicted - dz[0] > 0.1, (predicted, dz)"),
+        ("the shaft stops while the driver gives 0 V",
+         "assert stopped['kit with a deadzone', 3.5] > 0.05 and stopped['kit with a deadzone', 1.0] < stopped['kit with a deadzone', 3.5]"),
+        ("At higher frequencies the inertia carries the shaft through the deadband",
+         "assert abs(dz[-1] - predicted) < abs(dz[0] - predicted), (dz, predicted)"),
+        (r"A fast loop has less phase margin; the gain margin shrinks with $K_c$",
+         "_m = [fr.margins_from_response(meas['f'], fr.pi_response(_g.Kc, _g.Ti, Ts, meas['f']) * meas['H'])\n"
+         "      for _g in (imc_tuning(step_model.K, step_model.tau, tau_cl=t) for t in (0.05, 0.3))]\n"
+         "assert _m[0].phase_margin < _m[1].phase_margin and _m[0].gain_margin < _m[1].gain_margin, _m"),
     ],
 }
 #: An output that says the cell waits for an answer (labkit.lessons.checks.answered, check_close, reveal).
