@@ -94,7 +94,7 @@ def test_the_exercise_from_no_answer_to_the_fall_to_the_noise(shipped, clean_reg
     df, base = shipped
     left = where_it_fails(df, base)
     said = capsys.readouterr().out
-    assert not left.consistent and said.startswith("✗ the model still fails: the error is")
+    assert not left.consistent and said.startswith("the model still fails: the error is")
     window = next(w for w in left.where if w["pattern"] == "time")
     assert window["to"] < 0.2 * df.t.iloc[-1]                 # the excess is early in the run
     assert refit_with(df, base, ...).fit is None and "No answer yet" in (said := capsys.readouterr().out)

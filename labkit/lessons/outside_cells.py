@@ -27,9 +27,12 @@ AT_THE_NOISE = 1.2
 
 
 def where_it_fails(data, fit: FitResult) -> ResidualCheck:
-    """Print what the model leaves unexplained (its error over the noise floor, and where) and return the check."""
+    """Print what the model leaves unexplained (its error over the noise floor, and where) and return the check.
+
+    Said without a ✓ or ✗: those mark a check of the student's answer, and this is a finding about the
+    base model (that it fails is the exercise's starting point, not the student's mistake)."""
     chk = check_residual(as_data(data), fit)
-    say(("✗ " if not chk.consistent else "✓ ") + chk.words() + ".", hang=2)
+    say(chk.words() + ".", hang=2)
     return chk
 
 
