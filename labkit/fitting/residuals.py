@@ -356,8 +356,13 @@ def plot_overlay(ax, c: Comparison, others: dict | None = None) -> dict:
         lines[label] = ax.plot(c.t, yhat, lw=1.0, label=label)[0]
     ax.set_xlabel("t [s]")
     ax.set_ylabel("omega [rad/s]")
-    ax.legend(loc="upper right", fontsize=9)
+    _legend_above(ax)
     return lines
+
+
+def _legend_above(ax) -> None:
+    """The axes' legend above its top edge (9 pt): at 9 pt, inside, it lay on the measured curve."""
+    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), fontsize=9, frameon=False, borderaxespad=0.2)
 
 
 def plot_residuals(axes, c: Comparison, where: list[dict] | None = None) -> dict:
@@ -444,8 +449,8 @@ def mark_where(axes, c: Comparison, where: list[dict]) -> list:
                 lo, hi = sorted((sign * w["from"], sign * w["to"]))
                 out.append(ax.axvspan(lo, hi, color="C3", alpha=0.15, label=label if sign > 0 else None))
         else:
-            out.append(ax.text(0.02, 0.95, label, transform=ax.transAxes, va="top", fontsize="x-small",
+            out.append(ax.text(0.02, 0.95, label, transform=ax.transAxes, va="top", fontsize=9,
                                color="C3"))
             continue
-        ax.legend(loc="lower right", fontsize="x-small")
+        _legend_above(ax)
     return out
