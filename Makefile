@@ -50,7 +50,7 @@ test:
 	@$(MAKE) --no-print-directory -j3 dev firmware hub-deps
 	$(BIN)/ruff check labkit tests benchmarks scripts
 	status=0; \
-	$(BIN)/python -m pytest -q -p no:cacheprovider $(XDIST) -m "not discovery" tests \
+	$(BIN)/python -m pytest -q -p no:cacheprovider --durations=20 $(XDIST) -m "not discovery" tests \
 	    $(addprefix --ignore=,$(ALONE)) --nbval-lax notebooks || status=$$?; \
 	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not discovery" $(ALONE) || status=$$?; \
 	exit $$status
