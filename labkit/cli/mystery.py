@@ -56,17 +56,7 @@ def run(args: argparse.Namespace) -> int:
         if name.strip() not in (*CATALOGUE, "none", "random"):
             raise ParameterError(f"--effect {name.strip()!r} is not known; use one of {list(CATALOGUE)!r}, "
                                  "'none' or 'random' (or several names separated by commas).")
-    checks.count("--seed", args.seed, 0, 2**32 - 1)
-    checks.count("--samples", args.samples, 200, MAX_MYSTERY_SAMPLES)
-    if args.sample_time is not None:
-        checks.number("--sample-time", args.sample_time, "s", 0.002, 0.1)
-    cmd = ["labkit", "mystery", "--effect", args.effect, "--seed", str(args.seed), "--out", args.out]
-    if args.samples != 3000:
-        cmd += ["--samples", str(args.samples)]
-    if args.sample_time is not None:
-        cmd += ["--sample-time", str(args.sample_time)]
-    if args.current:
-        cmd.append("--current")
+    cmd = _checked_command(args, ["--effect", args.effect])
     motor = checks.motor_arg(args)
     if motor is not None:
         cmd += ["--motor", args.motor]
@@ -75,6 +65,22 @@ def run(args: argparse.Namespace) -> int:
                              force=args.force, motor=motor)
     print(f"wrote {out} ({args.samples} samples) and its answer key {key} (keep the key from students)")
     return 0
+
+
+def _checked_command(args: argparse.Namespace, what: list[str]) -> list[str]:
+    """Check ``--seed``, ``--samples`` and ``--sample-time``; the command line that remakes the file (for its key)."""
+    checks.count("--seed", args.seed, 0, 2**32 - 1)
+    checks.count("--samples", args.samples, 200, MAX_MYSTERY_SAMPLES)
+    if args.sample_time is not None:
+        checks.number("--sample-time", args.sample_time, "s", 0.002, 0.1)
+    cmd = ["labkit", "mystery", *what, "--seed", str(args.seed), "--out", args.out]
+    if args.samples != 3000:
+        cmd += ["--samples", str(args.samples)]
+    if args.sample_time is not None:
+        cmd += ["--sample-time", str(args.sample_time)]
+    if args.current:
+        cmd.append("--current")
+    return cmd
 
 
 def _run_outside(args: argparse.Namespace) -> int:
@@ -86,17 +92,7 @@ def _run_outside(args: argparse.Namespace) -> int:
         raise ParameterError(f"--outside {args.outside!r} is not known; use one of {list(OUTSIDE_KINDS)!r} or 'random'.")
     if args.effect != "random":
         raise ParameterError("--outside hides physics outside the catalogue; leave out --effect.")
-    checks.count("--seed", args.seed, 0, 2**32 - 1)
-    checks.count("--samples", args.samples, 200, MAX_MYSTERY_SAMPLES)
-    if args.sample_time is not None:
-        checks.number("--sample-time", args.sample_time, "s", 0.002, 0.1)
-    cmd = ["labkit", "mystery", "--outside", args.outside, "--seed", str(args.seed), "--out", args.out]
-    if args.samples != 3000:
-        cmd += ["--samples", str(args.samples)]
-    if args.sample_time is not None:
-        cmd += ["--sample-time", str(args.sample_time)]
-    if args.current:
-        cmd.append("--current")
+    cmd = _checked_command(args, ["--outside", args.outside])
     out, key = write_outside_mystery(args.out, args.outside, args.seed, key_out=args.key_out,
                                      command=shlex.join(cmd), n_samples=args.samples,
                                      sample_time=args.sample_time, with_current=args.current, force=args.force)

@@ -329,6 +329,25 @@ def default_key_path(out) -> Path:
     return p.with_name(p.stem + ".key.json")
 
 
+def mystery_outputs(out, key_out, force: bool) -> tuple[Path, Path, bool]:
+    """``(out, key path, named_key)`` of a mystery file and its answer key, both checked before anything is
+    made: the key defaults to ``FILE.key.json`` beside ``out`` (a default name is labkit's, never written
+    through a link: ``named_key`` False), never over ``out``; an existing file is refused unless ``force``.
+    The key's own folder is made when ``out``'s exists (the keys' folder, away from the handout)."""
+    from labkit.safefiles import check_output
+
+    out = Path(os.fspath(out))
+    key_path = default_key_path(out) if key_out is None else Path(os.fspath(key_out))
+    named_key = key_out is not None
+    if key_path.resolve() == out.resolve():
+        raise ParameterError("the answer key cannot be written over the measurement; pass a different --key-out.")
+    check_output(out, force=force, what="mystery file")
+    if not key_path.parent.exists() and out.parent.is_dir():
+        key_path.parent.mkdir(parents=True)
+    check_output(key_path, force=force, what="answer key", named=named_key)
+    return out, key_path, named_key
+
+
 def write_mystery(out, effect: str = "random", seed: int = 0, *, key_out=None, command: str | None = None,
                   force: bool = False, **kwargs) -> tuple[Path, Path]:
     """Generate a mystery run and write the CSV (``out``) and its answer key (JSON).
@@ -340,17 +359,9 @@ def write_mystery(out, effect: str = "random", seed: int = 0, *, key_out=None, c
     (the key first, then the CSV), so an interrupted run leaves the old pair or the new one.
     """
     from labkit.measurement.files import write_measurement
-    from labkit.safefiles import atomic_path, atomic_write, check_output
+    from labkit.safefiles import atomic_path, atomic_write
 
-    out = Path(os.fspath(out))
-    key_path = default_key_path(out) if key_out is None else Path(os.fspath(key_out))
-    named_key = key_out is not None          # a default key name is labkit's: never written through a link
-    if key_path.resolve() == out.resolve():
-        raise ParameterError("the answer key cannot be written over the measurement; pass a different --key-out.")
-    check_output(out, force=force, what="mystery file")
-    if not key_path.parent.exists() and out.parent.is_dir():
-        key_path.parent.mkdir(parents=True)  # the keys' own folder, away from the handout
-    check_output(key_path, force=force, what="answer key", named=named_key)
+    out, key_path, named_key = mystery_outputs(out, key_out, force)
     df, key = make_mystery(effect, seed, **kwargs)
     with atomic_path(out, force=force, what="mystery file") as tmp_csv:
         write_measurement(df, tmp_csv, comment="labkit measurement: simulated EMG30 run (labkit mystery)",

@@ -140,26 +140,17 @@ def write_outside_mystery(out, kind: str = "random", seed: int = 0, *, key_out=N
     the CSV and its key (with the CSV's SHA-256), an existing file refused unless ``force``, both written to
     temporary files and renamed into place."""
     import json
-    import os
-    from pathlib import Path
 
-    from labkit.discovery.mystery import default_key_path, sha256_of
+    from labkit.discovery.mystery import mystery_outputs, sha256_of
     from labkit.measurement.files import write_measurement
-    from labkit.safefiles import atomic_path, check_output
+    from labkit.safefiles import atomic_path
 
-    out = Path(os.fspath(out))
-    key_path = default_key_path(out) if key_out is None else Path(os.fspath(key_out))
-    if key_path.resolve() == out.resolve():
-        raise ParameterError("the answer key cannot be written over the measurement; pass a different --key-out.")
-    check_output(out, force=force, what="mystery file")
-    if not key_path.parent.exists() and out.parent.is_dir():
-        key_path.parent.mkdir(parents=True)
-    check_output(key_path, force=force, what="answer key")
+    out, key_path, named_key = mystery_outputs(out, key_out, force)
     df, key = make_outside_mystery(kind, seed, **kwargs)
     with atomic_path(out, force=force, what="mystery file") as tmp_csv:
         write_measurement(df, tmp_csv, comment="labkit measurement: simulated EMG30 run (labkit mystery)",
                           float_format="%.6g")
         key.update({"file": out.name, "sha256": sha256_of(tmp_csv), **({"command": command} if command else {})})
-        with atomic_path(key_path, force=force, what="answer key") as tmp_key:
+        with atomic_path(key_path, force=force, what="answer key", named=named_key) as tmp_key:
             tmp_key.write_text(json.dumps(key, indent=2) + "\n", encoding="utf-8")
     return out, key_path

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +25,7 @@ import pandas as pd
 
 from labkit import __version__
 from labkit.errors import ParameterError
-from labkit.discovery.mystery import KEY_SCHEMA, default_key_path, draw_motor, sha256_of
+from labkit.discovery.mystery import KEY_SCHEMA, draw_motor, sha256_of
 from labkit.motor.effects import create
 from labkit.motor.model import MotorModel
 
@@ -97,17 +96,11 @@ def write_position_mystery(out, seed: int = 0, *, key_out=None, command: str | N
     """Write a position mystery run (``out``) and its answer key, as
     :func:`labkit.discovery.mystery.write_mystery` writes a speed run: an existing file is refused
     unless ``force``; both go to temporary files renamed into place, the key first."""
+    from labkit.discovery.mystery import mystery_outputs
     from labkit.measurement.files import write_measurement
-    from labkit.safefiles import atomic_path, check_output
+    from labkit.safefiles import atomic_path
 
-    out = Path(os.fspath(out))
-    key_path = default_key_path(out) if key_out is None else Path(os.fspath(key_out))
-    if key_path.resolve() == out.resolve():
-        raise ParameterError("the answer key cannot be written over the measurement; pass a different --key-out.")
-    check_output(out, force=force, what="mystery file")
-    if not key_path.parent.exists() and out.parent.is_dir():
-        key_path.parent.mkdir(parents=True)
-    check_output(key_path, force=force, what="answer key")
+    out, key_path, named_key = mystery_outputs(out, key_out, force)
     df, key = make_position_mystery(seed)
     with atomic_path(out, force=force, what="mystery file") as tmp_csv:
         write_measurement(df, tmp_csv, comment="labkit measurement: simulated position run (labkit mystery)",
@@ -116,6 +109,6 @@ def write_position_mystery(out, seed: int = 0, *, key_out=None, command: str | N
         key["sha256"] = sha256_of(tmp_csv)
         if command:
             key["command"] = command
-        with atomic_path(key_path, force=force, what="answer key") as tmp_key:
+        with atomic_path(key_path, force=force, what="answer key", named=named_key) as tmp_key:
             tmp_key.write_text(json.dumps(key, indent=2) + "\n", encoding="utf-8")
     return out, key_path
