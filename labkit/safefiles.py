@@ -575,6 +575,30 @@ def _new_temp(dir_fd: int, base: str, mode: int = 0o600, tag: str = "") -> tuple
     raise ParameterError(f"cannot create a temporary file beside {base!r}.")  # pragma: no cover
 
 
+def _anonymous_temp(dir_fd: int) -> int | None:
+    """A new file without a name in ``dir_fd`` (Linux ``O_TMPFILE``), or None where the system or file
+    system has none. Killed before it is linked into place (SIGKILL, power), it leaves nothing behind."""
+    flag = getattr(os, "O_TMPFILE", 0)
+    if not flag:
+        return None
+    try:
+        return os.open(".", flag | os.O_WRONLY | _CLOEXEC, 0o600, dir_fd=dir_fd)
+    except OSError:          # EOPNOTSUPP, EISDIR or EINVAL: a file system without unnamed files
+        return None
+
+
+def _link_temp(fd: int, dir_fd: int, base: str) -> str:
+    """Give the unnamed file ``fd`` a fresh temporary name in ``dir_fd`` (to rename into place at once)."""
+    for _ in range(100):
+        name = f".{base[:80]}.{secrets.token_hex(6)}.tmp"
+        try:
+            os.link(f"/proc/self/fd/{fd}", name, dst_dir_fd=dir_fd, follow_symlinks=True)
+            return name
+        except FileExistsError:
+            continue
+    raise ParameterError(f"cannot create a temporary file beside {base!r}.")  # pragma: no cover
+
+
 def _open_parent(p: Path, root) -> tuple[int, str]:
     """(fd of the folder ``p`` goes in, ``p``'s name). With ``root``: walked from ``root`` without
     following a link (a linked subfolder is refused), missing folders created."""
@@ -600,8 +624,12 @@ def _open_parent(p: Path, root) -> tuple[int, str]:
 
 
 @contextlib.contextmanager
-def _atomic(path, *, force: bool, what: str, named: bool, root):
-    """Yield ``(folder, temp name, fd)``; on success rename the temporary file onto the target."""
+def _atomic(path, *, force: bool, what: str, named: bool, root, unnamed: bool = False):
+    """Yield ``(folder, temp name, fd)``; on success rename the temporary file onto the target.
+
+    ``unnamed``: for a writer that takes the open file, not a name (:func:`atomic_write`), the
+    temporary file has no name while it is written (``O_TMPFILE`` where the system has it; the
+    temp name is then its ``/proc/self/fd`` path): a process killed meanwhile leaves nothing behind."""
     p = Path(os.fspath(path))
     if root is None:
         check_output(p, force=force, what=what, named=named)
@@ -617,7 +645,13 @@ def _atomic(path, *, force: bool, what: str, named: bool, root):
                 folder = target.parent
         old = _lstat(name, dir_fd)
         mode = stat.S_IMODE(old.st_mode) if old is not None else 0o666 & ~_umask()
-        fd, tmp = _new_temp(dir_fd, name)
+        # an unnamed file where the system has them (nothing is left if the process is killed), else a
+        # named one (always for writers that take a name: they may open it through labkit's writers again)
+        fd = _anonymous_temp(dir_fd) if unnamed else None
+        tmp = None if fd is None else f"/proc/self/fd/{fd}"
+        if fd is None:
+            fd, tmp = _new_temp(dir_fd, name)
+        anonymous = tmp.startswith("/proc/")
         try:
             yield folder, tmp, fd
             now = _lstat(name, dir_fd)
@@ -628,6 +662,9 @@ def _atomic(path, *, force: bool, what: str, named: bool, root):
                 raise ParameterError(f"{what} {str(p)!r} became {kind(now.st_mode)} while it was being written; "
                                      "it is not replaced.")
             os.fchmod(fd, mode)
+            if anonymous:
+                tmp = _link_temp(fd, dir_fd, name)
+                anonymous = False
             os.close(fd)
             fd = -1
             os.rename(tmp, name, src_dir_fd=dir_fd, dst_dir_fd=dir_fd)
@@ -635,8 +672,9 @@ def _atomic(path, *, force: bool, what: str, named: bool, root):
             if fd >= 0:
                 with contextlib.suppress(OSError):
                     os.close(fd)
-            with contextlib.suppress(OSError):
-                os.unlink(tmp, dir_fd=dir_fd)
+            if not anonymous:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp, dir_fd=dir_fd)
             raise
     finally:
         os.close(dir_fd)
@@ -653,7 +691,7 @@ def atomic_write(path, *, force: bool = False, what: str = "output", binary: boo
     folder on the way is opened without following a link (missing ones are made); an
     existing link or non-regular file at ``path`` is refused.
     """
-    with _atomic(path, force=force, what=what, named=named, root=root) as (folder, tmp, fd):
+    with _atomic(path, force=force, what=what, named=named, root=root, unnamed=True) as (folder, tmp, fd):
         kw = {} if binary else {"encoding": "utf-8", "newline": ""}
         with os.fdopen(os.dup(fd), "wb" if binary else "w", **kw) as fh:
             yield fh

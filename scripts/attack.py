@@ -1097,6 +1097,18 @@ def _big_submissions(ws: Path, n: int = 40) -> None:
         shutil.copytree(ws / "subs" / "a", ws / "subs" / f"z{k:02d}", symlinks=True)
 
 
+def _a_whole_mystery(ws: Path, outs) -> bool:
+    """A mystery file and its key both written (the key's SHA-256 is the file's): a whole result, even if
+    the process was killed afterwards (the last rename done, the exit not yet)."""
+    if outs != ("old.csv", "old.key.json"):
+        return False
+    try:
+        key = json.loads((ws / "old.key.json").read_text())
+        return key.get("sha256") == hashlib.sha256((ws / "old.csv").read_bytes()).hexdigest()
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def cases_interrupts() -> list[Case]:
     """Signals sent mid-run: counted from the moment the command starts writing (its temporary folder,
     its first key), so a fast machine does not let the command finish first."""
@@ -1117,6 +1129,8 @@ def cases_interrupts() -> list[Case]:
                                        ("simulate", ["simulate", "--out", "old.csv", "--force", "--duration", "600",
                                                      "--sample-time", "0.0003"], ("old.csv",), None)):
             def check(ws, res, before, after, outs=outs):
+                if _a_whole_mystery(ws, outs):
+                    return "clear", "the kill came after the pair was written: the new key matches the new file"
                 for o in outs:
                     p = ws / o
                     if p.is_file() and o in before and after.get(o) != before.get(o) and res.code != 0:

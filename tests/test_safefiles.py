@@ -309,3 +309,30 @@ def test_a_recording_replacing_a_file_keeps_it_until_closed(tmp_path):
     os.mkfifo(tmp_path / "p.csv")
     with pytest.raises(ParameterError, match="FIFO"):
         safefiles.open_recording(tmp_path / "p.csv", force=True)
+
+
+def test_a_writer_killed_mid_write_leaves_no_temporary_file(tmp_path):
+    """atomic_write's temporary file has no name while it is written (O_TMPFILE): a process killed
+    (SIGKILL: no finally runs) in the middle leaves the folder as it was, the old file intact."""
+    import os
+    import signal
+
+    from labkit import safefiles
+
+    old = tmp_path / "old.csv"
+    old.write_text("t,u\n0,1\n")
+    pid = os.fork()
+    if pid == 0:                                  # the child: killed inside the block
+        with safefiles.atomic_write(old, force=True) as fh:
+            fh.write("t,u\n" + "0,2\n" * 1000)
+            fh.flush()
+            os.kill(os.getpid(), signal.SIGKILL)
+        os._exit(0)                               # pragma: no cover - never reached
+    _, status = os.waitpid(pid, 0)
+    assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGKILL
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.csv"]
+    assert old.read_text() == "t,u\n0,1\n"
+    with safefiles.atomic_write(old, force=True) as fh:   # and a run that ends replaces it whole
+        fh.write("t,u\n0,3\n")
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["old.csv"]
+    assert old.read_text() == "t,u\n0,3\n"
