@@ -109,6 +109,21 @@ def test_unit_checks_compare_with_the_declared_motor():
         load_measurement(io.StringIO("# Ra: 7.1\n# Ks: 0.5\n" + big))
 
 
+def test_a_speed_is_judged_by_the_declared_motor_only_when_it_declares_ks(tmp_path):
+    """A 6 V gear motor with a small Ks (no-load 40 rad/s) declaring Ra and La but not Ks is not refused by
+    the EMG30's Ks at its 6 V supply (11.8 rad/s): found by the held-out corpus (a valid run refused)."""
+    small = EMG30.replace(Ks=0.15, Ra=3.6, La=0.0011, Tc=0.005, J=4e-4, v_supply=6.0)
+    t, u, _ = excitation(np.random.default_rng(3), 20.0, 0.01)
+    u = 0.5 * u                                                        # the 12 V excitation at 6 V
+    w = simulate_arrays(MotorModel(small), u, t)["omega"]
+    text = ("# Ra: 3.6\n# La: 0.0011\n# v_supply: 6.0\n"
+            + pd.DataFrame({"t": t, "u": u, "omega": w}).to_csv(index=False, float_format="%.7g"))
+    df = load_measurement(io.StringIO(text))
+    assert df["omega"].abs().max() > 2.5 * 6.0 / EMG30.Ks           # past what the EMG30's Ks allows at 6 V
+    with pytest.raises(DataFileError, match="declared motor's no-load"):
+        load_measurement(io.StringIO("# Ks: 0.6\n" + text))           # a declared Ks is the bound
+
+
 def test_bad_declared_value_names_the_key():
     with pytest.raises(DataFileError, match="metadata 'Ra' must be a number"):
         load_measurement(io.StringIO("# Ra: lots\n" + _text(EMG30, ())))

@@ -597,7 +597,7 @@ def _finish(df: pd.DataFrame, meta: dict, source: str, row_lines: np.ndarray, ro
     meta["axis"] = axis
     motor, motor_source, declared = declared_motor(meta, source=source)
     meta["motor_source"] = motor_source
-    _check_magnitudes(df, source, v_supply, motor if declared else None, axis)
+    _check_magnitudes(df, source, v_supply, motor if declared else None, axis, declared)
 
     _speed_sensor(df, meta, source, dt)
     if "counts" in df:
@@ -610,31 +610,41 @@ def _finish(df: pd.DataFrame, meta: dict, source: str, row_lines: np.ndarray, ro
     return out
 
 
-def _check_magnitudes(df: pd.DataFrame, source: str, v_supply: float, motor, axis: str) -> None:
-    """Values whose size shows a wrong unit, judged against the declared motor (else the EMG30)."""
+def _check_magnitudes(df: pd.DataFrame, source: str, v_supply: float, motor, axis: str,
+                      declared: tuple = ("Ks", "Ra")) -> None:
+    """Values whose size shows a wrong unit, judged against the declared motor (else the EMG30).
+
+    A bound is the declared motor's only where the file declares what it rests on: the speed's on
+    ``Ks``, the current's on ``Ra`` (a file that declares ``Ra`` and ``La`` but not ``Ks`` is not judged by
+    the EMG30's ``Ks`` at its own supply: a 6 V gear motor with a small ``Ks`` runs faster)."""
     def peak(col):
         return float(np.max(np.abs(df[col].to_numpy())))
+
+    ks_motor = motor if motor is not None and "Ks" in declared else None
+    ra_motor = motor if motor is not None and "Ra" in declared else None
 
     if "u" in df and peak("u") > 1.5 * v_supply:
         raise _fail(source, f"u reaches {peak('u'):g} but the supply is {v_supply:g} V: it looks like a PWM "
                             "duty (0-255) or percent, not volts. Convert: u = duty / 255 * v_supply.")
     if axis == "linear":
         return
-    name = "the EMG30's" if motor is None else "the declared motor's"
-    no_load = 22.6 if motor is None else v_supply / motor.Ks
-    speed_limit = _SPEED_LIMIT if motor is None else 2.5 * no_load
+    name = "the EMG30's" if ks_motor is None else "the declared motor's"
+    no_load = 22.6 if ks_motor is None else v_supply / ks_motor.Ks
+    speed_limit = _SPEED_LIMIT if ks_motor is None else 2.5 * no_load
     if "omega" in df and "u" in df and peak("omega") > speed_limit:
         w = peak("omega")
         guess = ("rpm (multiply by 2*pi/60)" if w < 400 else
                  "deg/s (multiply by pi/180) or the motor-side speed before the gearbox (divide by the ratio)")
         raise _fail(source, f"omega reaches {w:g}, far above {name} no-load {no_load:.3g} rad/s at the output "
                             f"shaft: it looks like {guess}. labkit wants rad/s at the output shaft.")
-    i_limit = _CURRENT_LIMIT if motor is None else 4 * v_supply / motor.Ra
+    i_limit = _CURRENT_LIMIT if ra_motor is None else 4 * v_supply / ra_motor.Ra
     if "i" in df and peak("i") > i_limit:
-        stall = "the EMG30 stalls at 2.5 A" if motor is None else f"the declared motor stalls at {v_supply / motor.Ra:.3g} A"
+        stall = ("the EMG30 stalls at 2.5 A" if ra_motor is None else
+                 f"the declared motor stalls at {v_supply / ra_motor.Ra:.3g} A")
         raise _fail(source, f"i reaches {peak('i'):g} but {stall}: it looks like mA. Divide by 1000 to get A.")
     # a torque-input drive is not the EMG30: its torque is judged only against a declared motor
-    if "torque" in df and motor is not None and peak("torque") > 4 * motor.Ks * v_supply / motor.Ra:
+    if "torque" in df and ks_motor is not None and ra_motor is not None \
+            and peak("torque") > 4 * motor.Ks * v_supply / motor.Ra:
         raise _fail(source, f"torque reaches {peak('torque'):g}, far above the declared motor's "
                             f"{motor.Ks * v_supply / motor.Ra:.3g} N m stall torque: it looks like N mm or mN m. "
                             "Divide by 1000 to get N m.")
