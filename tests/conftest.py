@@ -96,3 +96,14 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group(group))
         if _slow(item):
             item.add_marker(pytest.mark.slow)
+
+
+@pytest.fixture
+def clean_registry():
+    """User effects (``@torque_effect``, ``@voltage_effect``) registered by a test are removed after it."""
+    from labkit.motor.effects import REGISTRY
+
+    before = set(REGISTRY)
+    yield
+    for name in set(REGISTRY) - before:
+        del REGISTRY[name]

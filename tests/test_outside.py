@@ -24,13 +24,6 @@ SHIPPED = REPO / "data" / "mystery" / "outside-1.csv"
 KEYS = REPO / "data" / "mystery-keys"
 
 
-@pytest.fixture
-def clean_registry():
-    before = set(REGISTRY)
-    yield
-    for name in set(REGISTRY) - before:
-        del REGISTRY[name]
-
 
 def test_outside_physics_is_kept_out_of_the_catalogue_and_the_registry():
     for kind in OUTSIDE_KINDS:

@@ -35,14 +35,6 @@ def fan(omega, theta, i, u, t, c):
 '''
 
 
-@pytest.fixture
-def clean_registry():
-    """User effects registered by a test are removed after it."""
-    before = set(REGISTRY)
-    yield
-    for name in set(REGISTRY) - before:
-        del REGISTRY[name]
-
 
 def _fan():
     @torque_effect("fan", params=[Param("c", "N m s^2/rad^2", 1e-4, (0.0, 1e-2), (0.0, 5e-4), "drag coefficient")],
