@@ -46,11 +46,8 @@ def test_a_90_degree_step_settles_within_one_count(rig, tmp_path):
     assert not limit_cycle(t, c, t_from=1.5).cycling
     assert c.max() <= 92                                            # no wild overshoot
     df = load_measurement(out)                                      # written as samples arrived
-    # every returned sample is in the recording, in order; on the simulated Arduino the recording may
-    # also hold the one sample the board sent between the POS command and the first read (seen once in
-    # 3 runs of make test; left for the next round, see the closing note)
-    assert len(got) <= len(df) <= len(got) + 1 and df.attrs.get("setpoint_unit") == "counts"
-    assert list(df["counts"].to_numpy()[-len(got):]) == list(c)
+    assert len(df) == len(got) and df.attrs.get("setpoint_unit") == "counts"
+    assert list(df["counts"].to_numpy()) == list(c)
 
 
 def test_a_trapezoidal_move_follows_its_profile(rig):

@@ -85,3 +85,23 @@ def test_a_complete_recording_reads_as_complete(tmp_path):
     cut.write_text(f"# sample_time: 0.05\n# status: running\nt,u,omega\n{rows}")
     with pytest.warns(UserWarning, match="cut short"):
         assert load_measurement(cut).attrs["status"] == "running"
+
+
+def test_a_row_recorded_after_the_runs_last_sample_is_taken_off(tmp_path):
+    """The device's reading thread records as samples arrive; the run ends in another thread. A sample
+    that arrived while the run was ending (seq 12 after the run's last, seq 11) is not in the file."""
+    from labkit.hardware.interface import Sample
+
+    rec = Recorder(tmp_path / "r.csv", {"sample_time": 0.05})
+    samples = [Sample(t=0.05 * k, seq=k, counts=k, omega=1.0, u=2.0, i=0.1, setpoint=0.0, fault=0) for k in range(13)]
+    for s in samples:
+        rec.write(s)
+    rec.finish(through=samples[11])
+    df = load_measurement(tmp_path / "r.csv")
+    assert list(df["counts"]) == list(range(12)) and rec.rows == 12
+    assert (tmp_path / "r.csv").read_text().splitlines()[-1] == "# status: complete"
+    rec2 = Recorder(tmp_path / "s.csv", {"sample_time": 0.05})   # the last row is the run's: nothing taken off
+    for s in samples:
+        rec2.write(s)
+    rec2.finish(through=samples[12])
+    assert list(load_measurement(tmp_path / "s.csv")["counts"]) == list(range(13))

@@ -66,3 +66,24 @@ def test_cli_jobs_is_checked(capsys):
 
     assert main(["diagnose", "no-such-file.csv", "--jobs", "0"]) == 2
     assert "--jobs '0': give a whole number of processes from 1 to 64" in capsys.readouterr().err
+
+
+def test_a_fits_least_squares_runs_on_one_blas_thread(monkeypatch):
+    """labkit.fitting.threads: inside the fit's least squares, every BLAS library runs one thread."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from labkit.fitting import output_error
+
+    seen = []
+    real = output_error.least_squares
+
+    def spy(*a, **kw):
+        seen.append({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+        return real(*a, **kw)
+
+    monkeypatch.setattr(output_error, "least_squares", spy)
+    df, _ = make_mystery("none", 1, n_samples=400)
+    with threadpool_limits(2, user_api="blas"):   # the tests' conftest sets 1: give the fit 2 to lower
+        output_error.fit_model(Data.from_frame(df))
+        assert {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"} == {2}   # set back after
+    assert seen and all(s == {1} for s in seen), seen

@@ -52,14 +52,15 @@ class MotorBase:
             old.close()
         return rec
 
-    def stop_recording(self, complete: bool = False) -> None:
+    def stop_recording(self, complete: bool = False, through=None) -> None:
         """Close the CSV file (samples keep coming, but are no longer written).
 
         ``complete``: the run ended normally; the file gets its ``# status: complete`` line.
+        ``through``: the run's last sample; rows recorded after it are taken off (see ``Recorder.finish``).
         """
         rec, self._recorder = self._recorder, None
         if rec is not None:
-            rec.finish() if complete else rec.close()
+            rec.finish(through) if complete else rec.close()
             self.last_recorder = rec
 
     @property

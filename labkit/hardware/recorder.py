@@ -32,6 +32,7 @@ old file is untouched (a killed process leaves the old file and the partial
 
 from __future__ import annotations
 
+import collections
 import math
 import os
 import threading
@@ -73,6 +74,7 @@ class Recorder:
     def __init__(self, path, metadata: dict | None = None, *, fsync: bool = False, replace: bool = True) -> None:
         self.path = Path(path)
         self.rows = 0
+        self._ends = collections.deque(maxlen=256)   # (seq, file offset after its row) of the last rows
         self.t0: float | None = None
         self.complete = False
         self._fsync = fsync
@@ -128,14 +130,27 @@ class Recorder:
                 f"{t:.3f},{sample.u:.3f},{omega:.6g},{int(sample.counts)},{sample.i:.4f},{sample.setpoint:.4f}\n"
             )
             self.rows += 1
+            self._ends.append((getattr(sample, "seq", None), self._file.tell()))
 
     @property
     def closed(self) -> bool:
         return self._file.closed
 
-    def finish(self) -> None:
-        """The run ended normally: write the ``# status: complete`` line and close the file."""
+    def finish(self, through=None) -> None:
+        """The run ended normally: write the ``# status: complete`` line and close the file.
+
+        ``through``: the run's last sample. Rows the device sent after it (written as they arrived, while
+        the run was ending: the reading thread is not the one that ends the run) are taken off the file
+        first, so that it holds exactly the run."""
         with self._lock:
+            seq = getattr(through, "seq", None)
+            ends = [(s, end) for s, end in self._ends if s is not None]
+            if not self._file.closed and seq is not None and ends and ends[-1][0] != seq:
+                cut = next((k for k, (s, _) in enumerate(ends) if s == seq), None)
+                if cut is not None:
+                    self._file.truncate(ends[cut][1])
+                    self._file.seek(ends[cut][1])
+                    self.rows -= len(ends) - 1 - cut
             if not self._file.closed and not self.complete:
                 self._write(self.STATUS_COMPLETE + "\n")
                 self.complete = True

@@ -91,9 +91,11 @@ def _run(motor, start, duration: float, events, on_sample, record, act=None) -> 
     The samples the live plot (``on_sample``) has not taken yet when the run ends are given to
     it after the motor is at 0 V and the recording closed: a slow plot never lengthens a run.
     """
-    def finish() -> None:
+    def finish(last=None) -> None:
         if record is not None:
-            motor.stop_recording(complete=True)  # the file holds exactly the run: not the 0 V sample after it
+            # the file holds exactly the run: neither a sample the board sent while the run was ending nor
+            # the 0 V sample after it
+            motor.stop_recording(complete=True, through=last)
         motor.stop()
 
     try:
@@ -145,7 +147,7 @@ def _run_schedule(motor, duration: float, events, on_sample, finish=None, act=No
                 if stop.is_set():
                     return
             if finish is not None:
-                finish()
+                finish(out[-1] if out else None)
         except BaseException as exc:  # noqa: B036 - handed to the caller's thread and raised there
             feed.put(exc)
         finally:
